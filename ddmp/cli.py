@@ -1,0 +1,147 @@
+"""The ``ddmp`` command. The only module that prints or exits: errors become one line and exit code 2."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+from .errors import DDMPError, InputError
+
+EXIT_USAGE = 2
+
+
+def _add_fit_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", choices=["cad", "non-cad", "real-scan"], default=None,
+                   help="parameter preset (default: non-cad, or the one a --config file names)")
+    p.add_argument("--config", metavar="FILE", help="YAML file overriding any config field")
+    p.add_argument("--iters", type=int, metavar="N", help="iterations (default: the preset's, 1000)")
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: cuda when available)")
+    p.add_argument("--threads", type=int, metavar="N", help="torch CPU threads")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="ddmp", description="Dual Deep Mesh Prior: denoise a triangle mesh from itself alone.")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("denoise", help="denoise one mesh")
+    d.add_argument("noisy", help="noisy mesh (OBJ, PLY, OFF, STL)")
+    d.add_argument("--gt", help="ground truth with the same faces, for scoring only")
+    d.add_argument("-o", "--out", metavar="DIR", help="output folder (default: ddmp_out/<name>)")
+    d.add_argument("--save-every", type=int, default=0, metavar="N", help="also write the mesh every N iterations")
+    _add_fit_args(d)
+
+    n = sub.add_parser("noise", help="add synthetic noise along vertex normals")
+    n.add_argument("clean")
+    n.add_argument("--level", type=float, required=True, help="standard deviation in mean edge lengths")
+    n.add_argument("--kind", choices=["gaussian", "impulsive"], default="gaussian")
+    n.add_argument("--fraction", type=float, default=0.1, help="impulsive: fraction of vertices displaced")
+    n.add_argument("--seed", type=int, default=0)
+    n.add_argument("-o", "--out", required=True, metavar="NOISY", help="output mesh file")
+
+    e = sub.add_parser("eval", help="AAD and AHD of a mesh against its ground truth")
+    e.add_argument("output")
+    e.add_argument("gt")
+    e.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+    m = sub.add_parser("demo", help="make a noisy CAD-like part, denoise it, print AAD before and after")
+    m.add_argument("-o", "--out", default="demo_out", metavar="DIR")
+    m.add_argument("--segments", type=int, default=64, help="part resolution (64: 3,200 faces)")
+    m.add_argument("--level", type=float, default=0.3, help="Gaussian noise level (mean edge lengths)")
+    _add_fit_args(m)
+    m.set_defaults(iters=None)
+    return ap
+
+
+def _fit_kwargs(args) -> dict:
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
+    if args.iters is not None and args.iters < 1:
+        raise InputError(f"--iters must be at least 1, got {args.iters}")
+    return dict(preset=args.preset, config=args.config, device=args.device, progress=not args.quiet,
+                iterations=args.iters, seed=args.seed)
+
+
+def _summary(metrics: dict) -> str:
+    if "output_aad_deg" in metrics:
+        return (f"AAD {metrics['input_aad_deg']:.2f} -> {metrics['output_aad_deg']:.2f} deg, "
+                f"AHD {metrics['input_ahd'] * 1e3:.2f} -> {metrics['output_ahd'] * 1e3:.2f} e-3 "
+                f"({metrics['iterations']} iterations, {metrics['wall_time_s']:.1f} s on {metrics['device']})")
+    return f"{metrics['iterations']} iterations, {metrics['wall_time_s']:.1f} s on {metrics['device']}"
+
+
+def cmd_denoise(args) -> int:
+    from . import denoise
+    noisy = Path(args.noisy)
+    out = Path(args.out) if args.out else Path("ddmp_out") / noisy.stem
+    result = denoise(noisy, gt=args.gt, save_every=args.save_every,
+                     save_dir=out / "iterations" if args.save_every else None, **_fit_kwargs(args))
+    paths = result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
+    print(_summary(result.metrics))
+    print(f"wrote {paths['mesh']}, {paths['metrics']}, {paths['config']}")
+    return 0
+
+
+def cmd_noise(args) -> int:
+    from .mesh import load, save
+    from .noise import add_noise
+    mesh = load(args.clean)
+    try:
+        V = add_noise(mesh.V, mesh.F, args.level, args.kind, args.seed, args.fraction)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    print(f"wrote {save(args.out, V, mesh.F)}")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from .mesh import load
+    from .metrics import evaluate
+    out, gt = load(args.output), load(args.gt)
+    try:
+        m = evaluate(out.V, out.F, gt.V, gt.F)
+    except InputError as exc:
+        raise InputError(f"{args.gt}: {exc}".replace(f"{args.gt}: ground truth: ", f"{args.gt}: ")) from None
+    print(json.dumps(m) if args.json else f"AAD {m['aad_deg']:.3f} deg  AHD {m['ahd'] * 1e3:.3f} e-3")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from . import denoise
+    from .mesh import save
+    from .noise import gaussian_noise
+    from .shapes import flanged_ring
+    out = Path(args.out)
+    V, F = flanged_ring(args.segments)
+    save(out / "part_gt.obj", V, F)
+    save(out / "part_noise.obj", gaussian_noise(V, F, args.level, seed=0), F)
+    kwargs = _fit_kwargs(args)
+    kwargs["preset"] = kwargs["preset"] or "cad"
+    kwargs["iterations"] = kwargs["iterations"] or 300
+    result = denoise(out / "part_noise.obj", gt=out / "part_gt.obj", **kwargs)
+    paths = result.save(out, stem="part_ddmp")
+    print(f"demo part: {F.shape[0]} faces, Gaussian noise {args.level} x mean edge length, preset {result.config.preset}")
+    print(_summary(result.metrics))
+    print(f"wrote {paths['mesh']} (input and ground truth beside it)")
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = _parser().parse_args(argv)
+    handler = {"denoise": cmd_denoise, "noise": cmd_noise, "eval": cmd_eval, "demo": cmd_demo}[args.command]
+    try:
+        return handler(args)
+    except DDMPError as exc:
+        print(f"ddmp: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("ddmp: interrupted; nothing was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,222 @@
+"""The fitting loop: one noisy mesh in, PosNet's positions out (Sec. 3, Fig. 2).
+
+Read top to bottom: :func:`prepare` computes everything that is fixed for a mesh (normalized
+positions, the smoothed base shape, both dual graphs, NormNet's face features) once, on the
+device; :func:`denoise` fits both networks jointly with Adam and maps the result back to the
+input's own coordinate frame.
+"""
+from __future__ import annotations
+
+import json
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional, Union
+
+import numpy as np
+import torch
+from torch_geometric.data import Data
+from tqdm.auto import tqdm
+
+from . import __version__
+from .config import Config, load_config
+from .errors import FitError, InputError
+from .graphs import face_graph, vertex_graph
+from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
+from .mesh import Mesh, Transform, compact, face_areas, face_centroids, face_normals, load, save, write_text_atomic
+from .metrics import aad, check_same_connectivity, evaluate
+from .nets import NormNet, PosNet
+from .smoothing import smooth
+
+MeshLike = Union[str, Path, Mesh]
+
+
+@dataclass
+class Problem:
+    """Per-mesh constants, in the normalized frame, on one device."""
+
+    x_in: torch.Tensor        # [N_v, 3] noisy positions
+    x_smooth: torch.Tensor    # [N_v, 3] S(x_in), PosNet's base
+    faces: torch.Tensor       # [N_f, 3]
+    n_in: torch.Tensor        # [N_f, 3] noisy face normals
+    features: torch.Tensor    # [N_f, 7] NormNet's input: centroid, normal, area
+    vertex_graph: Data        # edge_index, adj_t, mean_t
+    face_graph: Data          # edge_index, adj_t
+
+
+def prepare(V: np.ndarray, F: np.ndarray, config: Config, device: torch.device) -> Problem:
+    """Build the fixed inputs of the fit from a normalized mesh ``(V, F)``."""
+    V_smooth = smooth(V, F, config.smoothing, config.smoothing_iterations)
+    to = dict(device=device, dtype=torch.float32)
+    x_in, x_smooth = torch.as_tensor(V, **to), torch.as_tensor(V_smooth, **to)
+    faces = torch.as_tensor(F, device=device, dtype=torch.long)
+    n_in = face_normals(x_in, faces)
+    features = torch.cat([face_centroids(x_in, faces), n_in, face_areas(x_in, faces)[:, None]], dim=1)
+    return Problem(x_in, x_smooth, faces, n_in, features,
+                   vertex_graph(F, V.shape[0]).to(device), face_graph(F).to(device))
+
+
+def loss_terms(x_out: torch.Tensor, n_out: torch.Tensor, p: Problem, config: Config) -> dict:
+    """The five error terms of Eq. (10) for one forward pass."""
+    return {
+        "pos": position_loss(x_out, p.x_in),
+        "lap": laplacian_loss(x_out, p.vertex_graph.mean_t),
+        "nrm": normal_loss(n_out, p.n_in),
+        "bnf": bilateral_loss(n_out, x_out, p.faces, p.face_graph.edge_index,
+                              sigma_s=config.bnf_sigma_s, iterations=config.bnf_iterations),
+        "con": consistency_loss(x_out, n_out, p.faces),
+    }
+
+
+def weights(config: Config, iteration: int) -> dict:
+    """The weights K of Eq. (10) at ``iteration``; E_bnf is off during the warm-up."""
+    return {"pos": config.k_pos, "lap": config.k_lap, "nrm": config.k_nrm,
+            "bnf": config.k_bnf if iteration >= config.bnf_warmup else 0.0, "con": config.k_con}
+
+
+@dataclass
+class DenoiseResult:
+    """The denoised mesh in the input's own frame, with what it took to get it."""
+
+    mesh: Mesh
+    config: Config
+    metrics: dict
+    history: list = field(default_factory=list)
+
+    def save(self, out_dir: Union[str, Path], stem: str = "denoised", suffix: str = ".obj") -> dict:
+        """Write ``<stem><suffix>``, ``metrics.json`` and ``config.yaml`` (each atomically)."""
+        out_dir = Path(out_dir)
+        paths = {"mesh": save(out_dir / f"{stem}{suffix}", self.mesh.V, self.mesh.F)}
+        record = {**self.metrics, "history": self.history}
+        paths["metrics"] = write_text_atomic(out_dir / "metrics.json", json.dumps(record, indent=2) + "\n")
+        paths["config"] = write_text_atomic(out_dir / "config.yaml", self.config.to_yaml())
+        return paths
+
+
+def resolve_device(device: Optional[Union[str, torch.device]]) -> torch.device:
+    if device is None or str(device) == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InputError("device 'cuda' requested but CUDA is not available (use --device cpu)")
+    return device
+
+
+def as_mesh(mesh: Union[MeshLike, tuple]) -> Mesh:
+    if isinstance(mesh, Mesh):
+        return mesh
+    if isinstance(mesh, tuple):
+        from .mesh import validate
+        m = Mesh(np.asarray(mesh[0], dtype=np.float64), np.asarray(mesh[1], dtype=np.int64), "<array mesh>")
+        validate(m)
+        return m
+    return load(mesh)
+
+
+def versions() -> dict:
+    import igl
+    import torch_geometric
+    return {"ddmp": __version__, "torch": torch.__version__, "torch_geometric": torch_geometric.__version__,
+            "libigl": getattr(igl, "__version__", "unknown"), "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
+def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] = None, preset: Optional[str] = None,
+            config: Optional[Union[Config, str, Path]] = None, *, device=None, progress: bool = False,
+            eval_every: int = 10, save_every: int = 0, save_dir: Optional[Union[str, Path]] = None,
+            callback: Optional[Callable[[int, dict], None]] = None, **overrides) -> DenoiseResult:
+    """Denoise one mesh with DDMP.
+
+    Args:
+        mesh: a path, a :class:`Mesh`, or a ``(V, F)`` tuple.
+        gt: optional ground truth with the same faces, used only to score (never to fit).
+        preset: ``non-cad`` (default), ``cad`` or ``real-scan``.
+        config: a :class:`Config`, or a YAML file overriding the preset.
+        device: ``cpu``, ``cuda`` or ``None`` (auto).
+        progress: show a tqdm bar with the loss (and AAD when ``gt`` is given).
+        eval_every: with ``gt``, record AAD every this many iterations.
+        save_every, save_dir: write the intermediate mesh every ``save_every`` iterations.
+        callback: called as ``callback(iteration, record)`` after each iteration.
+        overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1``.
+    """
+    mesh = as_mesh(mesh)
+    if isinstance(config, Config):
+        cfg = config.replace(**{k: v for k, v in overrides.items() if v is not None}) if overrides else config
+    else:
+        cfg = load_config(preset, config, **overrides)
+    gt_mesh = None
+    if gt is not None:
+        gt_mesh = as_mesh(gt)
+        check_same_connectivity(mesh.F, gt_mesh.F, gt_mesh.name)
+    if save_every and save_dir is None:
+        raise InputError("save_every needs save_dir")
+    device = resolve_device(device)
+
+    # Unreferenced vertices take no part in the fit and are written back unchanged.
+    work, keep = compact(mesh)
+    transform = Transform.fit(work.V, work.F)
+    torch.manual_seed(cfg.seed)
+    p = prepare(transform.apply(work.V), work.F, cfg, device)
+    x_gt = None if gt_mesh is None else torch.as_tensor(transform.apply(gt_mesh.V[keep]), device=device)
+
+    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope).to(device)
+    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope).to(device)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    z = torch.randn(work.n_vertices, cfg.code_dim, generator=gen).to(device)   # fixed code of PosNet
+    opt_pos = torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos, betas=cfg.betas)
+    opt_nrm = torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm, betas=cfg.betas)
+
+    def to_input_frame(x: torch.Tensor) -> np.ndarray:
+        V = mesh.V.copy()
+        V[keep] = transform.invert(x.detach().cpu().double().numpy())
+        return V
+
+    history = []
+    start = time.perf_counter()
+    bar = tqdm(range(cfg.iterations), disable=not progress, desc="ddmp", unit="it", dynamic_ncols=True)
+    x_out, shown = p.x_smooth, {}
+    for it in bar:
+        x_out = p.x_smooth + posnet(z, p.vertex_graph.adj_t)
+        n_out = normnet(p.features, p.face_graph.adj_t)
+        terms = loss_terms(x_out, n_out, p, cfg)
+        k = weights(cfg, it)
+        loss = sum(k[name] * value for name, value in terms.items())
+        if not torch.isfinite(loss):
+            raise FitError(f"loss became {loss.item()} at iteration {it} "
+                           f"({', '.join(f'{n}={v.item():.4g}' for n, v in terms.items())}); nothing was written. "
+                           "Try a lower learning rate, another seed, or check the input mesh")
+        opt_pos.zero_grad(set_to_none=True)
+        opt_nrm.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(normnet.parameters(), cfg.grad_clip_nrm)
+        opt_pos.step()
+        opt_nrm.step()
+
+        record = {"iteration": it + 1, "loss": loss.item(), **{f"E_{n}": v.item() for n, v in terms.items()}}
+        last = it + 1 == cfg.iterations
+        if x_gt is not None and ((it + 1) % eval_every == 0 or last):
+            record["aad_deg"] = aad(x_out.detach(), x_gt, p.faces)
+        history.append(record)
+        if progress:
+            shown.update({k: round(v, 3) for k, v in record.items() if k in ("loss", "aad_deg")})
+            bar.set_postfix(shown, refresh=False)
+        if save_every and ((it + 1) % save_every == 0 or last):
+            save(Path(save_dir) / f"iter_{it + 1:05d}{Path(mesh.name).suffix or '.obj'}",
+                 to_input_frame(x_out), mesh.F)
+        if callback is not None:
+            callback(it + 1, record)
+    wall = time.perf_counter() - start
+
+    out = Mesh(to_input_frame(x_out), mesh.F.copy(), name=f"{mesh.name} (denoised)")
+    metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,
+               "wall_time_s": round(wall, 3), "s_per_iteration": round(wall / max(cfg.iterations, 1), 4),
+               "device": str(device), "threads": torch.get_num_threads(),
+               "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
+    if gt_mesh is not None:
+        before = evaluate(mesh.V, mesh.F, gt_mesh.V, gt_mesh.F)
+        after = evaluate(out.V, out.F, gt_mesh.V, gt_mesh.F)
+        metrics.update({"ground_truth": gt_mesh.name,
+                        "input_aad_deg": before["aad_deg"], "output_aad_deg": after["aad_deg"],
+                        "input_ahd": before["ahd"], "output_ahd": after["ahd"]})
+    return DenoiseResult(out, cfg, metrics, history)

@@ -1,0 +1,81 @@
+"""The five error terms of Eq. (10), each a pure function of tensors.
+
+Notation: ``x [N_v, 3]`` vertex positions, ``n [N_f, 3]`` unit face normals,
+``faces [N_f, 3]`` vertex indices, ``edge_index [2, E]`` a graph's directed edges
+(``edge_index[0]`` the neighbour, ``edge_index[1]`` the node it is a neighbour of).
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+from torch.nn.functional import normalize
+
+from .mesh import face_areas, face_centroids
+
+
+def position_loss(x_out: torch.Tensor, x_in: torch.Tensor) -> torch.Tensor:
+    """E_pos (Eq. 3): ``sqrt(1/N_v sum_i |x_out_i - x_in_i|^2)``. Shapes ``[N_v, 3]`` -> scalar."""
+    return (x_out - x_in).pow(2).sum(dim=1).mean().sqrt()
+
+
+def laplacian_loss(x_out: torch.Tensor, mean_t: torch.Tensor) -> torch.Tensor:
+    """E_Lap (Eq. 4): ``sqrt(1/N_v sum_i |x_i - mean_{j in N(i)} x_j|^2)``.
+
+    ``mean_t`` is the row-normalized vertex adjacency (:func:`ddmp.graphs.mean_adjacency`).
+    """
+    return (x_out - mean_t @ x_out).pow(2).sum(dim=1).mean().sqrt()
+
+
+def normal_loss(n_out: torch.Tensor, n_in: torch.Tensor) -> torch.Tensor:
+    """E_nrm (Eq. 6): ``1/N_f sum_i |n_out_i - n_in_i|_1``. Shapes ``[N_f, 3]`` -> scalar."""
+    return (n_out - n_in).abs().sum(dim=1).mean()
+
+
+def bilateral_filter(n: torch.Tensor, centroids: torch.Tensor, areas: torch.Tensor, edge_index: torch.Tensor,
+                     sigma_s: float = 0.3, sigma_c: Optional[float] = None, iterations: int = 1) -> torch.Tensor:
+    """``S_bnf^(t)``: ``t`` passes of the bilateral normal filter over edge-adjacent faces.
+
+        n_i <- normalize( sum_{j in N(i)} A_j W_c(|c_i - c_j|) W_s(|n_i - n_j|) n_j ),
+        W_c(d) = exp(-d^2 / 2 sigma_c^2),  W_s(d) = exp(-d^2 / 2 sigma_s^2),
+
+    ``sigma_c`` defaults to the mean centroid distance over ``edge_index``. A face with no
+    neighbour keeps its normal. Shapes: ``n, centroids [N_f, 3]``, ``areas [N_f]`` -> ``[N_f, 3]``.
+    """
+    src, dst = edge_index
+    d2c = (centroids[src] - centroids[dst]).pow(2).sum(dim=1)
+    if sigma_c is None:
+        sigma_c = d2c.sqrt().mean()
+    w_spatial = areas[src] * torch.exp(-d2c / (2 * sigma_c ** 2))
+    for _ in range(iterations):
+        w = w_spatial * torch.exp(-(n[src] - n[dst]).pow(2).sum(dim=1) / (2 * sigma_s ** 2))
+        acc = torch.zeros_like(n).index_add_(0, dst, w[:, None] * n[src])
+        length = acc.norm(dim=1, keepdim=True)
+        n = torch.where(length > 1e-12, acc / length.clamp(min=1e-12), n)
+    return n
+
+
+def bilateral_loss(n_out: torch.Tensor, x: torch.Tensor, faces: torch.Tensor, edge_index: torch.Tensor,
+                   sigma_s: float = 0.3, iterations: int = 1) -> torch.Tensor:
+    """E_bnf (Eq. 7): ``1/N_f sum_i |n_out_i - S_bnf^(t)(n_out)_i|_1``.
+
+    The filtered target is a constant of the step: it is computed without gradient from
+    ``n_out`` and from the positions ``x`` (PosNet's output, detached), which give the
+    centroids and areas of the filter. ``edge_index`` is the face graph.
+    """
+    with torch.no_grad():
+        x = x.detach()
+        target = bilateral_filter(n_out.detach(), face_centroids(x, faces), face_areas(x, faces), edge_index,
+                                  sigma_s=sigma_s, iterations=iterations)
+    return normal_loss(n_out, target)
+
+
+def consistency_loss(x_out: torch.Tensor, n_out: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """E_con (Eq. 9, per face corner): ``1/N_v sum_f sum_{v in f} |n_f . (x_v - c_f)|``.
+
+    ``c_f`` is the centroid of face ``f`` under ``x_out``; gradients flow to both networks.
+    Shapes: ``x_out [N_v, 3]``, ``n_out [N_f, 3]``, ``faces [N_f, 3]`` -> scalar.
+    """
+    tri = x_out[faces]
+    offsets = tri - tri.mean(dim=1, keepdim=True)
+    return (offsets * n_out[:, None, :]).sum(dim=2).abs().sum() / x_out.shape[0]

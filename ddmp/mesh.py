@@ -1,0 +1,207 @@
+"""Triangle meshes: I/O through libigl, validation, geometry, and the normalizing transform.
+
+Arrays on the numpy side are ``V: float64 [N, 3]`` and ``F: int64 [M, 3]``; the geometry
+functions below take torch tensors (``x: [N, 3]``, ``faces: [M, 3]``) because the fitting
+loop and the losses need them differentiable, and the metrics reuse them.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Union
+
+import igl
+import numpy as np
+import torch
+
+from .errors import InputError
+
+MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
+PathLike = Union[str, os.PathLike]
+
+@dataclass
+class Mesh:
+    """A triangle mesh. ``name`` is what error messages call it (usually its path)."""
+
+    V: np.ndarray
+    F: np.ndarray
+    name: str = "<mesh>"
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.V.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.F.shape[0])
+
+# --------------------------------------------------------------------------- I/O
+
+def load(path: PathLike, validate_mesh: bool = True) -> Mesh:
+    """Read OBJ/PLY/OFF/STL with libigl (polygons are fan-triangulated by libigl) and validate."""
+    path = Path(path)
+    name = str(path)
+    if not path.is_file():
+        raise InputError(f"{name}: no such file")
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"{name}: unsupported format '{path.suffix}' (use one of {', '.join(MESH_SUFFIXES)})")
+    try:
+        V, F = igl.read_triangle_mesh(str(path))
+    except Exception as exc:  # libigl raises RuntimeError with its own wording
+        raise InputError(f"{name}: could not be read as a triangle mesh ({exc})") from None
+    mesh = Mesh(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64), name)
+    if validate_mesh:
+        validate(mesh)
+    return mesh
+
+def save(path: PathLike, V: np.ndarray, F: np.ndarray) -> Path:
+    """Write a mesh atomically: a temporary file in the same folder, then a rename.
+
+    A crash or an error never leaves a half-written file at ``path``.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"{path}: unsupported output format '{path.suffix}' (use one of {', '.join(MESH_SUFFIXES)})")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        igl.write_triangle_mesh(tmp, np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64))
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+def write_text_atomic(path: PathLike, text: str) -> Path:
+    """Write a text file atomically (same rule as :func:`save`)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+# --------------------------------------------------------------------------- validation
+
+def edge_face_counts(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unique undirected edges ``[E, 2]`` (sorted pairs) and how many faces use each ``[E]``."""
+    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=0)
+    half.sort(axis=1)
+    edges, counts = np.unique(half, axis=0, return_counts=True)
+    return edges, counts
+
+def validate(mesh: Mesh) -> None:
+    """Refuse what DDMP cannot fit, each case with a one-line message naming the mesh.
+
+    Accepted as they are: boundaries, several connected components, unreferenced
+    vertices (the fit ignores them and writes them back unchanged).
+    """
+    V, F, name = mesh.V, mesh.F, mesh.name
+    if V.ndim != 2 or V.shape[0] == 0 or F.ndim != 2 or F.shape[0] == 0:
+        raise InputError(f"{name}: empty mesh (no vertices or no faces)")
+    if V.shape[1] != 3:
+        raise InputError(f"{name}: vertices must be 3-D, got {V.shape[1]} coordinates")
+    if F.shape[1] != 3:
+        raise InputError(f"{name}: faces must be triangles, got {F.shape[1]} corners")
+    if F.min() < 0 or F.max() >= V.shape[0]:
+        raise InputError(f"{name}: face indices out of range [0, {V.shape[0]})")
+    bad = ~np.isfinite(V).all(axis=1)
+    if bad.any():
+        raise InputError(f"{name}: {int(bad.sum())} vertices have NaN or infinite coordinates (first: vertex {int(np.argmax(bad))})")
+    if ((F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])).any():
+        raise InputError(f"{name}: faces with a repeated vertex index (degenerate triangles)")
+    dbl = igl.doublearea(V, F)
+    scale = float(np.ptp(V[np.unique(F)], axis=0).max()) or 1.0
+    zero = dbl <= 1e-12 * scale * scale
+    if zero.any():
+        raise InputError(f"{name}: {int(zero.sum())} zero-area faces (first: face {int(np.argmax(zero))}); "
+                         "remove degenerate triangles first")
+    _, counts = edge_face_counts(F)
+    if (counts > 2).any():
+        raise InputError(f"{name}: {int((counts > 2).sum())} non-manifold edges (shared by more than two faces); "
+                         "repair the mesh first")
+
+def referenced(F: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Boolean mask ``[N]`` of the vertices that some face uses."""
+    mask = np.zeros(n_vertices, dtype=bool)
+    mask[F.ravel()] = True
+    return mask
+
+def compact(mesh: Mesh) -> tuple[Mesh, np.ndarray]:
+    """Drop unreferenced vertices. Returns the compact mesh and the kept indices into ``mesh.V``."""
+    keep = np.flatnonzero(referenced(mesh.F, mesh.n_vertices))
+    if keep.size == mesh.n_vertices:
+        return mesh, keep
+    remap = np.full(mesh.n_vertices, -1, dtype=np.int64)
+    remap[keep] = np.arange(keep.size)
+    return Mesh(mesh.V[keep], remap[mesh.F], mesh.name), keep
+
+# --------------------------------------------------------------------------- geometry (torch)
+
+def face_centroids(x: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Barycentres ``[M, 3]`` of the faces."""
+    return x[faces].mean(dim=1)
+
+def face_cross(x: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Un-normalized face normals ``(x1 - x0) x (x2 - x0)``, ``[M, 3]``; their length is twice the area."""
+    tri = x[faces]
+    return torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], dim=1)
+
+def face_normals(x: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Unit face normals ``[M, 3]`` (counter-clockwise orientation)."""
+    return torch.nn.functional.normalize(face_cross(x, faces), dim=1)
+
+def face_areas(x: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Face areas ``[M]``."""
+    return 0.5 * face_cross(x, faces).norm(dim=1)
+
+def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Unit vertex normals ``[N, 3]`` (libigl's default weighting); zero for unreferenced vertices."""
+    N = igl.per_vertex_normals(V, F)
+    return np.nan_to_num(N)
+
+def mean_edge_length(V: np.ndarray, F: np.ndarray) -> float:
+    """Mean length of the unique undirected edges."""
+    E = igl.edges(F)
+    return float(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).mean())
+
+def bbox_diagonal(V: np.ndarray) -> float:
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+# --------------------------------------------------------------------------- normalization
+
+@dataclass(frozen=True)
+class Transform:
+    """``x_unit = (x - center) / scale``, the official preprocessing in one affine map.
+
+    The official code centres on the bounding-box centre, scales to a unit bounding box
+    (largest side 1) and then divides by the mean edge length of the noisy mesh; the
+    product of the two divisions is ``scale``.
+    """
+
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    scale: float = 1.0
+
+    @classmethod
+    def fit(cls, V: np.ndarray, F: np.ndarray) -> "Transform":
+        lo, hi = V.min(axis=0), V.max(axis=0)
+        center = 0.5 * (lo + hi)
+        box = float((hi - lo).max())
+        if box <= 0:
+            raise InputError("mesh has a zero-size bounding box")
+        le_unit = mean_edge_length((V - center) / box, F)
+        return cls(center=center, scale=box * le_unit)
+
+    def apply(self, V: np.ndarray) -> np.ndarray:
+        return (V - self.center) / self.scale
+
+    def invert(self, V: np.ndarray) -> np.ndarray:
+        return V * self.scale + self.center

@@ -1,0 +1,72 @@
+"""Initial smoothing: the base shape ``S(x_in)`` to which PosNet adds its displacement (Eq. 2)."""
+from __future__ import annotations
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+
+from .mesh import edge_face_counts
+
+METHODS = ("uniform", "cotangent", "none")
+
+
+def _row_normalize(W: sp.spmatrix) -> sp.csr_matrix:
+    W = sp.csr_matrix(W)
+    rs = np.asarray(W.sum(axis=1)).ravel()
+    lonely = rs <= 0
+    inv = np.where(lonely, 0.0, 1.0 / np.where(lonely, 1.0, rs))
+    # a vertex with no usable neighbour stays where it is
+    return sp.diags(inv) @ W + sp.diags(lonely.astype(np.float64))
+
+
+def uniform_operator(F: np.ndarray, n: int) -> sp.csr_matrix:
+    """One step of MeshLab's uniform ``laplacian_smooth``: ``x_i <- mean of i's neighbours``.
+
+    As in MeshLab, a boundary vertex averages only its neighbours along the boundary,
+    so open borders do not shrink inwards.
+    """
+    edges, counts = edge_face_counts(F)
+    on_border = np.zeros(n, dtype=bool)
+    border_edges = edges[counts == 1]
+    on_border[border_edges.ravel()] = True
+    i = np.concatenate([edges[:, 0], edges[:, 1]])
+    j = np.concatenate([edges[:, 1], edges[:, 0]])
+    is_border_edge = np.concatenate([counts == 1, counts == 1])
+    use = ~on_border[i] | is_border_edge
+    W = sp.coo_matrix((np.ones(int(use.sum())), (i[use], j[use])), shape=(n, n))
+    return _row_normalize(W)
+
+
+def laplacian_smooth(V: np.ndarray, F: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """Uniform Laplacian smoothing, ``iterations`` steps (paper default: 30)."""
+    W = uniform_operator(F, V.shape[0])
+    X = V.copy()
+    for _ in range(iterations):
+        X = W @ X
+    return X
+
+
+def cotangent_smooth(V: np.ndarray, F: np.ndarray, iterations: int = 3) -> np.ndarray:
+    """Cotangent-weighted Laplacian smoothing (``igl.cotmatrix``), weights recomputed each step.
+
+    Negative cotangent weights (obtuse angles) are clamped to zero so each step stays a convex
+    combination of neighbours.
+    """
+    X = V.copy()
+    for _ in range(iterations):
+        L = sp.csr_matrix(igl.cotmatrix(X, F))
+        W = L - sp.diags(L.diagonal())
+        W.data = np.maximum(W.data, 0.0)
+        X = _row_normalize(W) @ X
+    return X
+
+
+def smooth(V: np.ndarray, F: np.ndarray, method: str = "uniform", iterations: int = 30) -> np.ndarray:
+    """Dispatch on ``method`` in :data:`METHODS`."""
+    if method == "uniform":
+        return laplacian_smooth(V, F, iterations)
+    if method == "cotangent":
+        return cotangent_smooth(V, F, iterations)
+    if method == "none":
+        return V.copy()
+    raise ValueError(f"unknown smoothing '{method}' (choose from {', '.join(METHODS)})")
