@@ -6,7 +6,9 @@ loop and the losses need them differentiable, and the metrics reuse them.
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,14 +49,33 @@ def load(path: PathLike, validate_mesh: bool = True) -> Mesh:
         raise InputError(f"{name}: no such file")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"{name}: unsupported format '{path.suffix}' (use one of {', '.join(MESH_SUFFIXES)})")
+    said: list = []
     try:
-        V, F = igl.read_triangle_mesh(str(path))
-    except Exception as exc:  # libigl raises RuntimeError with its own wording
-        raise InputError(f"{name}: could not be read as a triangle mesh ({exc})") from None
+        with _fd2_captured(said):
+            V, F = igl.read_triangle_mesh(str(path))
+    except Exception as exc:  # libigl raises a generic RuntimeError; its reason went to stderr
+        detail = "; ".join(line.removeprefix("Error: ") for line in said[0].splitlines()) if said and said[0] else str(exc)
+        raise InputError(f"{name}: could not be read as a triangle mesh ({detail})") from None
     mesh = Mesh(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64), name)
     if validate_mesh:
         validate(mesh)
     return mesh
+
+@contextlib.contextmanager
+def _fd2_captured(said: list):
+    """Catch what C++ code writes on file descriptor 2, so an error can be reported in one line."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            said.append(tmp.read().decode(errors="replace").strip())
+
 
 def save(path: PathLike, V: np.ndarray, F: np.ndarray) -> Path:
     """Write a mesh atomically: a temporary file in the same folder, then a rename.

@@ -1,0 +1,39 @@
+# Two commands set everything up on a fresh machine: `make demo` and `make test`.
+PYTHON     ?= python3
+VENV       ?= .venv
+# CPU wheel by default; for CUDA e.g. make install TORCH_SPEC="torch==2.13.0" TORCH_INDEX=<a CUDA wheel index URL>
+TORCH_SPEC ?= torch==2.13.0
+TORCH_INDEX ?=
+DATA_URL   ?= https://github.com/astaka-pe/Dual-DMP/raw/main/datasets.zip
+BIN        := $(VENV)/bin
+STAMP      := $(VENV)/.ddmp-installed
+# OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
+export OMP_WAIT_POLICY ?= PASSIVE
+
+.PHONY: install demo test data clean
+
+install: $(STAMP)
+
+$(STAMP): setup.cfg pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@
+
+demo: install
+	$(BIN)/ddmp demo -o demo_out
+
+test: install
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
+
+# The official meshes (astaka-pe/Dual-DMP); needs the internet. Nothing partial is left behind.
+data:
+	mkdir -p data
+	curl -fL --retry 2 -o data/.datasets.zip.part "$(DATA_URL)" || { rm -f data/.datasets.zip.part; \
+	  echo "make data: could not download $(DATA_URL); put the meshes under data/ or set DDMP_DATA" >&2; exit 1; }
+	mv data/.datasets.zip.part data/datasets.zip
+	$(BIN)/python -c "import zipfile; zipfile.ZipFile('data/datasets.zip').extractall('data')"
+	rm data/datasets.zip
+
+clean:
+	rm -rf $(VENV) demo_out ddmp_out .pytest_cache *.egg-info

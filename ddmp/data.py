@@ -1,0 +1,42 @@
+"""Where meshes are found: ``$DDMP_DATA``, ``./data`` (``make data``), and ``../shared/meshes``.
+
+The layout is the official release's: ``<root>/<mesh>/<mesh>_gt.obj`` and ``<mesh>_noise.obj``.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Optional
+
+from .errors import InputError
+
+ROLES = ("gt", "noise")
+
+
+def search_path() -> list:
+    """Candidate data roots, first match wins: ``$DDMP_DATA`` (``os.pathsep``-separated), then
+    ``data/``, ``data/datasets/`` and ``../shared/meshes`` relative to the working directory
+    and to this checkout."""
+    roots = [Path(p) for p in os.environ.get("DDMP_DATA", "").split(os.pathsep) if p]
+    for base in (Path.cwd(), Path(__file__).resolve().parents[1]):
+        roots += [base / "data", base / "data" / "datasets", base.parent / "shared" / "meshes"]
+    seen, out = set(), []
+    for r in roots:
+        key = str(r.resolve()) if r.exists() else str(r)
+        if key not in seen:
+            seen.add(key)
+            out.append(r)
+    return out
+
+
+def find_mesh(name: str, role: str = "gt", roots: Optional[list] = None) -> Path:
+    """Path of ``<name>/<name>_<role>.obj`` in the first data root that has it."""
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+    roots = search_path() if roots is None else roots
+    for root in roots:
+        p = Path(root) / name / f"{name}_{role}.obj"
+        if p.is_file():
+            return p
+    raise InputError(f"{name}_{role}.obj: not found in the data search path "
+                     f"({', '.join(str(r) for r in roots)}); run `make data` or set DDMP_DATA")

@@ -1,0 +1,30 @@
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+from ddmp import shapes  # noqa: E402
+from ddmp.mesh import save  # noqa: E402
+
+# One thread: a second busy process on a 2-core machine makes multi-threaded torch crawl.
+torch.set_num_threads(1)
+
+
+@pytest.fixture
+def octa():
+    return shapes.octahedron()
+
+
+@pytest.fixture
+def ring():
+    return shapes.flanged_ring(32)
+
+
+@pytest.fixture
+def write_obj(tmp_path):
+    def _write(name, V, F):
+        return save(tmp_path / name, np.asarray(V, float), np.asarray(F, np.int64))
+    return _write

@@ -1,0 +1,122 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+import ddmp.fit
+from ddmp import shapes
+from ddmp.cli import main
+from ddmp.mesh import load, save
+from ddmp.noise import gaussian_noise
+
+
+@pytest.fixture
+def pair(tmp_path):
+    V, F = shapes.flanged_ring(24)
+    gt = save(tmp_path / "part_gt.obj", V, F)
+    noisy = save(tmp_path / "part_noise.obj", gaussian_noise(V, F, 0.3, seed=0), F)
+    return noisy, gt
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_denoise_writes_outputs(pair, tmp_path, capsys):
+    noisy, gt = pair
+    code, out, err = run(capsys, "denoise", noisy, "--gt", gt, "--iters", 3, "--quiet", "-o", tmp_path / "o")
+    assert code == 0
+    assert out.startswith("AAD ") and " -> " in out.splitlines()[0]
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert metrics["iterations"] == 3 and metrics["preset"] == "non-cad" and len(metrics["history"]) == 3
+    assert {"input_aad_deg", "output_aad_deg", "input_ahd", "output_ahd", "wall_time_s", "versions"} <= set(metrics)
+    assert load(tmp_path / "o" / "part_noise_ddmp.obj").n_faces == load(noisy).n_faces
+
+
+def write_bad(tmp_path, case):
+    p = tmp_path / (f"{case}.off" if case == "nan" else f"{case}.obj")
+    V, F = shapes.octahedron()
+    if case == "empty":
+        p.write_text("")
+    elif case == "nan":
+        p.write_text("OFF\n3 1 0\nnan 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")   # libigl's OBJ reader refuses 'nan' itself
+    elif case == "zero_area":
+        p.write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 4\n")
+    elif case == "non_manifold":
+        save(p, np.vstack([V, [[0, 0, 3]]]), np.vstack([F, [[0, 2, 6]]]))
+    elif case == "garbled":
+        p.write_text("v 1 2\nf 1 2 3\n")
+    return p
+
+
+@pytest.mark.parametrize("case,message", [("missing", "no such file"), ("empty", "empty mesh"),
+                                          ("nan", "NaN or infinite"), ("zero_area", "zero-area"),
+                                          ("non_manifold", "non-manifold"), ("garbled", "could not be read")])
+def test_bad_input_exit_2_no_output(tmp_path, capfd, case, message):
+    bad = write_bad(tmp_path, case)
+    out_dir = tmp_path / "out"
+    code, out, err = run(capfd, "denoise", bad, "--iters", 2, "--quiet", "-o", out_dir)   # capfd: libigl's own stderr too
+    assert code == 2
+    assert err.strip().splitlines() == [err.strip()]                  # one line
+    assert err.startswith(f"ddmp: error: {bad}: ") and message in err
+    assert not out_dir.exists()
+
+
+def test_gt_with_other_faces(pair, tmp_path, capsys):
+    noisy, _ = pair
+    other = save(tmp_path / "other.obj", *shapes.octahedron())
+    code, _, err = run(capsys, "denoise", noisy, "--gt", other, "--iters", 2, "--quiet", "-o", tmp_path / "out")
+    assert code == 2 and f"{other}: connectivity differs" in err and not (tmp_path / "out").exists()
+    code, _, err = run(capsys, "eval", noisy, other)
+    assert code == 2 and "connectivity differs" in err
+
+
+def test_nan_during_fit_writes_nothing(pair, tmp_path, capsys, monkeypatch):
+    noisy, _ = pair
+    monkeypatch.setattr(ddmp.fit, "consistency_loss", lambda x, n, f: torch.tensor(float("inf")))
+    code, _, err = run(capsys, "denoise", noisy, "--iters", 3, "--quiet", "-o", tmp_path / "out")
+    assert code == 2 and "loss became inf" in err and not (tmp_path / "out").exists()
+
+
+def test_bad_config_and_args(pair, tmp_path, capsys):
+    noisy, _ = pair
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("k_typo: 3\n")
+    code, _, err = run(capsys, "denoise", noisy, "--config", cfg, "--quiet", "-o", tmp_path / "out")
+    assert code == 2 and "unknown config field" in err
+    code, _, err = run(capsys, "denoise", noisy, "--iters", 0, "--quiet", "-o", tmp_path / "out")
+    assert code == 2 and "--iters" in err
+    with pytest.raises(SystemExit) as exc:
+        main(["denoise", str(noisy), "--preset", "fancy"])
+    assert exc.value.code == 2
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_cuda_unavailable(pair, tmp_path, capsys):
+    code, _, err = run(capsys, "denoise", pair[0], "--device", "cuda", "--quiet", "-o", tmp_path / "out")
+    assert code == 2 and "CUDA is not available" in err
+
+
+def test_noise_and_eval(pair, tmp_path, capsys):
+    _, gt = pair
+    out = tmp_path / "n.obj"
+    code, _, _ = run(capsys, "noise", gt, "--level", 0.2, "--seed", 1, "-o", out)
+    assert code == 0 and out.exists()
+    code, text, _ = run(capsys, "eval", out, gt, "--json")
+    m = json.loads(text)
+    assert code == 0 and m["aad_deg"] > 5 and m["ahd"] > 0
+    code, _, err = run(capsys, "noise", gt, "--level", -1, "-o", tmp_path / "m.obj")
+    assert code == 2 and "noise level" in err and not (tmp_path / "m.obj").exists()
+
+
+def test_console_entry_point_has_no_traceback(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "ddmp", "denoise", str(tmp_path / "nope.obj")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip() == f"ddmp: error: {tmp_path / 'nope.obj'}: no such file"

@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+import torch
+
+import ddmp.fit
+from ddmp import Config, denoise, shapes
+from ddmp.errors import FitError, InputError
+from ddmp.fit import weights
+from ddmp.mesh import Mesh, load, mean_edge_length
+from ddmp.noise import gaussian_noise
+
+
+@pytest.fixture(scope="module")
+def noisy_ring():
+    V, F = shapes.flanged_ring(32)
+    return Mesh(gaussian_noise(V, F, 0.3, seed=1), F, "noisy"), Mesh(V, F, "gt")
+
+
+@pytest.fixture(scope="module")
+def fitted(noisy_ring):
+    noisy, gt = noisy_ring
+    return denoise(noisy, gt=gt, preset="cad", iterations=100)
+
+
+def test_end_to_end_halves_aad(fitted):
+    m = fitted.metrics
+    assert m["input_aad_deg"] > 20
+    assert m["output_aad_deg"] < 0.5 * m["input_aad_deg"]
+    assert m["output_ahd"] < m["input_ahd"]
+    curve = [h["aad_deg"] for h in fitted.history if "aad_deg" in h]
+    assert len(curve) == 10 and curve[-1] < curve[0]
+    assert curve[-1] == pytest.approx(m["output_aad_deg"], abs=1e-4)   # same mesh, other frame
+
+
+def test_output_is_in_the_input_frame():
+    V, F = shapes.flanged_ring(32)
+    V = V * 100.0 + np.array([5.0, -300.0, 40.0])     # far from the unit frame the fit works in
+    out = denoise(Mesh(V, F, "clean"), preset="cad", iterations=60).mesh
+    moved = np.linalg.norm(out.V - V, axis=1) / mean_edge_length(V, F)
+    assert moved.mean() < 0.3 and moved.max() < 1.0
+    assert np.array_equal(out.F, F)
+
+
+def test_same_seed_same_output(noisy_ring):
+    noisy, _ = noisy_ring
+    a = denoise(noisy, iterations=4, seed=3).mesh.V
+    b = denoise(noisy, iterations=4, seed=3).mesh.V
+    c = denoise(noisy, iterations=4, seed=4).mesh.V
+    assert np.array_equal(a, b)
+    assert not np.allclose(a, c)
+
+
+def test_bnf_weight_is_zero_during_warmup():
+    cfg = Config()
+    assert weights(cfg, 99)["bnf"] == 0.0 and weights(cfg, 100)["bnf"] == cfg.k_bnf
+
+
+def test_nan_loss_stops_with_message(noisy_ring, monkeypatch, tmp_path):
+    noisy, _ = noisy_ring
+    monkeypatch.setattr(ddmp.fit, "position_loss", lambda x, y: torch.tensor(float("nan")))
+    with pytest.raises(FitError, match="loss became nan at iteration 0"):
+        denoise(noisy, iterations=3, save_every=1, save_dir=tmp_path / "it")
+    assert not (tmp_path / "it").exists()
+
+
+def test_unreferenced_vertices_are_kept_unchanged(noisy_ring):
+    noisy, gt = noisy_ring
+    stray = np.array([[7.0, 7.0, 7.0]])
+    m = Mesh(np.vstack([noisy.V, stray]), noisy.F, "stray")
+    g = Mesh(np.vstack([gt.V, stray]), gt.F, "stray_gt")
+    r = denoise(m, gt=g, iterations=2)
+    assert r.mesh.n_vertices == m.n_vertices
+    np.testing.assert_array_equal(r.mesh.V[-1], stray[0])
+
+
+def test_ground_truth_must_share_faces(noisy_ring):
+    noisy, _ = noisy_ring
+    with pytest.raises(InputError, match="connectivity differs"):
+        denoise(noisy, gt=shapes.octahedron(), iterations=1)
+
+
+def test_save_writes_mesh_metrics_config_and_iterations(noisy_ring, tmp_path):
+    noisy, gt = noisy_ring
+    r = denoise(noisy, gt=gt, iterations=4, save_every=2, save_dir=tmp_path / "iters")
+    paths = r.save(tmp_path / "out", stem="ring_ddmp")
+    assert sorted(p.name for p in (tmp_path / "iters").iterdir()) == ["iter_00002.obj", "iter_00004.obj"]
+    np.testing.assert_allclose(load(tmp_path / "iters" / "iter_00004.obj").V, r.mesh.V, atol=1e-5)
+    assert {p.name for p in paths.values()} == {"ring_ddmp.obj", "metrics.json", "config.yaml"}
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["config.yaml", "metrics.json", "ring_ddmp.obj"]

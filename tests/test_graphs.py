@@ -1,0 +1,54 @@
+import numpy as np
+import torch
+from torch_geometric.nn import GCNConv
+
+from ddmp import shapes
+from ddmp.graphs import face_graph, vertex_graph
+from ddmp.mesh import edge_face_counts
+
+
+def test_closed_mesh_sizes(ring):
+    V, F = ring
+    E = edge_face_counts(F)[0].shape[0]
+    vg, fg = vertex_graph(F, V.shape[0]), face_graph(F)
+    assert vg.edge_index.shape == (2, 2 * E)
+    assert fg.edge_index.shape == (2, 3 * F.shape[0])
+    assert vg.num_nodes == V.shape[0] and fg.num_nodes == F.shape[0]
+
+
+def test_boundary_mesh_has_no_wraparound():
+    V, F = shapes.grid(4, 3)
+    fg = face_graph(F)
+    interior_edges = int((edge_face_counts(F)[1] == 2).sum())
+    assert fg.edge_index.shape[1] == 2 * interior_edges < 3 * F.shape[0]
+    assert fg.edge_index.min() >= 0
+    # every face edge is symmetric: (i, j) present iff (j, i) present
+    pairs = set(map(tuple, fg.edge_index.T.tolist()))
+    assert all((j, i) in pairs for i, j in pairs)
+
+
+def test_face_graph_neighbours_share_an_edge(octa):
+    _, F = octa
+    src, dst = face_graph(F).edge_index
+    shared = [len(set(F[a]) & set(F[b])) for a, b in zip(src.tolist(), dst.tolist())]
+    assert shared == [2] * len(shared)
+
+
+def test_precomputed_adjacency_equals_gcnconv(ring):
+    V, F = ring
+    g = face_graph(F)
+    torch.manual_seed(0)
+    x = torch.randn(F.shape[0], 7)
+    ref = GCNConv(7, 5)                          # normalizes edge_index on every call
+    ours = GCNConv(7, 5, normalize=False)
+    ours.load_state_dict(ref.state_dict())
+    torch.testing.assert_close(ours(x, g.adj_t), ref(x, g.edge_index), rtol=1e-5, atol=1e-6)
+
+
+def test_mean_adjacency_is_neighbour_mean(octa):
+    V, F = octa
+    g = vertex_graph(F, 6)
+    x = torch.tensor(V, dtype=torch.float32)
+    m = g.mean_t @ x
+    # vertex 0 (+x) has neighbours +-y, +-z, whose mean is the origin
+    torch.testing.assert_close(m[0], torch.zeros(3))

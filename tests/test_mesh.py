@@ -1,0 +1,98 @@
+import numpy as np
+import pytest
+
+from ddmp import shapes
+from ddmp.errors import InputError
+from ddmp.mesh import (Mesh, Transform, compact, face_areas, face_normals, load, mean_edge_length, save,
+                       validate)
+import torch
+
+
+def test_roundtrip_all_formats(tmp_path, ring):
+    V, F = ring
+    for ext in (".obj", ".ply", ".off", ".stl"):
+        m = load(save(tmp_path / f"r{ext}", V, F))
+        if ext != ".stl":  # STL stores unshared triangles; libigl merges them back but may reorder
+            np.testing.assert_allclose(m.V, V, atol=1e-5)
+            np.testing.assert_array_equal(m.F, F)
+        assert m.n_faces == F.shape[0]
+
+
+def test_save_is_atomic_and_leaves_no_temp(tmp_path, octa):
+    save(tmp_path / "a.obj", *octa)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.obj"]
+
+
+def test_quads_are_triangulated(tmp_path):
+    p = tmp_path / "quad.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0.5 0.5 1\nf 1 2 3 4\nf 1 2 5\nf 2 3 5\nf 3 4 5\nf 4 1 5\n")
+    m = load(p)
+    assert m.F.shape == (6, 3)
+
+
+def test_geometry_of_octahedron(octa):
+    V, F = octa
+    x, f = torch.tensor(V), torch.tensor(F)
+    n = face_normals(x, f)
+    np.testing.assert_allclose(n[0].numpy(), np.ones(3) / np.sqrt(3), atol=1e-12)   # face (+x, +y, +z)
+    np.testing.assert_allclose(face_areas(x, f).numpy(), np.full(8, np.sqrt(3) / 2), atol=1e-12)
+    assert mean_edge_length(V, F) == pytest.approx(np.sqrt(2))
+
+
+def test_transform_is_official_normalization(ring):
+    V, F = ring
+    V = V * 7.0 + np.array([3.0, -2.0, 5.0])
+    t = Transform.fit(V, F)
+    U = t.apply(V)
+    np.testing.assert_allclose(0.5 * (U.max(0) + U.min(0)), 0, atol=1e-9)   # centred on the box
+    assert mean_edge_length(U, F) == pytest.approx(1.0)                     # unit mean edge length
+    np.testing.assert_allclose(t.invert(U), V, atol=1e-9)
+
+
+def test_compact_drops_unreferenced(octa):
+    V, F = octa
+    V2 = np.vstack([V, [[9.0, 9.0, 9.0]]])
+    m, keep = compact(Mesh(V2, F))
+    assert m.n_vertices == 6 and list(keep) == list(range(6))
+
+
+@pytest.mark.parametrize("case,message", [
+    ("empty", "empty mesh"),
+    ("nan", "NaN or infinite"),
+    ("zero_area", "zero-area faces"),
+    ("non_manifold", "non-manifold edges"),
+    ("repeated", "repeated vertex index"),
+])
+def test_validate_refuses(case, message, octa):
+    V, F = octa
+    if case == "empty":
+        V, F = np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    elif case == "nan":
+        V = V.copy(); V[2, 1] = np.nan
+    elif case == "zero_area":
+        V = np.vstack([V, [[2, 0, 0], [3, 0, 0]]]); F = np.vstack([F, [[0, 6, 7]]])
+    elif case == "non_manifold":
+        V = np.vstack([V, [[0, 0, 3]]]); F = np.vstack([F, [[0, 2, 6]]])   # a third face on edge (0, 2)
+    elif case == "repeated":
+        F = np.vstack([F, [[0, 0, 1]]])
+    with pytest.raises(InputError, match=message) as exc:
+        validate(Mesh(V, F, "bad.obj"))
+    assert str(exc.value).startswith("bad.obj: ")
+
+
+def test_load_missing_and_garbage(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        load(tmp_path / "nope.obj")
+    (tmp_path / "g.obj").write_text("this is not a mesh\n")
+    with pytest.raises(InputError, match="empty mesh"):
+        load(tmp_path / "g.obj")
+    (tmp_path / "m.xyz").write_text("")
+    with pytest.raises(InputError, match="unsupported format"):
+        load(tmp_path / "m.xyz")
+
+
+def test_boundaries_and_components_are_accepted():
+    V, F = shapes.grid(3, 3)
+    V2 = np.vstack([V, V + [10, 0, 0]])
+    F2 = np.vstack([F, F + V.shape[0]])
+    validate(Mesh(V2, F2))

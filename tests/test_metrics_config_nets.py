@@ -1,0 +1,94 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ddmp import shapes
+from ddmp.config import Config, load_config, preset_dict
+from ddmp.errors import InputError
+from ddmp.metrics import aad, ahd, evaluate
+from ddmp.nets import WIDTHS, NormNet, PosNet
+
+
+# --------------------------------------------------------------- metrics
+
+
+def rot_x(deg):
+    a = math.radians(deg)
+    return np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+
+
+def test_aad_self_is_zero_and_rotation_is_known(ring):
+    V, F = ring
+    assert aad(V, V, F) == pytest.approx(0.0, abs=1e-6)
+    G, FG = shapes.grid(4, 4)          # every normal is +z, so a rotation about x turns each by 30 deg
+    assert aad(G @ rot_x(30).T, G, FG) == pytest.approx(30.0)
+
+
+def test_ahd_self_zero_and_offset_known():
+    V, F = shapes.grid(10, 10)
+    assert ahd(V, F, V, F) == pytest.approx(0.0, abs=1e-12)
+    diag = np.linalg.norm(V.max(0) - V.min(0))
+    assert ahd(V + [0, 0, 0.25], F, V, F) == pytest.approx(0.25 / diag, rel=1e-9)
+
+
+def test_evaluate_refuses_other_connectivity(ring, octa):
+    V, F = ring
+    with pytest.raises(InputError, match="connectivity differs"):
+        evaluate(V, F, *octa)
+
+
+# --------------------------------------------------------------- config
+
+
+def test_presets_have_the_paper_values():
+    cad, non = load_config("cad"), load_config("non-cad")
+    assert (cad.k_pos, cad.k_lap, cad.k_nrm, cad.k_bnf, cad.k_con, cad.bnf_iterations) == (3, 0, 3, 4, 2, 5)
+    assert (non.k_pos, non.k_lap, non.k_nrm, non.k_bnf, non.k_con, non.bnf_iterations) == (3, 4, 4, 4, 1, 1)
+    assert load_config("real-scan").iterations == 50
+    assert (non.lr_pos, non.lr_nrm, non.grad_clip_nrm, non.bnf_warmup, non.iterations) == (0.01, 0.01, 0.8, 100, 1000)
+    assert Config() == load_config(None).replace(preset="non-cad")
+
+
+def test_user_yaml_overrides(tmp_path):
+    p = tmp_path / "mine.yaml"
+    p.write_text("preset: cad\nk_con: 5\nsmoothing: cotangent\nsmoothing_iterations: 3\n")
+    c = load_config(None, p, iterations=7)
+    assert (c.preset, c.k_con, c.k_nrm, c.smoothing, c.iterations) == ("cad", 5, 3.0, "cotangent", 7)
+    assert load_config("non-cad", p).k_nrm == 4.0   # an explicit preset wins over the file's
+
+
+@pytest.mark.parametrize("text,msg", [("k_typo: 1\n", "unknown config field"), ("[1, 2]\n", "mapping"),
+                                      ("smoothing: magic\n", "smoothing must be"), ("a: [\n", "not valid YAML"),
+                                      ("iterations: -3\n", "non-negative integer")])
+def test_bad_config_files(tmp_path, text, msg):
+    p = tmp_path / "bad.yaml"
+    p.write_text(text)
+    with pytest.raises(InputError, match=msg):
+        load_config(None, p)
+
+
+def test_unknown_preset():
+    with pytest.raises(InputError, match="unknown preset"):
+        preset_dict("fancy")
+
+
+# --------------------------------------------------------------- networks
+
+
+def test_architecture_matches_official():
+    net = PosNet()
+    assert [c.out_channels for c in net.convs] == list(WIDTHS) and len(net.convs) == 12
+    assert net.convs[0].in_channels == 16 and NormNet().convs[0].in_channels == 7
+    assert [m.out_features for m in net.head if isinstance(m, torch.nn.Linear)] == [16, 3]
+    assert all(isinstance(n, torch.nn.BatchNorm1d) for n in net.norms)
+
+
+def test_normnet_outputs_unit_normals(ring):
+    from ddmp.graphs import face_graph
+    V, F = ring
+    g = face_graph(F)
+    out = NormNet()(torch.randn(F.shape[0], 7), g.adj_t)
+    assert out.shape == (F.shape[0], 3)
+    torch.testing.assert_close(out.norm(dim=1), torch.ones(F.shape[0]))

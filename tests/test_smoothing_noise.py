@@ -1,0 +1,68 @@
+import numpy as np
+import pytest
+
+from ddmp import shapes
+from ddmp.metrics import aad
+from ddmp.mesh import edge_face_counts, mean_edge_length, vertex_normals
+from ddmp.noise import add_noise, gaussian_noise, impulsive_noise
+from ddmp.smoothing import laplacian_smooth, smooth
+
+
+@pytest.mark.parametrize("method,iters", [("uniform", 30), ("cotangent", 3)])
+def test_smoothing_reduces_noise(ring, method, iters):
+    V, F = ring
+    noisy = gaussian_noise(V, F, 0.3, seed=0)
+    out = smooth(noisy, F, method, iters)
+    assert aad(out, V, F) < 0.7 * aad(noisy, V, F)
+
+
+def test_uniform_step_is_neighbour_mean(octa):
+    V, F = octa
+    out = laplacian_smooth(V, F, 1)
+    np.testing.assert_allclose(out, 0.0, atol=1e-12)    # every vertex's neighbours average to the origin
+
+
+def test_border_vertices_average_border_neighbours_only():
+    V, F = shapes.grid(6, 6)
+    out = laplacian_smooth(V, F, 1)
+    edges, counts = edge_face_counts(F)
+    border = np.unique(edges[counts == 1])
+    side = border[np.isclose(V[border, 1], 0.0) & (V[border, 0] > 0) & (V[border, 0] < 6)]
+    # MeshLab's rule: a straight border does not move (interior neighbours would pull it to y > 0)
+    np.testing.assert_allclose(out[side], V[side], atol=1e-12)
+    interior = np.setdiff1d(np.arange(len(V)), border)
+    np.testing.assert_allclose(out[interior], V[interior], atol=1e-12)   # flat regular grid is a fixed point
+
+
+def test_flat_stays_flat():
+    V, F = shapes.grid(5, 5)
+    for method in ("uniform", "cotangent"):
+        np.testing.assert_allclose(smooth(V, F, method, 5)[:, 2], 0.0, atol=1e-12)
+    none = smooth(V, F, "none")
+    assert none is not V and np.array_equal(none, V)
+    with pytest.raises(ValueError, match="unknown smoothing"):
+        smooth(V, F, "magic")
+
+
+def test_gaussian_noise_level(ring):
+    V, F = shapes.flanged_ring(64)
+    noisy = gaussian_noise(V, F, 0.3, seed=3)
+    d = noisy - V
+    along = np.einsum("ij,ij->i", d, vertex_normals(V, F))
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), np.abs(along), atol=1e-12)   # along normals only
+    assert along.std() / mean_edge_length(V, F) == pytest.approx(0.3, abs=0.02)
+
+
+def test_noise_is_seeded(ring):
+    V, F = ring
+    assert np.array_equal(add_noise(V, F, 0.2, seed=5), add_noise(V, F, 0.2, seed=5))
+    assert not np.array_equal(add_noise(V, F, 0.2, seed=5), add_noise(V, F, 0.2, seed=6))
+
+
+def test_impulsive_noise_moves_a_fraction(ring):
+    V, F = ring
+    noisy = impulsive_noise(V, F, 0.5, fraction=0.1, seed=0)
+    moved = np.linalg.norm(noisy - V, axis=1) > 0
+    assert moved.sum() == round(0.1 * len(V))
+    with pytest.raises(ValueError, match="fraction"):
+        impulsive_noise(V, F, 0.5, fraction=0.0)
