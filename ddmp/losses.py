@@ -56,16 +56,18 @@ def bilateral_filter(n: torch.Tensor, centroids: torch.Tensor, areas: torch.Tens
 
 
 def bilateral_loss(n_out: torch.Tensor, x: torch.Tensor, faces: torch.Tensor, edge_index: torch.Tensor,
-                   sigma_s: float = 0.3, iterations: int = 1) -> torch.Tensor:
+                   sigma_s: float = 0.3, iterations: int = 1, target_grad: bool = False) -> torch.Tensor:
     """E_bnf (Eq. 7): ``1/N_f sum_i |n_out_i - S_bnf^(t)(n_out)_i|_1``.
 
-    The filtered target is a constant of the step: it is computed without gradient from
-    ``n_out`` and from the positions ``x`` (PosNet's output, detached), which give the
-    centroids and areas of the filter. ``edge_index`` is the face graph.
+    The centroids and areas of the filter come from the positions ``x`` (PosNet's output)
+    detached from the gradient. With ``target_grad=False`` the filtered target is a constant
+    of the step; with ``True`` the gradient also flows through ``S_bnf(n_out)``.
+    ``edge_index`` is the face graph.
     """
-    with torch.no_grad():
-        x = x.detach()
-        target = bilateral_filter(n_out.detach(), face_centroids(x, faces), face_areas(x, faces), edge_index,
+    x = x.detach()
+    centroids, areas = face_centroids(x, faces), face_areas(x, faces)
+    with torch.set_grad_enabled(target_grad and torch.is_grad_enabled()):
+        target = bilateral_filter(n_out if target_grad else n_out.detach(), centroids, areas, edge_index,
                                   sigma_s=sigma_s, iterations=iterations)
     return normal_loss(n_out, target)
 

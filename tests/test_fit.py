@@ -87,3 +87,12 @@ def test_save_writes_mesh_metrics_config_and_iterations(noisy_ring, tmp_path):
     np.testing.assert_allclose(load(tmp_path / "iters" / "iter_00004.obj").V, r.mesh.V, atol=1e-5)
     assert {p.name for p in paths.values()} == {"ring_ddmp.obj", "metrics.json", "config.yaml"}
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["config.yaml", "metrics.json", "ring_ddmp.obj"]
+
+
+def test_open_mesh_with_two_components_fits():
+    V, F = shapes.grid(6, 6)
+    V2 = np.vstack([V, V + [20.0, 0.0, 0.0]])
+    F2 = np.vstack([F, F + V.shape[0]])
+    noisy = gaussian_noise(V2, F2, 0.2, seed=0)
+    r = denoise(Mesh(noisy, F2, "two-grids"), gt=Mesh(V2, F2, "gt"), iterations=5)
+    assert np.isfinite(r.mesh.V).all() and r.mesh.n_vertices == V2.shape[0]

@@ -136,3 +136,20 @@ def test_laplacian_matches_slow(ring):
     sq = [np.sum((x[i] - x[sorted(nbrs[i])].mean(axis=0)) ** 2) for i in range(len(V))]
     mean_t = vertex_graph(F, len(V)).mean_t.to(torch.float64)
     assert laplacian_loss(t(x), mean_t).item() == pytest.approx(math.sqrt(np.mean(sq)), rel=1e-6)
+
+
+def test_bilateral_target_grad_flows_through_filter():
+    x = t([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]).requires_grad_(True)
+    f = torch.tensor([[0, 1, 2], [1, 3, 2]])
+    ei = face_graph(f.numpy()).edge_index
+    n = t([[0.0, 0.6, 0.8], [0.0, 0.8, 0.6]]).requires_grad_(True)
+    # one pass swaps them: E = (|n0 - P(n1)|_1 + |n1 - P(n0)|_1) / 2 with P = normalize, so
+    # dE/dn0 = (s + (I - n0 n0^T) s) / 2, s = sign(n0 - n1); without target_grad only s / 2
+    bilateral_loss(n, x, f, ei, iterations=1, target_grad=True).backward()
+    assert x.grad is None
+    n0, n1 = n.detach()[0], n.detach()[1]
+    s = torch.sign(n0 - n1)
+    torch.testing.assert_close(n.grad[0], 0.5 * (s + s - n0 * (n0 @ s)))
+    m = n.detach().clone().requires_grad_(True)
+    bilateral_loss(m, x, f, ei, iterations=1).backward()
+    torch.testing.assert_close(m.grad[0], 0.5 * s)
