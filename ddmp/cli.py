@@ -42,6 +42,14 @@ def _parser() -> argparse.ArgumentParser:
     n.add_argument("--seed", type=int, default=0)
     n.add_argument("-o", "--out", required=True, metavar="NOISY", help="output mesh file")
 
+    b = sub.add_parser("baseline", help="run a classical denoiser (bnf, gnf, laplacian, taubin)",
+                       description="Extra options --NAME VALUE set the baseline's parameters, e.g. "
+                                   "--sigma-s 0.35 --normal-iterations 20 (see ddmp.baselines).")
+    b.add_argument("method", choices=["bnf", "gnf", "laplacian", "taubin"])
+    b.add_argument("noisy")
+    b.add_argument("--gt")
+    b.add_argument("-o", "--out", metavar="DIR", help="output folder (default: ddmp_out/<name>_<method>)")
+
     e = sub.add_parser("eval", help="AAD and AHD of a mesh against its ground truth")
     e.add_argument("output")
     e.add_argument("gt")
@@ -82,6 +90,44 @@ def cmd_denoise(args) -> int:
                      save_dir=out / "iterations" if args.save_every else None, **_fit_kwargs(args))
     paths = result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
     print(_summary(result.metrics))
+    print(f"wrote {paths['mesh']}, {paths['metrics']}, {paths['config']}")
+    return 0
+
+
+def _baseline_params(method: str, extra: Sequence[str]) -> dict:
+    """``--sigma-s 0.4 --weights cotangent`` -> ``{"sigma_s": 0.4, "weights": "cotangent"}``, typed by the defaults."""
+    import inspect
+    from . import baselines
+    sig = inspect.signature(baselines.get(method)).parameters
+    known = [p for p in sig if p != "mesh"]
+    params, items = {}, list(extra)
+    while items:
+        flag = items.pop(0)
+        name = flag.lstrip("-").replace("-", "_")
+        if not flag.startswith("--") or name not in known:
+            raise InputError(f"baseline {method}: unknown parameter '{flag}' (known: {', '.join('--' + k.replace('_', '-') for k in known)})")
+        if not items:
+            raise InputError(f"baseline {method}: '{flag}' needs a value")
+        value, default = items.pop(0), sig[name].default
+        try:
+            params[name] = value if isinstance(default, str) else (int(value) if isinstance(default, int) else float(value))
+        except ValueError:
+            raise InputError(f"baseline {method}: '{flag}' expects a number, got '{value}'") from None
+    return params
+
+
+def cmd_baseline(args, extra) -> int:
+    from .fit import run_baseline
+    noisy = Path(args.noisy)
+    result = run_baseline(args.method, noisy, gt=args.gt, **_baseline_params(args.method, extra))
+    out = Path(args.out) if args.out else Path("ddmp_out") / f"{noisy.stem}_{args.method}"
+    paths = result.save(out, stem=f"{noisy.stem}_{args.method}", suffix=noisy.suffix.lower())
+    m = result.metrics
+    if "output_aad_deg" in m:
+        print(f"{args.method}: AAD {m['input_aad_deg']:.2f} -> {m['output_aad_deg']:.2f} deg, "
+              f"AHD {m['input_ahd'] * 1e3:.2f} -> {m['output_ahd'] * 1e3:.2f} e-3 ({m['wall_time_s']:.2f} s)")
+    else:
+        print(f"{args.method}: {m['wall_time_s']:.2f} s")
     print(f"wrote {paths['mesh']}, {paths['metrics']}, {paths['config']}")
     return 0
 
@@ -131,10 +177,13 @@ def cmd_demo(args) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    args = _parser().parse_args(argv)
-    handler = {"denoise": cmd_denoise, "noise": cmd_noise, "eval": cmd_eval, "demo": cmd_demo}[args.command]
+    parser = _parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra and args.command != "baseline":
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    handlers = {"denoise": cmd_denoise, "noise": cmd_noise, "eval": cmd_eval, "demo": cmd_demo}
     try:
-        return handler(args)
+        return cmd_baseline(args, extra) if args.command == "baseline" else handlers[args.command](args)
     except DDMPError as exc:
         print(f"ddmp: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -36,7 +36,7 @@ class Config:
     grad_clip_nrm: float = 0.8     # gradient-norm clipping, NormNet only
     seed: int = 0
     # PosNet's base shape S(x_in)
-    smoothing: str = "uniform"     # uniform | cotangent | none
+    smoothing: str = "uniform"     # uniform | cotangent | bnf | none
     smoothing_iterations: int = 30
     # networks
     code_dim: int = 16

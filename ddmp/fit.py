@@ -16,6 +16,7 @@ from typing import Callable, Optional, Union
 
 import numpy as np
 import torch
+import yaml
 from torch_geometric.data import Data
 from tqdm.auto import tqdm
 
@@ -78,10 +79,13 @@ def weights(config: Config, iteration: int) -> dict:
 
 @dataclass
 class DenoiseResult:
-    """The denoised mesh in the input's own frame, with what it took to get it."""
+    """A denoised mesh in the input's own frame, with what it took to get it.
+
+    ``config`` is a :class:`Config` for DDMP, a plain dict of parameters for a baseline.
+    """
 
     mesh: Mesh
-    config: Config
+    config: Union[Config, dict]
     metrics: dict
     history: list = field(default_factory=list)
 
@@ -91,8 +95,19 @@ class DenoiseResult:
         paths = {"mesh": save(out_dir / f"{stem}{suffix}", self.mesh.V, self.mesh.F)}
         record = {**self.metrics, "history": self.history}
         paths["metrics"] = write_text_atomic(out_dir / "metrics.json", json.dumps(record, indent=2) + "\n")
-        paths["config"] = write_text_atomic(out_dir / "config.yaml", self.config.to_yaml())
+        text = self.config.to_yaml() if isinstance(self.config, Config) else yaml.safe_dump(self.config, sort_keys=False)
+        paths["config"] = write_text_atomic(out_dir / "config.yaml", text)
         return paths
+
+
+def score(noisy: Mesh, out: Mesh, gt: Optional[Mesh]) -> dict:
+    """Input and output AAD/AHD against ``gt`` (empty without one)."""
+    if gt is None:
+        return {}
+    before = evaluate(noisy.V, noisy.F, gt.V, gt.F)
+    after = evaluate(out.V, out.F, gt.V, gt.F)
+    return {"ground_truth": gt.name, "input_aad_deg": before["aad_deg"], "output_aad_deg": after["aad_deg"],
+            "input_ahd": before["ahd"], "output_ahd": after["ahd"]}
 
 
 def resolve_device(device: Optional[Union[str, torch.device]]) -> torch.device:
@@ -113,6 +128,37 @@ def as_mesh(mesh: Union[MeshLike, tuple]) -> Mesh:
         validate(m)
         return m
     return load(mesh)
+
+
+def load_ground_truth(gt, mesh: Mesh) -> Optional[Mesh]:
+    """``gt`` as a :class:`Mesh` with ``mesh``'s faces (checked), or ``None``."""
+    if gt is None:
+        return None
+    gt_mesh = as_mesh(gt)
+    check_same_connectivity(mesh.F, gt_mesh.F, gt_mesh.name)
+    return gt_mesh
+
+
+def run_baseline(name: str, mesh, gt=None, **params) -> DenoiseResult:
+    """Run a classical baseline of :mod:`ddmp.baselines` with the same inputs and outputs as :func:`denoise`."""
+    from . import baselines
+    mesh = as_mesh(mesh)
+    gt_mesh = load_ground_truth(gt, mesh)
+    fn = baselines.get(name)
+    work, keep = compact(mesh)
+    start = time.perf_counter()
+    try:
+        V = fn(work, **params).V
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"baseline {name}: {exc}") from None
+    wall = time.perf_counter() - start
+    out_V = mesh.V.copy()
+    out_V[keep] = V
+    out = Mesh(out_V, mesh.F.copy(), f"{mesh.name} ({name})")
+    metrics = {"input": mesh.name, "method": name, "params": params, "wall_time_s": round(wall, 3),
+               "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
+    metrics.update(score(mesh, out, gt_mesh))
+    return DenoiseResult(out, {"method": name, **params}, metrics)
 
 
 def versions() -> dict:
@@ -146,10 +192,7 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         cfg = config.replace(**{k: v for k, v in overrides.items() if v is not None}) if overrides else config
     else:
         cfg = load_config(preset, config, **overrides)
-    gt_mesh = None
-    if gt is not None:
-        gt_mesh = as_mesh(gt)
-        check_same_connectivity(mesh.F, gt_mesh.F, gt_mesh.name)
+    gt_mesh = load_ground_truth(gt, mesh)
     if save_every and save_dir is None:
         raise InputError("save_every needs save_dir")
     device = resolve_device(device)
@@ -214,10 +257,5 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
                "wall_time_s": round(wall, 3), "s_per_iteration": round(wall / max(cfg.iterations, 1), 4),
                "device": str(device), "threads": torch.get_num_threads(),
                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
-    if gt_mesh is not None:
-        before = evaluate(mesh.V, mesh.F, gt_mesh.V, gt_mesh.F)
-        after = evaluate(out.V, out.F, gt_mesh.V, gt_mesh.F)
-        metrics.update({"ground_truth": gt_mesh.name,
-                        "input_aad_deg": before["aad_deg"], "output_aad_deg": after["aad_deg"],
-                        "input_ahd": before["ahd"], "output_ahd": after["ahd"]})
+    metrics.update(score(mesh, out, gt_mesh))
     return DenoiseResult(out, cfg, metrics, history)

@@ -67,8 +67,8 @@ def vertex_graph(F: np.ndarray, num_vertices: int) -> Data:
     return data
 
 
-def face_graph(F: np.ndarray) -> Data:
-    """``G_f`` from ``igl.triangle_triangle_adjacency``: ``edge_index [2, <=3F]``, ``adj_t`` (GCN).
+def face_edge_index(F: np.ndarray) -> np.ndarray:
+    """Directed pairs ``[2, <=3F]`` of faces sharing an edge, from ``igl.triangle_triangle_adjacency``.
 
     libigl marks a boundary edge's missing neighbour with -1; those entries are dropped
     (the official code lets them index face -1, i.e. the last face).
@@ -78,4 +78,9 @@ def face_graph(F: np.ndarray) -> Data:
     src = TT.ravel()
     dst = np.repeat(np.arange(F.shape[0], dtype=np.int64), 3)
     keep = src >= 0
-    return _graph(np.stack([src[keep], dst[keep]]), F.shape[0])
+    return np.stack([src[keep], dst[keep]])
+
+
+def face_graph(F: np.ndarray) -> Data:
+    """``G_f``: ``edge_index [2, <=3F]`` (:func:`face_edge_index`) and ``adj_t`` (GCN)."""
+    return _graph(face_edge_index(F), F.shape[0])

@@ -7,7 +7,7 @@ import scipy.sparse as sp
 
 from .mesh import edge_face_counts
 
-METHODS = ("uniform", "cotangent", "none")
+METHODS = ("uniform", "cotangent", "bnf", "none")
 
 
 def _row_normalize(W: sp.spmatrix) -> sp.csr_matrix:
@@ -62,11 +62,16 @@ def cotangent_smooth(V: np.ndarray, F: np.ndarray, iterations: int = 3) -> np.nd
 
 
 def smooth(V: np.ndarray, F: np.ndarray, method: str = "uniform", iterations: int = 30) -> np.ndarray:
-    """Dispatch on ``method`` in :data:`METHODS`."""
+    """Dispatch on ``method`` in :data:`METHODS` (``iterations`` is unused by ``bnf`` and ``none``)."""
     if method == "uniform":
         return laplacian_smooth(V, F, iterations)
     if method == "cotangent":
         return cotangent_smooth(V, F, iterations)
+    if method == "bnf":
+        # Table 4's "BNF" base shape: the bilateral-normal-filtering baseline with its defaults
+        from .baselines import bnf
+        from .mesh import Mesh
+        return bnf(Mesh(V, F)).V
     if method == "none":
         return V.copy()
     raise ValueError(f"unknown smoothing '{method}' (choose from {', '.join(METHODS)})")
