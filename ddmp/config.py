@@ -27,7 +27,8 @@ class Config:
     bnf_iterations: int = 1        # t of Eq. (7): 5 for CAD, 1 for non-CAD
     bnf_sigma_s: float = 0.3
     bnf_warmup: int = 100          # k_bnf is 0 for the first bnf_warmup iterations (Sec. 3.5)
-    bnf_target_grad: bool = False  # let the gradient of E_bnf flow through the filtered target too
+    bnf_target_grad: bool = True   # the gradient of E_bnf flows through the filtered target too
+    bnf_source: str = "normnet"    # filter NormNet's normals (Eq. 7) or the normals of PosNet's surface
     # optimization (Sec. 4)
     iterations: int = 1000
     lr_pos: float = 0.01

@@ -66,7 +66,7 @@ def loss_terms(x_out: torch.Tensor, n_out: torch.Tensor, p: Problem, config: Con
         "nrm": normal_loss(n_out, p.n_in),
         "bnf": bilateral_loss(n_out, x_out, p.faces, p.face_graph.edge_index,
                               sigma_s=config.bnf_sigma_s, iterations=config.bnf_iterations,
-                              target_grad=config.bnf_target_grad),
+                              target_grad=config.bnf_target_grad, source=config.bnf_source),
         "con": consistency_loss(x_out, n_out, p.faces),
     }
 

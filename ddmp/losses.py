@@ -11,7 +11,7 @@ from typing import Optional
 import torch
 from torch.nn.functional import normalize
 
-from .mesh import face_areas, face_centroids
+from .mesh import face_areas, face_centroids, face_normals
 
 
 def position_loss(x_out: torch.Tensor, x_in: torch.Tensor) -> torch.Tensor:
@@ -56,19 +56,26 @@ def bilateral_filter(n: torch.Tensor, centroids: torch.Tensor, areas: torch.Tens
 
 
 def bilateral_loss(n_out: torch.Tensor, x: torch.Tensor, faces: torch.Tensor, edge_index: torch.Tensor,
-                   sigma_s: float = 0.3, iterations: int = 1, target_grad: bool = False) -> torch.Tensor:
-    """E_bnf (Eq. 7): ``1/N_f sum_i |n_out_i - S_bnf^(t)(n_out)_i|_1``.
+                   sigma_s: float = 0.3, iterations: int = 1, target_grad: bool = True,
+                   source: str = "normnet") -> torch.Tensor:
+    """E_bnf (Eq. 7): ``1/N_f sum_i |n_out_i - S_bnf^(t)(m)_i|_1``.
 
     The centroids and areas of the filter come from the positions ``x`` (PosNet's output)
-    detached from the gradient. With ``target_grad=False`` the filtered target is a constant
-    of the step; with ``True`` the gradient also flows through ``S_bnf(n_out)``.
-    ``edge_index`` is the face graph.
+    detached from the gradient. ``m`` is ``n_out`` (``source="normnet"``, Eq. 7 as printed)
+    or the face normals of the detached ``x`` (``source="posnet"``). With ``target_grad=False``
+    the filtered target is a constant of the step; with ``True`` (``normnet`` only) the gradient
+    also flows through ``S_bnf(n_out)``. ``edge_index`` is the face graph.
     """
+    if source not in ("normnet", "posnet"):
+        raise ValueError(f"source must be 'normnet' or 'posnet', got '{source}'")
     x = x.detach()
     centroids, areas = face_centroids(x, faces), face_areas(x, faces)
+    if source == "posnet":
+        m, target_grad = face_normals(x, faces), False
+    else:
+        m = n_out if target_grad else n_out.detach()
     with torch.set_grad_enabled(target_grad and torch.is_grad_enabled()):
-        target = bilateral_filter(n_out if target_grad else n_out.detach(), centroids, areas, edge_index,
-                                  sigma_s=sigma_s, iterations=iterations)
+        target = bilateral_filter(m, centroids, areas, edge_index, sigma_s=sigma_s, iterations=iterations)
     return normal_loss(n_out, target)
 
 

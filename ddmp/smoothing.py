@@ -20,20 +20,21 @@ def _row_normalize(W: sp.spmatrix) -> sp.csr_matrix:
 
 
 def uniform_operator(F: np.ndarray, n: int) -> sp.csr_matrix:
-    """One step of MeshLab's uniform ``laplacian_smooth``: ``x_i <- mean of i's neighbours``.
+    """One step of MeshLab's uniform ``laplacian_smooth`` (VCG ``VertexCoordLaplacian``).
 
-    As in MeshLab, a boundary vertex averages only its neighbours along the boundary,
-    so open borders do not shrink inwards.
+    Every face adds each of its edges' far ends to a vertex, so an interior neighbour counts
+    once per face on the shared edge (twice); the vertex itself counts once:
+    ``x_i <- (x_i + sum_j w_ij x_j) / (1 + sum_j w_ij)``. As in MeshLab, a boundary vertex uses
+    only its boundary edges (weight 1 each), so open borders do not shrink inwards.
     """
     edges, counts = edge_face_counts(F)
     on_border = np.zeros(n, dtype=bool)
-    border_edges = edges[counts == 1]
-    on_border[border_edges.ravel()] = True
+    on_border[edges[counts == 1].ravel()] = True
     i = np.concatenate([edges[:, 0], edges[:, 1]])
     j = np.concatenate([edges[:, 1], edges[:, 0]])
-    is_border_edge = np.concatenate([counts == 1, counts == 1])
-    use = ~on_border[i] | is_border_edge
-    W = sp.coo_matrix((np.ones(int(use.sum())), (i[use], j[use])), shape=(n, n))
+    w = np.concatenate([counts, counts]).astype(np.float64)
+    use = ~on_border[i] | (w == 1)
+    W = sp.coo_matrix((w[use], (i[use], j[use])), shape=(n, n)) + sp.identity(n)
     return _row_normalize(W)
 
 

@@ -56,8 +56,11 @@ def test_bilateral_two_faces_hand():
     f = torch.tensor([[0, 1, 2], [1, 3, 2]])
     ei = face_graph(f.numpy()).edge_index
     n = t([[0, 0, 1], [0, 1, 0]])
-    assert bilateral_loss(n, x, f, ei, iterations=1).item() == pytest.approx(2.0)   # |(0,-1,1)|_1
-    assert bilateral_loss(n, x, f, ei, iterations=2).item() == pytest.approx(0.0)   # swapped back
+    for grad in (False, True):
+        assert bilateral_loss(n, x, f, ei, iterations=1, target_grad=grad).item() == pytest.approx(2.0)   # |(0,-1,1)|_1
+        assert bilateral_loss(n, x, f, ei, iterations=2, target_grad=grad).item() == pytest.approx(0.0)   # swapped back
+    # source="posnet" filters the normals of the surface x (flat: both +z), so the target is +z twice
+    assert bilateral_loss(n, x, f, ei, source="posnet").item() == pytest.approx(1.0)   # (0 + |(0,1,-1)|_1) / 2
 
 
 def test_bilateral_keeps_exact_octahedron(octa):
@@ -68,12 +71,12 @@ def test_bilateral_keeps_exact_octahedron(octa):
     torch.testing.assert_close(out, n)
 
 
-def test_bilateral_target_carries_no_gradient(ring):
+def test_detached_bilateral_target_carries_no_gradient(ring):
     V, F = ring
     x = t(V).requires_grad_(True)
     f = torch.tensor(F)
     n = face_normals(t(V) + 0.01 * torch.randn(V.shape, dtype=torch.float64), f).requires_grad_(True)
-    bilateral_loss(n, x, f, face_graph(F).edge_index).backward()
+    bilateral_loss(n, x, f, face_graph(F).edge_index, target_grad=False).backward()
     assert x.grad is None and n.grad is not None
     # d/dn of mean_i |n_i - const_i|_1 is sign(n - const) / N_f
     assert torch.all(n.grad.abs() <= 1.0 / F.shape[0] + 1e-12)
@@ -151,5 +154,5 @@ def test_bilateral_target_grad_flows_through_filter():
     s = torch.sign(n0 - n1)
     torch.testing.assert_close(n.grad[0], 0.5 * (s + s - n0 * (n0 @ s)))
     m = n.detach().clone().requires_grad_(True)
-    bilateral_loss(m, x, f, ei, iterations=1).backward()
+    bilateral_loss(m, x, f, ei, iterations=1, target_grad=False).backward()
     torch.testing.assert_close(m.grad[0], 0.5 * s)

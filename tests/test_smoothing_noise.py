@@ -16,10 +16,15 @@ def test_smoothing_reduces_noise(ring, method, iters):
     assert aad(out, V, F) < 0.7 * aad(noisy, V, F)
 
 
-def test_uniform_step_is_neighbour_mean(octa):
+def test_uniform_step_is_meshlabs(octa):
     V, F = octa
-    out = laplacian_smooth(V, F, 1)
-    np.testing.assert_allclose(out, 0.0, atol=1e-12)    # every vertex's neighbours average to the origin
+    # MeshLab: (x_i + sum over faces of the edge ends) / (1 + count); the 4 neighbours count twice
+    # each and sum to the origin, so x_i <- x_i / 9
+    np.testing.assert_allclose(laplacian_smooth(V, F, 1), V / 9, atol=1e-12)
+    V2 = V.copy()
+    V2[0] = [2.0, 0.0, 0.0]
+    np.testing.assert_allclose(laplacian_smooth(V2, F, 1)[0], [2.0 / 9, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(laplacian_smooth(V2, F, 1)[2], [2 * (2.0 - 1.0) / 9, 1.0 / 9, 0], atol=1e-12)
 
 
 def test_border_vertices_average_border_neighbours_only():
