@@ -39,6 +39,10 @@ class Config:
     # PosNet's base shape S(x_in)
     smoothing: str = "uniform"     # uniform | cotangent | bnf | none
     smoothing_iterations: int = 30
+    # which networks are fitted, and how the output mesh is made (Table 3's variants)
+    networks: str = "both"         # both | posnet | normnet
+    output: str = "posnet"         # posnet: PosNet's positions | vertex_update: NormNet's normals applied by Eq. (8)
+    vertex_update_iterations: int = 10
     # networks
     code_dim: int = 16
     widths: tuple = WIDTHS
@@ -50,9 +54,18 @@ class Config:
         self.widths = tuple(int(w) for w in self.widths)
         if self.smoothing not in SMOOTHING_METHODS:
             raise InputError(f"config: smoothing must be one of {', '.join(SMOOTHING_METHODS)}, got '{self.smoothing}'")
-        for name in ("iterations", "bnf_iterations", "bnf_warmup", "smoothing_iterations", "code_dim"):
+        for name in ("iterations", "bnf_iterations", "bnf_warmup", "smoothing_iterations", "code_dim",
+                     "vertex_update_iterations"):
             if int(getattr(self, name)) < 0 or int(getattr(self, name)) != getattr(self, name):
                 raise InputError(f"config: {name} must be a non-negative integer, got {getattr(self, name)!r}")
+        if self.networks not in ("both", "posnet", "normnet"):
+            raise InputError(f"config: networks must be both, posnet or normnet, got '{self.networks}'")
+        if self.output not in ("posnet", "vertex_update"):
+            raise InputError(f"config: output must be posnet or vertex_update, got '{self.output}'")
+        if self.output == "posnet" and self.networks == "normnet":
+            raise InputError("config: networks: normnet needs output: vertex_update (there are no PosNet positions)")
+        if self.output == "vertex_update" and self.networks == "posnet":
+            raise InputError("config: output: vertex_update needs NormNet (networks: both or normnet)")
         if not self.widths:
             raise InputError("config: widths must not be empty")
 

@@ -27,6 +27,7 @@ from .graphs import face_graph, vertex_graph
 from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
 from .mesh import Mesh, Transform, compact, face_areas, face_centroids, face_normals, load, save, write_text_atomic
 from .metrics import aad, check_same_connectivity, evaluate
+from .baselines import vertex_update
 from .nets import NormNet, PosNet
 from .smoothing import smooth
 
@@ -58,17 +59,29 @@ def prepare(V: np.ndarray, F: np.ndarray, config: Config, device: torch.device) 
                    vertex_graph(F, V.shape[0]).to(device), face_graph(F).to(device))
 
 
-def loss_terms(x_out: torch.Tensor, n_out: torch.Tensor, p: Problem, config: Config) -> dict:
-    """The five error terms of Eq. (10) for one forward pass."""
-    return {
-        "pos": position_loss(x_out, p.x_in),
-        "lap": laplacian_loss(x_out, p.vertex_graph.mean_t),
-        "nrm": normal_loss(n_out, p.n_in),
-        "bnf": bilateral_loss(n_out, x_out, p.faces, p.face_graph.edge_index,
-                              sigma_s=config.bnf_sigma_s, iterations=config.bnf_iterations,
-                              target_grad=config.bnf_target_grad, source=config.bnf_source),
-        "con": consistency_loss(x_out, n_out, p.faces),
-    }
+def active_terms(config: Config) -> tuple:
+    """The error terms a variant fits: PosNet's, NormNet's, and E_con only when both are fitted."""
+    pos, nrm = ("pos", "lap"), ("nrm", "bnf")
+    return {"both": pos + nrm + ("con",), "posnet": pos, "normnet": nrm}[config.networks]
+
+
+def loss_terms(x_out: torch.Tensor, n_out: Optional[torch.Tensor], p: Problem, config: Config) -> dict:
+    """The error terms of Eq. (10) for one forward pass (those of :func:`active_terms`)."""
+    terms = {}
+    for name in active_terms(config):
+        if name == "pos":
+            terms[name] = position_loss(x_out, p.x_in)
+        elif name == "lap":
+            terms[name] = laplacian_loss(x_out, p.vertex_graph.mean_t)
+        elif name == "nrm":
+            terms[name] = normal_loss(n_out, p.n_in)
+        elif name == "bnf":
+            terms[name] = bilateral_loss(n_out, x_out, p.faces, p.face_graph.edge_index,
+                                         sigma_s=config.bnf_sigma_s, iterations=config.bnf_iterations,
+                                         target_grad=config.bnf_target_grad, source=config.bnf_source)
+        else:
+            terms[name] = consistency_loss(x_out, n_out, p.faces)
+    return terms
 
 
 def weights(config: Config, iteration: int) -> dict:
@@ -204,12 +217,23 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
     p = prepare(transform.apply(work.V), work.F, cfg, device)
     x_gt = None if gt_mesh is None else torch.as_tensor(transform.apply(gt_mesh.V[keep]), device=device)
 
-    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope).to(device)
-    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope).to(device)
+    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope).to(device) if cfg.networks != "normnet" else None
+    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope).to(device) if cfg.networks != "posnet" else None
     gen = torch.Generator().manual_seed(cfg.seed)
     z = torch.randn(work.n_vertices, cfg.code_dim, generator=gen).to(device)   # fixed code of PosNet
-    opt_pos = torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos, betas=cfg.betas)
-    opt_nrm = torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm, betas=cfg.betas)
+    optimizers = []
+    if posnet is not None:
+        optimizers.append(torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos, betas=cfg.betas))
+    if normnet is not None:
+        optimizers.append(torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm, betas=cfg.betas))
+
+    def output_positions(x_out: torch.Tensor, n_out: Optional[torch.Tensor]) -> torch.Tensor:
+        """PosNet's positions, or NormNet's normals applied to them (or to the input) by Eq. (8)."""
+        if cfg.output == "posnet":
+            return x_out.detach()
+        V = vertex_update(x_out.detach().cpu().double().numpy(), work.F,
+                          n_out.detach().cpu().double().numpy(), cfg.vertex_update_iterations)
+        return torch.as_tensor(V, device=device)
 
     def to_input_frame(x: torch.Tensor) -> np.ndarray:
         V = mesh.V.copy()
@@ -219,10 +243,10 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
     history = []
     start = time.perf_counter()
     bar = tqdm(range(cfg.iterations), disable=not progress, desc="ddmp", unit="it", dynamic_ncols=True)
-    x_out, shown = p.x_smooth, {}
+    x_out, n_out, shown = p.x_in, None, {}
     for it in bar:
-        x_out = p.x_smooth + posnet(z, p.vertex_graph.adj_t)
-        n_out = normnet(p.features, p.face_graph.adj_t)
+        x_out = p.x_smooth + posnet(z, p.vertex_graph.adj_t) if posnet is not None else p.x_in
+        n_out = normnet(p.features, p.face_graph.adj_t) if normnet is not None else None
         terms = loss_terms(x_out, n_out, p, cfg)
         k = weights(cfg, it)
         loss = sum(k[name] * value for name, value in terms.items())
@@ -230,29 +254,30 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
             raise FitError(f"loss became {loss.item()} at iteration {it} "
                            f"({', '.join(f'{n}={v.item():.4g}' for n, v in terms.items())}); nothing was written. "
                            "Try a lower learning rate, another seed, or check the input mesh")
-        opt_pos.zero_grad(set_to_none=True)
-        opt_nrm.zero_grad(set_to_none=True)
+        for opt in optimizers:
+            opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(normnet.parameters(), cfg.grad_clip_nrm)
-        opt_pos.step()
-        opt_nrm.step()
+        if normnet is not None:
+            torch.nn.utils.clip_grad_norm_(normnet.parameters(), cfg.grad_clip_nrm)
+        for opt in optimizers:
+            opt.step()
 
         record = {"iteration": it + 1, "loss": loss.item(), **{f"E_{n}": v.item() for n, v in terms.items()}}
         last = it + 1 == cfg.iterations
         if x_gt is not None and ((it + 1) % eval_every == 0 or last):
-            record["aad_deg"] = aad(x_out.detach(), x_gt, p.faces)
+            record["aad_deg"] = aad(output_positions(x_out, n_out), x_gt, p.faces)
         history.append(record)
         if progress:
             shown.update({k: round(v, 3) for k, v in record.items() if k in ("loss", "aad_deg")})
             bar.set_postfix(shown, refresh=False)
         if save_every and ((it + 1) % save_every == 0 or last):
             save(Path(save_dir) / f"iter_{it + 1:05d}{Path(mesh.name).suffix or '.obj'}",
-                 to_input_frame(x_out), mesh.F)
+                 to_input_frame(output_positions(x_out, n_out)), mesh.F)
         if callback is not None:
             callback(it + 1, record)
     wall = time.perf_counter() - start
 
-    out = Mesh(to_input_frame(x_out), mesh.F.copy(), name=f"{mesh.name} (denoised)")
+    out = Mesh(to_input_frame(output_positions(x_out, n_out)), mesh.F.copy(), name=f"{mesh.name} (denoised)")
     metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,
                "wall_time_s": round(wall, 3), "s_per_iteration": round(wall / max(cfg.iterations, 1), 4),
                "device": str(device), "threads": torch.get_num_threads(),

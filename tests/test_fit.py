@@ -96,3 +96,22 @@ def test_open_mesh_with_two_components_fits():
     noisy = gaussian_noise(V2, F2, 0.2, seed=0)
     r = denoise(Mesh(noisy, F2, "two-grids"), gt=Mesh(V2, F2, "gt"), iterations=5)
     assert np.isfinite(r.mesh.V).all() and r.mesh.n_vertices == V2.shape[0]
+
+
+@pytest.mark.parametrize("variant,terms", [
+    (dict(networks="posnet"), {"E_pos", "E_lap"}),
+    (dict(networks="normnet", output="vertex_update"), {"E_nrm", "E_bnf"}),
+    (dict(k_con=0.0, output="vertex_update"), {"E_pos", "E_lap", "E_nrm", "E_bnf", "E_con"}),
+])
+def test_ablation_variants_fit_and_denoise(noisy_ring, variant, terms):
+    noisy, gt = noisy_ring
+    r = denoise(noisy, gt=gt, preset="cad", iterations=30, **variant)
+    assert {k for k in r.history[-1] if k.startswith("E_")} == terms
+    assert r.metrics["output_aad_deg"] < 0.7 * r.metrics["input_aad_deg"]
+
+
+def test_invalid_variant_combinations():
+    with pytest.raises(InputError, match="needs output: vertex_update"):
+        Config(networks="normnet")
+    with pytest.raises(InputError, match="needs NormNet"):
+        Config(networks="posnet", output="vertex_update")

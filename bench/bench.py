@@ -1,0 +1,198 @@
+"""Benchmark of one DDMP fit: stage times, s/iteration against the dense-matmul floor, peak memory.
+
+    python -m bench.bench [--faces 5000 20000 50000] [--iters 20] [--threads 2] [--device cpu]
+                          [--out bench/results.json]
+
+Each mesh size runs in a fresh subprocess so that peak RSS is that size's own. The *floor* is the
+time of the networks' dense matrix products alone (the same shapes as the 12 GCN layers and 2
+linear layers of both networks, forward and backward) plus the Adam steps, measured in the same
+process: what an iteration would cost if graph propagation, BatchNorm, activations and losses
+were free. Load averages are recorded around each measurement because the machine is shared.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _sync(device):
+    import torch
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def _timed(fn, device):
+    _sync(device)
+    t = time.perf_counter()
+    out = fn()
+    _sync(device)
+    return out, time.perf_counter() - t
+
+
+def ring_for(faces: int):
+    """The procedural part with about ``faces`` faces (faces grow as segments^2)."""
+    from ddmp import shapes
+    lo, hi = 8, 2048
+    while lo < hi:                                   # smallest segment count reaching the target
+        mid = (lo + hi) // 2
+        if shapes.flanged_ring(mid)[1].shape[0] < faces:
+            lo = mid + 1
+        else:
+            hi = mid
+    return shapes.flanged_ring(lo)
+
+
+def floor_time(n_v, n_f, cfg, device, repeats):
+    """Median time of the dense work of one iteration: X W forward, dX and dW backward, Adam."""
+    import torch
+    dims_p = [cfg.code_dim, *cfg.widths, 16, 3]
+    dims_n = [7, *cfg.widths, 16, 3]
+    shapes_ = [(n_v, a, b) for a, b in zip(dims_p[:-1], dims_p[1:])] + \
+              [(n_f, a, b) for a, b in zip(dims_n[:-1], dims_n[1:])]
+    Xs = [torch.randn(n, a, device=device) for n, a, _ in shapes_]
+    Ws = [torch.randn(a, b, device=device, requires_grad=True) for _, a, b in shapes_]
+    Gs = [torch.randn(n, b, device=device) for n, _, b in shapes_]
+    opt = torch.optim.Adam(Ws, lr=1e-3)
+
+    def step():
+        for X, W, G in zip(Xs, Ws, Gs):
+            _ = X @ W                 # forward
+            _ = G @ W.detach().T      # dX
+            W.grad = X.T @ G          # dW
+        opt.step()
+
+    for _ in range(3):
+        step()
+    times = [_timed(step, device)[1] for _ in range(repeats)]
+    return statistics.median(times)
+
+
+def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3) -> dict:
+    import torch
+    from ddmp.config import load_config
+    from ddmp.fit import loss_terms, prepare, weights
+    from ddmp.mesh import Transform, load, save
+    from ddmp.nets import NormNet, PosNet
+
+    device = torch.device(device_name)
+    cfg = load_config("cad")
+    V, F = ring_for(target_faces)
+    rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "threads": torch.get_num_threads(),
+           "device": str(device), "load_before": os.getloadavg()}
+    stage = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        save(Path(tmp) / "m.obj", V, F)
+        mesh, stage["load"] = _timed(lambda: load(Path(tmp) / "m.obj"), device)
+    t0 = time.perf_counter()
+    transform = Transform.fit(mesh.V, mesh.F)
+    Vn = transform.apply(mesh.V)
+    from ddmp.smoothing import smooth
+    _, stage["normalize_and_smooth"] = _timed(lambda: smooth(Vn, mesh.F, cfg.smoothing, cfg.smoothing_iterations), device)
+    from ddmp.graphs import face_graph, vertex_graph
+    _, stage["graph_build"] = _timed(lambda: (vertex_graph(mesh.F, mesh.n_vertices), face_graph(mesh.F)), device)
+    p, stage["prepare_total"] = _timed(lambda: prepare(Vn, mesh.F, cfg, device), device)
+
+    torch.manual_seed(0)
+    posnet, normnet = PosNet().to(device), NormNet().to(device)
+    z = torch.randn(mesh.n_vertices, cfg.code_dim, device=device)
+    opt_p = torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos)
+    opt_n = torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm)
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats()
+
+    parts = {k: [] for k in ("posnet_forward", "normnet_forward", "losses", "backward", "optimizer_step", "iteration")}
+    for it in range(warmup + iters):
+        t_start = time.perf_counter()
+        x_out, a = _timed(lambda: p.x_smooth + posnet(z, p.vertex_graph.adj_t), device)
+        n_out, b = _timed(lambda: normnet(p.features, p.face_graph.adj_t), device)
+
+        def losses():
+            terms = loss_terms(x_out, n_out, p, cfg)
+            k = weights(cfg, 200)
+            return sum(k[n] * v for n, v in terms.items())
+        loss, c = _timed(losses, device)
+
+        def backward():
+            opt_p.zero_grad(set_to_none=True)
+            opt_n.zero_grad(set_to_none=True)
+            loss.backward()
+        _, d = _timed(backward, device)
+
+        def step():
+            torch.nn.utils.clip_grad_norm_(normnet.parameters(), cfg.grad_clip_nrm)
+            opt_p.step()
+            opt_n.step()
+        _, e = _timed(step, device)
+        total = time.perf_counter() - t_start
+        if it >= warmup:
+            for key, val in zip(parts, (a, b, c, d, e, total)):
+                parts[key].append(val)
+    rec["stages_s"] = {k: round(v, 4) for k, v in stage.items()}
+    rec["iteration_s"] = {k: round(statistics.median(v), 4) for k, v in parts.items()}
+    rec["iterations_timed"] = iters
+    rec["floor_s"] = round(floor_time(mesh.n_vertices, mesh.n_faces, cfg, device, max(5, iters // 2)), 4)
+    rec["ratio_to_floor"] = round(rec["iteration_s"]["iteration"] / rec["floor_s"], 3)
+    rec["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    if device.type == "cuda":
+        rec["peak_cuda_mb"] = round(torch.cuda.max_memory_allocated() / 2 ** 20, 1)
+    rec["load_after"] = os.getloadavg()
+    return rec
+
+
+def table(rows) -> str:
+    head = ("faces", "build s", "it s", "posnet", "normnet", "losses", "backward", "step", "floor s", "x floor",
+            "RSS MB", "thr", "load before/after")
+    lines = [" | ".join(head), " | ".join("---" for _ in head)]
+    for r in rows:
+        it = r["iteration_s"]
+        build = r["stages_s"]["prepare_total"]
+        lines.append(" | ".join(str(x) for x in (
+            r["faces"], build, it["iteration"], it["posnet_forward"], it["normnet_forward"], it["losses"],
+            it["backward"], it["optimizer_step"], r["floor_s"], r["ratio_to_floor"], r["peak_rss_mb"], r["threads"],
+            f"{r['load_before'][0]:.2f}/{r['load_after'][0]:.2f}")))
+    return "\n".join("| " + ln + " |" for ln in lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--faces", type=int, nargs="+", default=[5000, 20000, 50000])
+    ap.add_argument("--iters", type=int, default=20)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--out", default="bench/results.json")
+    ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    import torch
+    torch.set_num_threads(args.threads)
+    if args.one:
+        print(json.dumps(run_one(args.one, args.iters, args.device)))
+        return 0
+    rows = []
+    for faces in args.faces:
+        cmd = [sys.executable, "-m", "bench.bench", "--one", str(faces), "--iters", str(args.iters),
+               "--threads", str(args.threads), "--device", args.device]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        rows.append(json.loads(out.strip().splitlines()[-1]))
+        print(f"{rows[-1]['faces']} faces: {rows[-1]['iteration_s']['iteration']} s/iteration "
+              f"({rows[-1]['ratio_to_floor']} x floor)", file=sys.stderr)
+    import ddmp
+    result = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
+                          "cpus": os.cpu_count(), "torch": torch.__version__, "ddmp": ddmp.__version__},
+              "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
