@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install demo test data clean
+.PHONY: install demo test data clean table1 table3 table4 bench
 
 install: $(STAMP)
 
@@ -25,6 +25,15 @@ demo: install
 
 test: install
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
+
+# Reproduce the paper's tables (CPU: hours at 1000 iterations; pass ARGS="--iters 50" for a quick pass,
+# ARGS="--device cuda" on a GPU). Finished runs are reused; results land in experiments/results/.
+ARGS ?=
+table1 table3 table4: install
+	$(BIN)/python -m experiments.run --table $(subst table,,$@) --figures $(ARGS)
+
+bench: install
+	$(BIN)/python -m bench.bench $(ARGS)
 
 # The official meshes (astaka-pe/Dual-DMP); needs the internet. Nothing partial is left behind.
 data:

@@ -17,17 +17,21 @@ def check_same_connectivity(F: np.ndarray, F_gt: np.ndarray, name: str = "ground
                          "AAD needs identical faces")
 
 
-def aad(V: np.ndarray, V_gt: np.ndarray, F: np.ndarray) -> float:
-    """Mean angle in degrees between corresponding face normals of ``(V, F)`` and ``(V_gt, F)``.
+def face_angle_errors(V, V_gt, F) -> torch.Tensor:
+    """Angle in degrees between each face normal of ``(V, F)`` and of ``(V_gt, F)``, ``[M]``.
 
     Takes numpy arrays or tensors (on any device); invariant to a common similarity transform.
     """
     V = torch.as_tensor(V, dtype=torch.float64)
     V_gt = torch.as_tensor(V_gt, dtype=torch.float64, device=V.device)
     F = torch.as_tensor(F, dtype=torch.long, device=V.device)
-    n, n_gt = face_normals(V, F), face_normals(V_gt, F)
-    cos = (n * n_gt).sum(dim=1).clamp(-1.0, 1.0)
-    return float(torch.rad2deg(torch.arccos(cos)).mean())
+    cos = (face_normals(V, F) * face_normals(V_gt, F)).sum(dim=1).clamp(-1.0, 1.0)
+    return torch.rad2deg(torch.arccos(cos))
+
+
+def aad(V, V_gt, F) -> float:
+    """AAD: the mean of :func:`face_angle_errors`, in degrees."""
+    return float(face_angle_errors(V, V_gt, F).mean())
 
 
 def mean_surface_distance(V_a: np.ndarray, F_a: np.ndarray, V_b: np.ndarray, F_b: np.ndarray,

@@ -1,0 +1,246 @@
+"""Reproduce the paper's Tables 1, 3 and 4 and compare every row with the paper.
+
+    python -m experiments.run --table 1 [--mesh fandisk] [--variant DDMP] [--iters N] [--device cuda]
+                              [--force] [--check] [--collect-only] [--figures]
+
+Each (mesh, variant) runs once into experiments/results/runs/<mesh>/<slug>/ (the denoised mesh,
+metrics.json with the AAD curve, config.yaml); a finished run with the same iteration count is
+reused unless --force. The runner then writes experiments/results/table<N>.csv and .md, with
+every row beside the paper's value. --check exits 1 where a full-length DDMP row misses its
+tolerance: AAD <= paper + 0.3 deg on the paper's own inputs, + 0.6 deg on synthesized inputs
+(AHD above paper x 1.2 is flagged, not failed).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ddmp import denoise
+from ddmp.config import load_config
+from ddmp.data import find_mesh
+from ddmp.errors import DDMPError, InputError
+from ddmp.fit import run_baseline
+from ddmp.mesh import Mesh, load, save
+from ddmp.metrics import evaluate
+from ddmp.noise import add_noise
+
+from .make_configs import meshes, paper_rows, variant_of
+from .variants import NOT_IMPLEMENTED, TABLES
+
+HERE = Path(__file__).parent
+RESULTS = HERE / "results"
+TOLERANCE = {"exact": 0.3, "synthesized": 0.6}
+AHD_FLAG = 1.2
+
+
+def commit() -> str:
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True,
+                             check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "ddmp"], cwd=HERE.parent,
+                               capture_output=True, text=True).stdout.strip()
+        return rev + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def configs(table: int, mesh=None, variant=None) -> list:
+    out = []
+    for path in sorted((HERE / "configs" / f"table{table}").glob("*.yaml")):
+        cfg = yaml.safe_load(path.read_text())
+        cfg["slug"] = path.stem.split("__", 1)[1]
+        if (mesh is None or cfg["mesh"] == mesh) and (variant is None or cfg["variant"] == variant):
+            out.append(cfg)
+    return out
+
+
+def inputs(cfg: dict) -> tuple:
+    """(noisy, gt) meshes of a row; synthesized inputs are made with a fixed seed and kept for inspection."""
+    if cfg["input"] == "no data":
+        raise InputError(f"{cfg['mesh']}: mesh not available here (the official datasets.zip has it: make data)")
+    gt = load(find_mesh(cfg["mesh"], "gt"))
+    if cfg["input"] == "exact":
+        return load(find_mesh(cfg["mesh"], "noise")), gt
+    level, seed = cfg["noise_level"], cfg["noise_seed"]
+    path = RESULTS / "inputs" / f"{cfg['mesh']}_noise_{level}_seed{seed}.obj"
+    V = add_noise(gt.V, gt.F, level, "gaussian", seed)
+    if not path.exists():
+        save(path, V, gt.F)
+    return Mesh(V, gt.F, str(path)), gt
+
+
+def run_dir(cfg: dict) -> Path:
+    return RESULTS / "runs" / cfg["mesh"] / cfg["slug"]
+
+
+def run_one(cfg: dict, iters, device, force: bool, progress: bool = True) -> dict:
+    out = run_dir(cfg)
+    done = out / "metrics.json"
+    want = iters or (load_config(cfg["preset"]).iterations if cfg["method"] == "ddmp" else None)
+    if done.exists() and not force:
+        m = json.loads(done.read_text())
+        if cfg["method"] != "ddmp" or m.get("iterations") == want:
+            return m
+    noisy, gt = inputs(cfg)
+    stem = f"{cfg['mesh']}_{cfg['slug']}"
+    if cfg["method"] == "ddmp":
+        result = denoise(noisy, gt=gt, preset=cfg["preset"], device=device, progress=progress,
+                         iterations=want, **cfg.get("config", {}))
+    else:
+        result = run_baseline(cfg["method"], noisy, gt=gt)
+    result.metrics.update({"commit": commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+                           "input_kind": cfg["input"], "variant_config": cfg.get("config", {})})
+    result.save(out, stem=stem)
+    return result.metrics
+
+
+def _paper(table: int) -> dict:
+    return {(r["model"], variant_of(table, r)): r for r in paper_rows(table)}
+
+
+def collect(table: int) -> list:
+    """One row per paper row: ours beside the paper's, or why there is none."""
+    info, paper, rows = meshes(), _paper(table), []
+    ours = {(c["mesh"], c["variant"]): c for c in configs(table)}
+    input_scores = {}
+    for (mesh, variant), p in paper.items():
+        m = info[mesh]
+        row = {"table": table, "mesh": mesh, "type": m["type"], "variant": variant, "input": m["input"],
+               "paper_input_aad_deg": m["paper_input_aad_deg"], "paper_aad_deg": float(p["aad_deg"]),
+               "paper_ahd_1e-3": float(p["ahd_1e-3"])}
+        cfg = ours.get((mesh, variant))
+        metrics = None
+        if cfg is not None and (run_dir(cfg) / "metrics.json").exists():
+            metrics = json.loads((run_dir(cfg) / "metrics.json").read_text())
+        if variant == "Input":
+            if mesh not in input_scores and m["input"] != "no data":
+                try:
+                    noisy, gt = inputs({"mesh": mesh, "input": m["input"], "noise_level": float(m["noise_level"] or 0),
+                                        "noise_seed": 0})
+                    input_scores[mesh] = evaluate(noisy.V, noisy.F, gt.V, gt.F)
+                except InputError:
+                    pass
+            s = input_scores.get(mesh)
+            row.update({"status": "no data" if s is None else "input",
+                        "aad_deg": s and s["aad_deg"], "ahd_1e-3": s and s["ahd"] * 1e3})
+        elif variant in NOT_IMPLEMENTED.get(table, ()):
+            row["status"] = "not implemented"
+        elif m["input"] == "no data":
+            row["status"] = "no data"
+        elif metrics is None:
+            row["status"] = "not run"
+        else:
+            full = cfg["method"] != "ddmp" or metrics["iterations"] >= load_config(cfg["preset"]).iterations
+            row.update({"method": cfg["method"], "input_aad_deg": metrics.get("input_aad_deg"),
+                        "aad_deg": metrics["output_aad_deg"], "ahd_1e-3": metrics["output_ahd"] * 1e3,
+                        "iterations": metrics.get("iterations", ""), "wall_s": metrics["wall_time_s"],
+                        "device": metrics.get("device", "cpu"), "threads": metrics.get("threads", ""),
+                        "commit": metrics.get("commit", "")})
+            row["diff_deg"] = row["aad_deg"] - row["paper_aad_deg"]
+            row["ahd_flag"] = "AHD high" if row["ahd_1e-3"] > AHD_FLAG * row["paper_ahd_1e-3"] else ""
+            if cfg["method"] != "ddmp":
+                row["status"] = "baseline"
+            elif not full:
+                row["status"] = "quick run"
+            else:
+                row["status"] = "ok" if row["diff_deg"] <= TOLERANCE[m["input"]] else "miss"
+        rows.append(row)
+    return rows
+
+
+COLUMNS = ["table", "mesh", "type", "variant", "input", "status", "paper_input_aad_deg", "input_aad_deg",
+           "paper_aad_deg", "aad_deg", "diff_deg", "paper_ahd_1e-3", "ahd_1e-3", "ahd_flag", "iterations",
+           "wall_s", "device", "threads", "commit"]
+
+
+def _fmt(v, digits=2):
+    if v is None or v == "":
+        return ""
+    return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
+
+
+def write(table: int, rows: list) -> tuple:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    csv_path, md_path = RESULTS / f"table{table}.csv", RESULTS / f"table{table}.md"
+    with open(csv_path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: _fmt(r.get(k), 4) for k in COLUMNS})
+    head = ["mesh", "variant", "input (ours / paper AAD)", "AAD ours", "AAD paper", "diff", "AHD ours",
+            "AHD paper", "status", "iterations", "wall s", "device", "commit"]
+    lines = [f"# Table {table}: this implementation beside the paper",
+             "", "AAD in degrees, AHD in 1e-3 of the ground-truth bounding-box diagonal. "
+             "Input: `exact` = the paper's own noisy file, `synthesized` = Gaussian noise made here "
+             "(level and seed in the config). Generated by `python -m experiments.run --table "
+             f"{table}`.", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        inp = f"{r['input']} ({_fmt(r.get('input_aad_deg'))} / {r['paper_input_aad_deg']})" \
+            if r.get("input_aad_deg") is not None else r["input"]
+        status = r["status"] + (f", {r['ahd_flag']}" if r.get("ahd_flag") else "")
+        lines.append("| " + " | ".join([
+            r["mesh"], r["variant"], inp, _fmt(r.get("aad_deg")), _fmt(r["paper_aad_deg"]),
+            _fmt(r.get("diff_deg")) if r.get("diff_deg") is None else f"{r['diff_deg']:+.2f}",
+            _fmt(r.get("ahd_1e-3")), _fmt(r["paper_ahd_1e-3"]), status, _fmt(r.get("iterations")),
+            _fmt(r.get("wall_s"), 0), _fmt(r.get("device")), _fmt(r.get("commit"))]) + " |")
+    md_path.write_text("\n".join(lines) + "\n")
+    return csv_path, md_path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="Reproduce the paper's tables.")
+    ap.add_argument("--table", type=int, required=True, choices=sorted(TABLES))
+    ap.add_argument("--mesh")
+    ap.add_argument("--variant")
+    ap.add_argument("--iters", type=int, help="iterations for DDMP rows (default: the preset's 1000)")
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--threads", type=int)
+    ap.add_argument("--force", action="store_true", help="rerun rows that have results")
+    ap.add_argument("--collect-only", action="store_true", help="only rebuild the tables from existing runs")
+    ap.add_argument("--check", action="store_true", help="exit 1 if a full-length DDMP row misses its tolerance")
+    ap.add_argument("--figures", action="store_true", help="also draw the figures of each run")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
+    todo = configs(args.table, args.mesh, args.variant)
+    if not todo:
+        print(f"no config matches table {args.table} mesh={args.mesh} variant={args.variant}", file=sys.stderr)
+        return 2
+    if not args.collect_only:
+        for cfg in todo:
+            label = f"table {args.table} {cfg['mesh']} / {cfg['variant']}"
+            try:
+                m = run_one(cfg, args.iters, args.device, args.force, progress=not args.quiet)
+                print(f"{label}: AAD {m['output_aad_deg']:.2f} deg ({m.get('iterations', '-')} iterations, "
+                      f"{m['wall_time_s']:.0f} s)")
+            except DDMPError as exc:
+                print(f"{label}: skipped: {exc}")
+            if args.figures and (run_dir(cfg) / "metrics.json").exists():
+                from .figures import figures_for
+                figures_for(cfg, *inputs(cfg), results=RESULTS)
+    rows = collect(args.table)
+    paths = write(args.table, rows)
+    print(f"wrote {paths[0]} and {paths[1]}")
+    if args.check:
+        misses = [r for r in rows if r["status"] == "miss"]
+        for r in misses:
+            print(f"MISS table {args.table} {r['mesh']} / {r['variant']}: AAD {r['aad_deg']:.2f} vs paper "
+                  f"{r['paper_aad_deg']:.2f} (+{TOLERANCE[r['input']]} allowed)", file=sys.stderr)
+        checked = sum(r["status"] in ("ok", "miss") for r in rows)
+        print(f"check: {checked - len(misses)} of {checked} full-length rows within tolerance")
+        return 1 if misses else 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+import json
+
+import pytest
+
+import experiments.run as runner
+from experiments.make_configs import paper_rows, variant_of
+from experiments.variants import NOT_IMPLEMENTED, TABLES
+
+
+@pytest.fixture
+def results(tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "RESULTS", tmp_path / "results")
+    return tmp_path / "results"
+
+
+@pytest.mark.parametrize("table", sorted(TABLES))
+def test_every_paper_row_has_a_config_or_a_reason(table):
+    have = {(c["mesh"], c["variant"]) for c in runner.configs(table)}
+    for row in paper_rows(table):
+        key = (row["model"], variant_of(table, row))
+        assert key in have or key[1] in ("Input",) + NOT_IMPLEMENTED.get(table, ()), key
+
+
+def test_collect_without_runs(results):
+    rows = runner.collect(1)
+    status = {(r["mesh"], r["variant"]): r["status"] for r in rows}
+    assert status[("nut", "DDMP")] == "no data"
+    assert status[("fandisk", "DNF")] == "not implemented"
+    assert status[("fandisk", "DDMP")] == "not run"
+
+
+def fake_run(results, mesh, slug, aad, iterations=1000, ahd=0.5e-3):
+    d = results / "runs" / mesh / slug
+    d.mkdir(parents=True)
+    (d / "metrics.json").write_text(json.dumps({
+        "output_aad_deg": aad, "output_ahd": ahd, "input_aad_deg": 28.4, "iterations": iterations,
+        "wall_time_s": 1.0, "device": "cpu", "commit": "abc"}))
+
+
+def test_check_tolerances(results, capsys):
+    fake_run(results, "fandisk", "ddmp", 1.93 + 0.29)             # exact input: +0.3 allowed
+    fake_run(results, "block", "ddmp", 2.90 + 0.31)               # misses
+    fake_run(results, "trim-star", "ddmp", 4.71 + 0.55, ahd=2e-3)  # synthesized: +0.6 allowed; AHD flagged
+    fake_run(results, "part-lp", "ddmp", 9.0, iterations=50)      # quick run: reported, not checked
+    rows = {(r["mesh"], r["variant"]): r for r in runner.collect(1)}
+    assert rows[("fandisk", "DDMP")]["status"] == "ok"
+    assert rows[("block", "DDMP")]["status"] == "miss"
+    assert rows[("trim-star", "DDMP")]["status"] == "ok" and rows[("trim-star", "DDMP")]["ahd_flag"] == "AHD high"
+    assert rows[("part-lp", "DDMP")]["status"] == "quick run"
+    assert runner.main(["--table", "1", "--collect-only", "--check"]) == 1
+    err = capsys.readouterr().err
+    assert "MISS table 1 block / DDMP" in err and "fandisk" not in err
+    md = (results / "table1.md").read_text()
+    assert "| fandisk | DDMP |" in md and "+0.29" in md
+
+
+def test_quick_run_end_to_end(results):
+    try:
+        runner.inputs({"mesh": "twelve", "input": "synthesized", "noise_level": 0.2, "noise_seed": 0})
+    except runner.InputError as exc:
+        pytest.skip(f"paper data not present ({exc})")
+    assert runner.main(["--table", "3", "--mesh", "twelve", "--variant", "NormNet", "--iters", "2", "--quiet"]) == 0
+    m = json.loads((results / "runs" / "twelve" / "normnet" / "metrics.json").read_text())
+    assert m["iterations"] == 2 and m["input_kind"] == "synthesized" and m["variant_config"]["networks"] == "normnet"
+    assert "| twelve | NormNet |" in (results / "table3.md").read_text()
