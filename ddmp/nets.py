@@ -3,11 +3,16 @@
 Each is 12 ``GCNConv`` layers (widths of the official code), each followed by BatchNorm1d
 and LeakyReLU, then ``Linear(32, 16) -> LeakyReLU -> Linear(16, 3)``. A GCNConv layer is
 
-    H' = D^-1/2 (A + I) D^-1/2 H W + b,
+    H' = Â H W + b,   Â = D^-1/2 (A + I) D^-1/2,
 
-and the normalized adjacency is fixed for a mesh, so it is built once
-(:func:`ddmp.graphs.gcn_adjacency`) and passed as ``adj_t``; the layers run with
-``normalize=False``.
+and ``Â`` is fixed for a mesh, so it is built once (:func:`ddmp.graphs.gcn_adjacency`) and
+passed as ``adj_t``; the layers run with ``normalize=False``.
+
+The fast path (``fast=True``, the default) evaluates the same formula with the layers' own
+parameters, but (1) multiplies ``Â`` on the narrower side, ``(Â H) W`` when the layer widens
+and ``Â (H W)`` when it narrows, and (2) uses ``Â``'s symmetry in the backward pass
+(``d/dH (Â H) = Â``), where torch would transpose the sparse matrix on every call.
+``fast=False`` calls ``GCNConv.forward`` itself; a test checks that both agree.
 """
 from __future__ import annotations
 
@@ -20,6 +25,29 @@ from torch_geometric.nn import GCNConv
 WIDTHS = (32, 64, 128, 256, 256, 512, 512, 256, 256, 128, 64, 32)
 
 
+class SymmetricSpMM(torch.autograd.Function):
+    """``Â X`` for a constant symmetric sparse ``Â``; the gradient ``Â^T G`` is ``Â G``."""
+
+    @staticmethod
+    def forward(ctx, adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        ctx.adj = adj
+        return adj @ x
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        return None, ctx.adj @ grad
+
+
+def gcn_layer(conv: GCNConv, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
+    """``Â x W + b`` with ``conv``'s parameters, propagating on the narrower side."""
+    weight = conv.lin.weight                  # [out, in]
+    if conv.in_channels < conv.out_channels:
+        h = SymmetricSpMM.apply(adj_t, x) @ weight.t()
+    else:
+        h = SymmetricSpMM.apply(adj_t, x @ weight.t())
+    return h + conv.bias if conv.bias is not None else h
+
+
 class GCNStack(nn.Module):
     """``len(widths)`` blocks of ``GCNConv -> BatchNorm1d -> LeakyReLU``, then the two-layer head.
 
@@ -28,13 +56,15 @@ class GCNStack(nn.Module):
         widths: output width of each GCNConv block.
         out_channels: output size per node (3).
         negative_slope: LeakyReLU slope (PyTorch's default 0.01).
+        fast: use :func:`gcn_layer` (needs a symmetric ``adj_t``) instead of ``GCNConv.forward``.
 
     Shapes: ``x [n, in_channels]``, ``adj_t`` sparse ``[n, n]`` -> ``[n, out_channels]``.
     """
 
     def __init__(self, in_channels: int, widths: Sequence[int] = WIDTHS, out_channels: int = 3,
-                 negative_slope: float = 0.01):
+                 negative_slope: float = 0.01, fast: bool = True):
         super().__init__()
+        self.fast = fast
         dims = [in_channels, *widths]
         self.convs = nn.ModuleList(GCNConv(a, b, normalize=False) for a, b in zip(dims[:-1], dims[1:]))
         self.norms = nn.ModuleList(nn.BatchNorm1d(b) for b in widths)
@@ -43,7 +73,8 @@ class GCNStack(nn.Module):
 
     def forward(self, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
         for conv, norm in zip(self.convs, self.norms):
-            x = self.act(norm(conv(x, adj_t)))
+            h = gcn_layer(conv, x, adj_t) if self.fast else conv(x, adj_t)
+            x = self.act(norm(h))
         return self.head(x)
 
 
@@ -53,8 +84,9 @@ class PosNet(GCNStack):
     The output positions are ``x_out = S(x_in) + PosNet(z)`` (Eq. 2).
     """
 
-    def __init__(self, code_dim: int = 16, widths: Sequence[int] = WIDTHS, negative_slope: float = 0.01):
-        super().__init__(code_dim, widths, 3, negative_slope)
+    def __init__(self, code_dim: int = 16, widths: Sequence[int] = WIDTHS, negative_slope: float = 0.01,
+                 fast: bool = True):
+        super().__init__(code_dim, widths, 3, negative_slope, fast)
 
 
 class NormNet(GCNStack):
@@ -63,8 +95,9 @@ class NormNet(GCNStack):
     ``n_out = normalize(tanh(head(...)))`` (Eq. 5).
     """
 
-    def __init__(self, in_channels: int = 7, widths: Sequence[int] = WIDTHS, negative_slope: float = 0.01):
-        super().__init__(in_channels, widths, 3, negative_slope)
+    def __init__(self, in_channels: int = 7, widths: Sequence[int] = WIDTHS, negative_slope: float = 0.01,
+                 fast: bool = True):
+        super().__init__(in_channels, widths, 3, negative_slope, fast)
 
     def forward(self, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
         return nn.functional.normalize(torch.tanh(super().forward(x, adj_t)), dim=1)

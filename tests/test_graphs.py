@@ -52,3 +52,25 @@ def test_mean_adjacency_is_neighbour_mean(octa):
     m = g.mean_t @ x
     # vertex 0 (+x) has neighbours +-y, +-z, whose mean is the origin
     torch.testing.assert_close(m[0], torch.zeros(3))
+
+
+def test_fast_gcn_path_equals_gcnconv(ring):
+    """The optimized path gives the same outputs and gradients as PyG's GCNConv on edge_index."""
+    from ddmp.nets import PosNet
+    V, F = ring
+    g = face_graph(F)
+    torch.manual_seed(0)
+    fast = PosNet(code_dim=7).double()
+    ref = PosNet(code_dim=7, fast=False).double()
+    ref.load_state_dict(fast.state_dict())
+    for conv in ref.convs:
+        conv.normalize = conv.add_self_loops = True   # GCNConv normalizes edge_index itself, every call
+    x = torch.randn(F.shape[0], 7, dtype=torch.float64)
+    adj = g.adj_t.to(torch.float64)
+    out_fast = fast(x, adj)
+    out_ref = ref(x, g.edge_index)          # GCNConv's own normalization and propagation
+    torch.testing.assert_close(out_fast, out_ref, rtol=1e-5, atol=1e-8)
+    (out_fast ** 2).sum().backward()
+    (out_ref ** 2).sum().backward()
+    for (name, a), (_, b) in zip(fast.named_parameters(), ref.named_parameters()):
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-5, atol=1e-8, msg=name)
