@@ -216,18 +216,18 @@ def main(argv=None) -> int:
     if not todo:
         print(f"no config matches table {args.table} mesh={args.mesh} variant={args.variant}", file=sys.stderr)
         return 2
-    if not args.collect_only:
-        for cfg in todo:
-            label = f"table {args.table} {cfg['mesh']} / {cfg['variant']}"
+    for cfg in todo:
+        label = f"table {args.table} {cfg['mesh']} / {cfg['variant']}"
+        if not args.collect_only:
             try:
                 m = run_one(cfg, args.iters, args.device, args.force, progress=not args.quiet)
                 print(f"{label}: AAD {m['output_aad_deg']:.2f} deg ({m.get('iterations', '-')} iterations, "
                       f"{m['wall_time_s']:.0f} s)")
             except DDMPError as exc:
                 print(f"{label}: skipped: {exc}")
-            if args.figures and (run_dir(cfg) / "metrics.json").exists():
-                from .figures import figures_for
-                figures_for(cfg, *inputs(cfg), results=RESULTS)
+        if args.figures and (run_dir(cfg) / "metrics.json").exists():
+            from .figures import figures_for
+            figures_for(cfg, *inputs(cfg), results=RESULTS)
     rows = collect(args.table)
     paths = write(args.table, rows)
     print(f"wrote {paths[0]} and {paths[1]}")
