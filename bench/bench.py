@@ -76,7 +76,8 @@ def floor_time(n_v, n_f, cfg, device, repeats):
     return statistics.median(times)
 
 
-def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3) -> dict:
+def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fast: bool = True,
+            checkpoint: bool = False) -> dict:
     import torch
     from ddmp.config import load_config
     from ddmp.fit import loss_terms, prepare, weights
@@ -87,7 +88,7 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3) ->
     cfg = load_config("cad")
     V, F = ring_for(target_faces)
     rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "threads": torch.get_num_threads(),
-           "device": str(device), "load_before": os.getloadavg()}
+           "device": str(device), "fast_path": fast, "checkpoint": checkpoint, "load_before": os.getloadavg()}
     stage = {}
     with tempfile.TemporaryDirectory() as tmp:
         save(Path(tmp) / "m.obj", V, F)
@@ -102,7 +103,8 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3) ->
     p, stage["prepare_total"] = _timed(lambda: prepare(Vn, mesh.F, cfg, device), device)
 
     torch.manual_seed(0)
-    posnet, normnet = PosNet().to(device), NormNet().to(device)
+    posnet = PosNet(fast=fast, checkpoint=checkpoint).to(device)
+    normnet = NormNet(fast=fast, checkpoint=checkpoint).to(device)
     z = torch.randn(mesh.n_vertices, cfg.code_dim, device=device)
     opt_p = torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos)
     opt_n = torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm)
@@ -144,13 +146,18 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3) ->
     rec["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     if device.type == "cuda":
         rec["peak_cuda_mb"] = round(torch.cuda.max_memory_allocated() / 2 ** 20, 1)
+    rec["baselines_s"] = {}
+    from ddmp import baselines
+    for name in baselines.NAMES:
+        _, rec["baselines_s"][name] = _timed(lambda: baselines.get(name)(mesh), device)
+        rec["baselines_s"][name] = round(rec["baselines_s"][name], 3)
     rec["load_after"] = os.getloadavg()
     return rec
 
 
 def table(rows) -> str:
     head = ("faces", "build s", "it s", "posnet", "normnet", "losses", "backward", "step", "floor s", "x floor",
-            "RSS MB", "thr", "load before/after")
+            "RSS MB", "thr", "bnf/gnf s", "load before/after")
     lines = [" | ".join(head), " | ".join("---" for _ in head)]
     for r in rows:
         it = r["iteration_s"]
@@ -158,6 +165,7 @@ def table(rows) -> str:
         lines.append(" | ".join(str(x) for x in (
             r["faces"], build, it["iteration"], it["posnet_forward"], it["normnet_forward"], it["losses"],
             it["backward"], it["optimizer_step"], r["floor_s"], r["ratio_to_floor"], r["peak_rss_mb"], r["threads"],
+            f"{r['baselines_s']['bnf']}/{r['baselines_s']['gnf']}",
             f"{r['load_before'][0]:.2f}/{r['load_after'][0]:.2f}")))
     return "\n".join("| " + ln + " |" for ln in lines)
 
@@ -169,17 +177,21 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", default="bench/results.json")
+    ap.add_argument("--reference-path", action="store_true", help="GCNConv.forward instead of the fast path")
+    ap.add_argument("--checkpoint", action="store_true", help="activation checkpointing")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     import torch
     torch.set_num_threads(args.threads)
     if args.one:
-        print(json.dumps(run_one(args.one, args.iters, args.device)))
+        print(json.dumps(run_one(args.one, args.iters, args.device, fast=not args.reference_path,
+                                 checkpoint=args.checkpoint)))
         return 0
     rows = []
     for faces in args.faces:
         cmd = [sys.executable, "-m", "bench.bench", "--one", str(faces), "--iters", str(args.iters),
-               "--threads", str(args.threads), "--device", args.device]
+               "--threads", str(args.threads), "--device", args.device] + \
+              (["--reference-path"] if args.reference_path else []) + (["--checkpoint"] if args.checkpoint else [])
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(f"{rows[-1]['faces']} faces: {rows[-1]['iteration_s']['iteration']} s/iteration "

@@ -33,11 +33,20 @@ def _incidence(F: np.ndarray, n_vertices: int) -> sp.csr_matrix:
 
 
 def vertex_ring_pairs(F: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """All ordered pairs ``(i, j)``, ``i != j``, of faces sharing at least one vertex."""
+    """All ordered pairs ``(i, j)``, ``i != j``, of faces sharing at least one vertex, sorted by
+    ``(i, j)`` (CSR order, so :func:`_pattern` can reuse them without sorting)."""
     M = _incidence(F, n_vertices)
-    A = (M @ M.T).tocoo()
+    A = (M @ M.T).tocsr()
+    A.sort_indices()
+    A = A.tocoo()
     keep = A.row != A.col
     return A.row[keep], A.col[keep]
+
+
+def _pattern(i: np.ndarray, j: np.ndarray, n: int):
+    """``values -> sparse [n, n]`` with the fixed pattern of the row-sorted pairs ``(i, j)``."""
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(i, minlength=n))])
+    return lambda values: sp.csr_matrix((values, j, indptr), shape=(n, n))
 
 
 def mean_adjacent_centroid_distance(V: np.ndarray, F: np.ndarray) -> float:
@@ -86,10 +95,11 @@ def filter_normals_bnf(V: np.ndarray, F: np.ndarray, sigma_s: float = 0.35, sigm
     if sigma_c is None:
         sigma_c = mean_adjacent_centroid_distance(V, F)
     i, j = vertex_ring_pairs(F, V.shape[0])
+    matrix = _pattern(i, j, F.shape[0])
     w_spatial = area[j] * np.exp(-np.sum((c[i] - c[j]) ** 2, axis=1) / (2 * sigma_c ** 2))
     for _ in range(iterations):
         w = w_spatial * np.exp(-np.sum((n[i] - n[j]) ** 2, axis=1) / (2 * sigma_s ** 2))
-        acc = sp.csr_matrix((w, (i, j)), shape=(n.shape[0], n.shape[0])) @ n
+        acc = matrix(w) @ n
         length = np.linalg.norm(acc, axis=1, keepdims=True)
         n = np.where(length > 1e-300, acc / np.maximum(length, 1e-300), n)
     return n
@@ -133,6 +143,7 @@ def filter_normals_gnf(V: np.ndarray, F: np.ndarray, sigma_r: float = 0.35, sigm
     if sigma_s is None:
         sigma_s = mean_adjacent_centroid_distance(V, F)
     i, j = vertex_ring_pairs(F, V.shape[0])
+    matrix = _pattern(i, j, nf)
     P = sp.csr_matrix((np.ones(i.size + nf), (np.r_[i, np.arange(nf)], np.r_[j, np.arange(nf)])), shape=(nf, nf))
     P.sort_indices()
     rows = _padded_rows(P)                                       # [N_f, K] members of each patch
@@ -151,17 +162,20 @@ def filter_normals_gnf(V: np.ndarray, F: np.ndarray, sigma_r: float = 0.35, sigm
         peak = inner_phi.max(axis=1).toarray().ravel()
         # largest |n_k - n_l| in a patch, from the smallest dot product: |a - b|^2 = 2 - 2 a.b
         min_dot = np.empty(nf)
+        n32 = n.astype(np.float32)
         for start in range(0, nf, 8192):                         # chunks bound the [chunk, K, K] memory
-            nn = n[rows[start:start + 8192]].astype(np.float32)
+            nn = n32[rows[start:start + 8192]]
             min_dot[start:start + 8192] = np.matmul(nn, nn.transpose(0, 2, 1)).min(axis=(1, 2))
         D = np.sqrt(np.maximum(2.0 - 2.0 * min_dot, 0.0))
         H = D * peak / (eps + total)
         best = rows[np.arange(nf), np.argmin(H[rows], axis=1)]   # most consistent patch containing each face
         g_patch = P @ (area[:, None] * n)
         g_patch /= np.maximum(np.linalg.norm(g_patch, axis=1, keepdims=True), 1e-300)
-        g = g_patch[best]
-        w = w_spatial * np.exp(-np.sum((g[i] - g[j]) ** 2, axis=1) / (2 * sigma_r ** 2))
-        acc = sp.csr_matrix((w, (i, j)), shape=(nf, nf)) @ n + w_self[:, None] * n
+        g = g_patch[best].astype(np.float32)
+        # |g_i - g_j|^2 = 2 - 2 g_i.g_j for unit vectors; float32 halves the memory traffic of the gathers
+        dist2 = np.maximum(2.0 - 2.0 * np.einsum("ij,ij->i", g[i], g[j]), 0.0)
+        w = w_spatial * np.exp(-dist2 / (2 * sigma_r ** 2))
+        acc = matrix(w) @ n + w_self[:, None] * n
         n = acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-300)
     return n
 

@@ -43,6 +43,9 @@ class Config:
     networks: str = "both"         # both | posnet | normnet
     output: str = "posnet"         # posnet: PosNet's positions | vertex_update: NormNet's normals applied by Eq. (8)
     vertex_update_iterations: int = 10
+    # speed and memory (off in the reference presets)
+    checkpoint: bool = False       # activation checkpointing: less memory for large meshes
+    precision: str = "fp32"        # fp32 | tf32 (CUDA matmuls) | bf16 (autocast)
     # networks
     code_dim: int = 16
     widths: tuple = WIDTHS
@@ -66,6 +69,8 @@ class Config:
             raise InputError("config: networks: normnet needs output: vertex_update (there are no PosNet positions)")
         if self.output == "vertex_update" and self.networks == "posnet":
             raise InputError("config: output: vertex_update needs NormNet (networks: both or normnet)")
+        if self.precision not in ("fp32", "tf32", "bf16"):
+            raise InputError(f"config: precision must be fp32, tf32 or bf16, got '{self.precision}'")
         if not self.widths:
             raise InputError("config: widths must not be empty")
 

@@ -7,6 +7,7 @@ input's own coordinate frame.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import platform
 import time
@@ -123,6 +124,16 @@ def score(noisy: Mesh, out: Mesh, gt: Optional[Mesh]) -> dict:
             "input_ahd": before["ahd"], "output_ahd": after["ahd"]}
 
 
+def precision_context(precision: str, device: torch.device):
+    """Autocast for ``bf16``; ``tf32`` lets CUDA matmuls use TF32; ``fp32`` changes nothing.
+    The losses always run in float32, outside this context."""
+    if device.type == "cuda":
+        torch.backends.cuda.matmul.allow_tf32 = precision == "tf32"
+    if precision == "bf16":
+        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
 def resolve_device(device: Optional[Union[str, torch.device]]) -> torch.device:
     if device is None or str(device) == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -217,8 +228,11 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
     p = prepare(transform.apply(work.V), work.F, cfg, device)
     x_gt = None if gt_mesh is None else torch.as_tensor(transform.apply(gt_mesh.V[keep]), device=device)
 
-    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope).to(device) if cfg.networks != "normnet" else None
-    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope).to(device) if cfg.networks != "posnet" else None
+    net_kw = dict(checkpoint=cfg.checkpoint)
+    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope, **net_kw).to(device) \
+        if cfg.networks != "normnet" else None
+    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope, **net_kw).to(device) \
+        if cfg.networks != "posnet" else None
     gen = torch.Generator().manual_seed(cfg.seed)
     z = torch.randn(work.n_vertices, cfg.code_dim, generator=gen).to(device)   # fixed code of PosNet
     optimizers = []
@@ -245,8 +259,9 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
     bar = tqdm(range(cfg.iterations), disable=not progress, desc="ddmp", unit="it", dynamic_ncols=True)
     x_out, n_out, shown = p.x_in, None, {}
     for it in bar:
-        x_out = p.x_smooth + posnet(z, p.vertex_graph.adj_t) if posnet is not None else p.x_in
-        n_out = normnet(p.features, p.face_graph.adj_t) if normnet is not None else None
+        with precision_context(cfg.precision, device):
+            x_out = p.x_smooth + posnet(z, p.vertex_graph.adj_t).float() if posnet is not None else p.x_in
+            n_out = normnet(p.features, p.face_graph.adj_t).float() if normnet is not None else None
         terms = loss_terms(x_out, n_out, p, cfg)
         k = weights(cfg, it)
         loss = sum(k[name] * value for name, value in terms.items())

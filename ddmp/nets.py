@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import torch
+import torch.utils.checkpoint
 from torch import nn
 from torch_geometric.nn import GCNConv
 
@@ -31,11 +32,17 @@ class SymmetricSpMM(torch.autograd.Function):
     @staticmethod
     def forward(ctx, adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         ctx.adj = adj
-        return adj @ x
+        return SymmetricSpMM._mm(adj, x)
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
-        return None, ctx.adj @ grad
+        return None, SymmetricSpMM._mm(ctx.adj, grad)
+
+    @staticmethod
+    def _mm(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        # sparse kernels have no bf16 version: under autocast, propagate in the adjacency's dtype
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            return (adj @ x.to(adj.dtype)).to(x.dtype)
 
 
 def gcn_layer(conv: GCNConv, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
@@ -57,14 +64,16 @@ class GCNStack(nn.Module):
         out_channels: output size per node (3).
         negative_slope: LeakyReLU slope (PyTorch's default 0.01).
         fast: use :func:`gcn_layer` (needs a symmetric ``adj_t``) instead of ``GCNConv.forward``.
+        checkpoint: recompute each block's activations in the backward pass instead of keeping
+            them (activation checkpointing: less memory, about one more forward pass of time).
 
     Shapes: ``x [n, in_channels]``, ``adj_t`` sparse ``[n, n]`` -> ``[n, out_channels]``.
     """
 
     def __init__(self, in_channels: int, widths: Sequence[int] = WIDTHS, out_channels: int = 3,
-                 negative_slope: float = 0.01, fast: bool = True):
+                 negative_slope: float = 0.01, fast: bool = True, checkpoint: bool = False):
         super().__init__()
-        self.fast = fast
+        self.fast, self.checkpoint = fast, checkpoint
         dims = [in_channels, *widths]
         self.convs = nn.ModuleList(GCNConv(a, b, normalize=False) for a, b in zip(dims[:-1], dims[1:]))
         self.norms = nn.ModuleList(nn.BatchNorm1d(b) for b in widths)
@@ -73,9 +82,14 @@ class GCNStack(nn.Module):
 
     def forward(self, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
         for conv, norm in zip(self.convs, self.norms):
-            h = gcn_layer(conv, x, adj_t) if self.fast else conv(x, adj_t)
-            x = self.act(norm(h))
+            if self.checkpoint and torch.is_grad_enabled():
+                x = torch.utils.checkpoint.checkpoint(self._block, conv, norm, x, adj_t, use_reentrant=False)
+            else:
+                x = self._block(conv, norm, x, adj_t)
         return self.head(x)
+
+    def _block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
+        return self.act(norm(gcn_layer(conv, x, adj_t) if self.fast else conv(x, adj_t)))
 
 
 class PosNet(GCNStack):
@@ -85,8 +99,8 @@ class PosNet(GCNStack):
     """
 
     def __init__(self, code_dim: int = 16, widths: Sequence[int] = WIDTHS, negative_slope: float = 0.01,
-                 fast: bool = True):
-        super().__init__(code_dim, widths, 3, negative_slope, fast)
+                 **kwargs):
+        super().__init__(code_dim, widths, 3, negative_slope, **kwargs)
 
 
 class NormNet(GCNStack):
@@ -96,8 +110,8 @@ class NormNet(GCNStack):
     """
 
     def __init__(self, in_channels: int = 7, widths: Sequence[int] = WIDTHS, negative_slope: float = 0.01,
-                 fast: bool = True):
-        super().__init__(in_channels, widths, 3, negative_slope, fast)
+                 **kwargs):
+        super().__init__(in_channels, widths, 3, negative_slope, **kwargs)
 
     def forward(self, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
         return nn.functional.normalize(torch.tanh(super().forward(x, adj_t)), dim=1)

@@ -91,12 +91,13 @@ def run_one(cfg: dict, iters, device, force: bool, progress: bool = True) -> dic
             return m
     noisy, gt = inputs(cfg)
     stem = f"{cfg['mesh']}_{cfg['slug']}"
+    code = commit()                     # the code that runs, not what HEAD is when it ends
     if cfg["method"] == "ddmp":
         result = denoise(noisy, gt=gt, preset=cfg["preset"], device=device, progress=progress,
                          iterations=want, **cfg.get("config", {}))
     else:
         result = run_baseline(cfg["method"], noisy, gt=gt)
-    result.metrics.update({"commit": commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    result.metrics.update({"commit": code, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
                            "input_kind": cfg["input"], "variant_config": cfg.get("config", {})})
     result.save(out, stem=stem)
     return result.metrics

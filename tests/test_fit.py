@@ -115,3 +115,16 @@ def test_invalid_variant_combinations():
         Config(networks="normnet")
     with pytest.raises(InputError, match="needs NormNet"):
         Config(networks="posnet", output="vertex_update")
+
+
+def test_checkpointing_gives_the_same_fit(noisy_ring):
+    noisy, _ = noisy_ring
+    a = denoise(noisy, iterations=3, seed=2).mesh.V
+    b = denoise(noisy, iterations=3, seed=2, checkpoint=True).mesh.V
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-4)
+
+
+def test_bf16_autocast_runs(noisy_ring):
+    noisy, gt = noisy_ring
+    r = denoise(noisy, gt=gt, iterations=3, precision="bf16")
+    assert np.isfinite(r.mesh.V).all() and r.history[-1]["loss"] < r.history[0]["loss"] * 2
