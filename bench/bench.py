@@ -93,7 +93,6 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     with tempfile.TemporaryDirectory() as tmp:
         save(Path(tmp) / "m.obj", V, F)
         mesh, stage["load"] = _timed(lambda: load(Path(tmp) / "m.obj"), device)
-    t0 = time.perf_counter()
     transform = Transform.fit(mesh.V, mesh.F)
     Vn = transform.apply(mesh.V)
     from ddmp.smoothing import smooth

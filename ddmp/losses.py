@@ -9,7 +9,6 @@ from __future__ import annotations
 from typing import Optional
 
 import torch
-from torch.nn.functional import normalize
 
 from .mesh import face_areas, face_centroids, face_normals
 

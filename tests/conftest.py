@@ -28,3 +28,18 @@ def write_obj(tmp_path):
     def _write(name, V, F):
         return save(tmp_path / name, np.asarray(V, float), np.asarray(F, np.int64))
     return _write
+
+
+@pytest.fixture
+def paper_pair():
+    """``paper_pair(name) -> (noisy, gt)`` of the paper's own inputs; skips where the data is absent."""
+    from ddmp.data import find_mesh
+    from ddmp.errors import InputError
+    from ddmp.mesh import load
+
+    def _pair(name):
+        try:
+            return load(find_mesh(name, "noise")), load(find_mesh(name, "gt"))
+        except InputError as exc:
+            pytest.skip(f"paper data not present ({exc})")
+    return _pair

@@ -8,10 +8,8 @@ from ddmp import shapes
 from ddmp.baselines import (bnf, filter_normals_bnf, get, gnf, laplacian, taubin, vertex_ring_pairs,
                             vertex_update)
 from ddmp.cli import main
-from ddmp.data import find_mesh
-from ddmp.errors import InputError
-from ddmp.mesh import Mesh, face_areas, face_centroids, face_normals, load, save
-from ddmp.metrics import aad, evaluate
+from ddmp.mesh import Mesh, face_areas, face_normals, save
+from ddmp.metrics import aad
 from ddmp.noise import gaussian_noise
 
 
@@ -79,22 +77,15 @@ def test_taubin_shrinks_less_than_laplacian():
     assert abs(vol(taubin(m).V) - vol(V)) < 0.25 * abs(vol(laplacian(m).V) - vol(V))
 
 
-def paper_pair(name):
-    try:
-        return load(find_mesh(name, "noise")), load(find_mesh(name, "gt"))
-    except InputError as exc:
-        pytest.skip(f"paper data not present ({exc})")
-
-
 @pytest.mark.parametrize("name,paper", [("fandisk", 3.49), ("block", 7.06)])
-def test_bnf_reproduces_table1(name, paper):
+def test_bnf_reproduces_table1(name, paper, paper_pair):
     noisy, gt = paper_pair(name)
     out = bnf(noisy)
     assert aad(out.V, gt.V, gt.F) == pytest.approx(paper, abs=0.05)
 
 
 @pytest.mark.parametrize("name,paper", [("fandisk", 2.93), ("block", 4.11)])
-def test_gnf_near_table1(name, paper):
+def test_gnf_near_table1(name, paper, paper_pair):
     noisy, gt = paper_pair(name)
     out = gnf(noisy)
     assert aad(out.V, gt.V, gt.F) == pytest.approx(paper, abs=0.5)

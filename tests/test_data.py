@@ -3,7 +3,6 @@ import pytest
 
 from ddmp.data import find_mesh
 from ddmp.errors import InputError
-from ddmp.mesh import load
 from ddmp.metrics import evaluate
 
 
@@ -16,17 +15,10 @@ def test_env_var_comes_first(tmp_path, monkeypatch, octa):
         find_mesh("octa", "noise")
 
 
-def paper_pair(name):
-    try:
-        return load(find_mesh(name, "noise")), load(find_mesh(name, "gt"))
-    except InputError as exc:
-        pytest.skip(f"paper data not present ({exc})")
-
-
 # Input AAD of the paper's own noisy inputs, Table 1. (The paper's *input* AHD is not
 # reproduced by the official output-AHD definition; see the README's note on AHD.)
 @pytest.mark.parametrize("name,aad", [("fandisk", 28.42), ("block", 33.72)])
-def test_aad_reproduces_the_papers_input_scores(name, aad):
+def test_aad_reproduces_the_papers_input_scores(name, aad, paper_pair):
     noisy, gt = paper_pair(name)
     m = evaluate(noisy.V, noisy.F, gt.V, gt.F)
     assert m["aad_deg"] == pytest.approx(aad, abs=0.01)

@@ -1,4 +1,3 @@
-import numpy as np
 import torch
 from torch_geometric.nn import GCNConv
 
