@@ -13,7 +13,7 @@ EXIT_USAGE = 2
 
 
 def _add_fit_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", choices=["cad", "non-cad", "real-scan"], default=None,
+    p.add_argument("--preset", choices=["cad", "non-cad", "real-scan", "cad-fast"], default=None,
                    help="parameter preset (default: non-cad, or the one a --config file names)")
     p.add_argument("--config", metavar="FILE", help="YAML file overriding any config field")
     p.add_argument("--iters", type=int, metavar="N", help="iterations (default: the preset's, 1000)")

@@ -35,6 +35,8 @@ class Config:
     lr_nrm: float = 0.01
     betas: tuple = (0.9, 0.999)
     grad_clip_nrm: float = 0.8     # gradient-norm clipping, NormNet only
+    lr_schedule: str = "constant"  # constant (the paper) | cosine: from lr down to lr * lr_final over the run
+    lr_final: float = 0.1
     seed: int = 0
     # PosNet's base shape S(x_in)
     smoothing: str = "uniform"     # uniform | cotangent | bnf | none
@@ -69,6 +71,8 @@ class Config:
             raise InputError("config: networks: normnet needs output: vertex_update (there are no PosNet positions)")
         if self.output == "vertex_update" and self.networks == "posnet":
             raise InputError("config: output: vertex_update needs NormNet (networks: both or normnet)")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise InputError(f"config: lr_schedule must be constant or cosine, got '{self.lr_schedule}'")
         if self.precision not in ("fp32", "tf32", "bf16"):
             raise InputError(f"config: precision must be fp32, tf32 or bf16, got '{self.precision}'")
         if not self.widths:
@@ -87,7 +91,7 @@ class Config:
 
 
 FIELDS = {f.name for f in dataclasses.fields(Config)}
-PRESETS = ("non-cad", "cad", "real-scan")
+PRESETS = ("non-cad", "cad", "real-scan", "cad-fast")
 
 
 def from_dict(d: Mapping[str, Any], source: str = "config") -> Config:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import platform
 import time
 from dataclasses import dataclass, field
@@ -122,6 +123,16 @@ def score(noisy: Mesh, out: Mesh, gt: Optional[Mesh]) -> dict:
     after = evaluate(out.V, out.F, gt.V, gt.F)
     return {"ground_truth": gt.name, "input_aad_deg": before["aad_deg"], "output_aad_deg": after["aad_deg"],
             "input_ahd": before["ahd"], "output_ahd": after["ahd"]}
+
+
+def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
+    """Constant learning rate (the paper), or a cosine decay to ``lr * lr_final`` at the last iteration."""
+    if config.lr_schedule == "constant":
+        return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: 1.0)
+    n = max(config.iterations - 1, 1)
+    f = config.lr_final
+    return torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda it: f + (1 - f) * 0.5 * (1 + math.cos(math.pi * min(it, n) / n)))
 
 
 def precision_context(precision: str, device: torch.device):
@@ -240,6 +251,7 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         optimizers.append(torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos, betas=cfg.betas))
     if normnet is not None:
         optimizers.append(torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm, betas=cfg.betas))
+    schedulers = [lr_scheduler(opt, cfg) for opt in optimizers]
 
     def output_positions(x_out: torch.Tensor, n_out: Optional[torch.Tensor]) -> torch.Tensor:
         """PosNet's positions, or NormNet's normals applied to them (or to the input) by Eq. (8)."""
@@ -274,8 +286,9 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         loss.backward()
         if normnet is not None:
             torch.nn.utils.clip_grad_norm_(normnet.parameters(), cfg.grad_clip_nrm)
-        for opt in optimizers:
+        for opt, sched in zip(optimizers, schedulers):
             opt.step()
+            sched.step()
 
         record = {"iteration": it + 1, "loss": loss.item(), **{f"E_{n}": v.item() for n, v in terms.items()}}
         last = it + 1 == cfg.iterations

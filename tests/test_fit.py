@@ -128,3 +128,15 @@ def test_bf16_autocast_runs(noisy_ring):
     noisy, gt = noisy_ring
     r = denoise(noisy, gt=gt, iterations=3, precision="bf16")
     assert np.isfinite(r.mesh.V).all() and r.history[-1]["loss"] < r.history[0]["loss"] * 2
+
+
+def test_cosine_schedule_ends_at_lr_final():
+    cfg = Config(iterations=11, lr_schedule="cosine", lr_final=0.1)
+    opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=0.01)
+    sched = ddmp.fit.lr_scheduler(opt, cfg)
+    lrs = []
+    for _ in range(11):
+        lrs.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    assert lrs[0] == pytest.approx(0.01) and lrs[5] == pytest.approx(0.0055) and lrs[10] == pytest.approx(0.001)
