@@ -98,7 +98,8 @@ def filter_normals_bnf(V: np.ndarray, F: np.ndarray, sigma_s: float = 0.35, sigm
     matrix = _pattern(i, j, F.shape[0])
     w_spatial = area[j] * np.exp(-np.sum((c[i] - c[j]) ** 2, axis=1) / (2 * sigma_c ** 2))
     for _ in range(iterations):
-        w = w_spatial * np.exp(-np.sum((n[i] - n[j]) ** 2, axis=1) / (2 * sigma_s ** 2))
+        # np.take: a row gather about twice as fast as fancy indexing
+        w = w_spatial * np.exp(-np.sum((np.take(n, i, axis=0) - np.take(n, j, axis=0)) ** 2, axis=1) / (2 * sigma_s ** 2))
         acc = matrix(w) @ n
         length = np.linalg.norm(acc, axis=1, keepdims=True)
         n = np.where(length > 1e-300, acc / np.maximum(length, 1e-300), n)
@@ -156,7 +157,7 @@ def filter_normals_gnf(V: np.ndarray, F: np.ndarray, sigma_r: float = 0.35, sigm
     w_spatial = area[j] * np.exp(-np.sum((c[i] - c[j]) ** 2, axis=1) / (2 * sigma_s ** 2))
     w_self = area                                                # the face itself: distance 0
     for _ in range(iterations):
-        phi = np.linalg.norm(n[ea] - n[eb], axis=1)
+        phi = np.linalg.norm(np.take(n, ea, axis=0) - np.take(n, eb, axis=0), axis=1)
         inner_phi = sp.csr_matrix((phi[both.indices], both.indices, both.indptr), shape=both.shape)
         total = np.asarray(inner_phi.sum(axis=1)).ravel()
         peak = inner_phi.max(axis=1).toarray().ravel()
@@ -164,16 +165,16 @@ def filter_normals_gnf(V: np.ndarray, F: np.ndarray, sigma_r: float = 0.35, sigm
         min_dot = np.empty(nf)
         n32 = n.astype(np.float32)
         for start in range(0, nf, 8192):                         # chunks bound the [chunk, K, K] memory
-            nn = n32[rows[start:start + 8192]]
+            nn = np.take(n32, rows[start:start + 8192], axis=0)
             min_dot[start:start + 8192] = np.matmul(nn, nn.transpose(0, 2, 1)).min(axis=(1, 2))
         D = np.sqrt(np.maximum(2.0 - 2.0 * min_dot, 0.0))
         H = D * peak / (eps + total)
-        best = rows[np.arange(nf), np.argmin(H[rows], axis=1)]   # most consistent patch containing each face
+        best = rows[np.arange(nf), np.argmin(np.take(H, rows), axis=1)]   # most consistent patch containing each face
         g_patch = P @ (area[:, None] * n)
         g_patch /= np.maximum(np.linalg.norm(g_patch, axis=1, keepdims=True), 1e-300)
-        g = g_patch[best].astype(np.float32)
+        g = np.take(g_patch, best, axis=0).astype(np.float32)
         # |g_i - g_j|^2 = 2 - 2 g_i.g_j for unit vectors; float32 halves the memory traffic of the gathers
-        dist2 = np.maximum(2.0 - 2.0 * np.einsum("ij,ij->i", g[i], g[j]), 0.0)
+        dist2 = np.maximum(2.0 - 2.0 * np.einsum("ij,ij->i", np.take(g, i, axis=0), np.take(g, j, axis=0)), 0.0)
         w = w_spatial * np.exp(-dist2 / (2 * sigma_r ** 2))
         acc = matrix(w) @ n + w_self[:, None] * n
         n = acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-300)
