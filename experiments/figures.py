@@ -12,11 +12,10 @@ from ddmp.viz import plot_curves, render
 HERE = Path(__file__).parent
 
 
-def figures_for(cfg: dict, noisy, gt, results: Path = HERE / "results") -> list:
-    run = results / "runs" / cfg["mesh"] / cfg["slug"]
+def figures_for(cfg: dict, noisy, gt, run: Path, results: Path = HERE / "results") -> list:
     FIGURES = results / "figures"
     metrics = json.loads((run / "metrics.json").read_text())
-    out = load(run / f"{cfg['mesh']}_{cfg['slug']}.obj")
+    out = load(next(run.glob("*.obj")))
     panels = [dict(V=noisy.V, F=noisy.F, errors=face_angle_errors(noisy.V, gt.V, gt.F).numpy(),
                    title=f"input  {metrics['input_aad_deg']:.2f} deg"),
               dict(V=out.V, F=out.F, errors=face_angle_errors(out.V, gt.V, gt.F).numpy(),

@@ -4,8 +4,9 @@
                               [--force] [--check] [--collect-only] [--figures]
 
 Each (mesh, variant) runs once into experiments/results/runs/<mesh>/<slug>/ (the denoised mesh,
-metrics.json with the AAD curve, config.yaml); a finished run with the same iteration count is
-reused unless --force. The runner then writes experiments/results/table<N>.csv and .md, with
+metrics.json with the AAD curve, config.yaml), or <slug>-it<N>/ when --iters shortens it; a
+finished run is reused unless --force, and a table row shows the full-length run where there is
+one, else the longest quick run (marked "quick run"). The runner then writes experiments/results/table<N>.csv and .md, with
 every row beside the paper's value. --check exits 1 where a full-length DDMP row misses its
 tolerance: AAD <= paper + 0.3 deg on the paper's own inputs, + 0.6 deg on synthesized inputs
 (AHD above paper x 1.2 is flagged, not failed).
@@ -76,18 +77,33 @@ def inputs(cfg: dict) -> tuple:
     return Mesh(V, gt.F, str(path)), gt
 
 
-def run_dir(cfg: dict) -> Path:
-    return RESULTS / "runs" / cfg["mesh"] / cfg["slug"]
+def full_iterations(cfg: dict):
+    return load_config(cfg["preset"]).iterations if cfg["method"] == "ddmp" else None
+
+
+def run_dir(cfg: dict, iters=None) -> Path:
+    """``runs/<mesh>/<slug>`` for a full-length run, ``runs/<mesh>/<slug>-it<N>`` for a shorter one,
+    so that a quick pass never overwrites a full-length result."""
+    short = iters is not None and cfg["method"] == "ddmp" and iters != full_iterations(cfg)
+    return RESULTS / "runs" / cfg["mesh"] / (f"{cfg['slug']}-it{iters}" if short else cfg["slug"])
+
+
+def finished_run(cfg: dict):
+    """The run directory to report for a row: the full-length run, else the longest quick run."""
+    full = run_dir(cfg)
+    if (full / "metrics.json").exists():
+        return full
+    quick = sorted(full.parent.glob(f"{cfg['slug']}-it*/metrics.json"),
+                   key=lambda p: int(p.parent.name.rsplit("-it", 1)[1]))
+    return quick[-1].parent if quick else None
 
 
 def run_one(cfg: dict, iters, device, force: bool, progress: bool = True) -> dict:
-    out = run_dir(cfg)
+    out = run_dir(cfg, iters)
     done = out / "metrics.json"
-    want = iters or (load_config(cfg["preset"]).iterations if cfg["method"] == "ddmp" else None)
+    want = iters or full_iterations(cfg)
     if done.exists() and not force:
-        m = json.loads(done.read_text())
-        if cfg["method"] != "ddmp" or m.get("iterations") == want:
-            return m
+        return json.loads(done.read_text())
     noisy, gt = inputs(cfg)
     stem = f"{cfg['mesh']}_{cfg['slug']}"
     code = commit()                     # the code that runs, not what HEAD is when it ends
@@ -117,9 +133,9 @@ def collect(table: int) -> list:
                "paper_input_aad_deg": m["paper_input_aad_deg"], "paper_aad_deg": float(p["aad_deg"]),
                "paper_ahd_1e-3": float(p["ahd_1e-3"])}
         cfg = ours.get((mesh, variant))
-        metrics = None
-        if cfg is not None and (run_dir(cfg) / "metrics.json").exists():
-            metrics = json.loads((run_dir(cfg) / "metrics.json").read_text())
+        metrics, found = None, finished_run(cfg) if cfg is not None else None
+        if found is not None:
+            metrics = json.loads((found / "metrics.json").read_text())
         if variant == "Input":
             if mesh not in input_scores and m["input"] != "no data":
                 try:
@@ -138,7 +154,7 @@ def collect(table: int) -> list:
         elif metrics is None:
             row["status"] = "not run"
         else:
-            full = cfg["method"] != "ddmp" or metrics["iterations"] >= load_config(cfg["preset"]).iterations
+            full = cfg["method"] != "ddmp" or metrics["iterations"] >= full_iterations(cfg)
             row.update({"method": cfg["method"], "input_aad_deg": metrics.get("input_aad_deg"),
                         "aad_deg": metrics["output_aad_deg"], "ahd_1e-3": metrics["output_ahd"] * 1e3,
                         "iterations": metrics.get("iterations", ""), "wall_s": metrics["wall_time_s"],
@@ -225,9 +241,10 @@ def main(argv=None) -> int:
                       f"{m['wall_time_s']:.0f} s)")
             except DDMPError as exc:
                 print(f"{label}: skipped: {exc}")
-        if args.figures and (run_dir(cfg) / "metrics.json").exists():
+        found = finished_run(cfg)
+        if args.figures and found is not None:
             from .figures import figures_for
-            figures_for(cfg, *inputs(cfg), results=RESULTS)
+            figures_for(cfg, *inputs(cfg), run=found, results=RESULTS)
     rows = collect(args.table)
     paths = write(args.table, rows)
     print(f"wrote {paths[0]} and {paths[1]}")

@@ -60,6 +60,13 @@ def test_quick_run_end_to_end(results):
     except runner.InputError as exc:
         pytest.skip(f"paper data not present ({exc})")
     assert runner.main(["--table", "3", "--mesh", "twelve", "--variant", "NormNet", "--iters", "2", "--quiet"]) == 0
-    m = json.loads((results / "runs" / "twelve" / "normnet" / "metrics.json").read_text())
+    m = json.loads((results / "runs" / "twelve" / "normnet-it2" / "metrics.json").read_text())
     assert m["iterations"] == 2 and m["input_kind"] == "synthesized" and m["variant_config"]["networks"] == "normnet"
     assert "| twelve | NormNet |" in (results / "table3.md").read_text()
+
+
+def test_quick_pass_does_not_overwrite_a_full_run(results):
+    fake_run(results, "twelve", "normnet", 1.5)
+    cfg = [c for c in runner.configs(3, "twelve", "NormNet")][0]
+    assert runner.run_dir(cfg, 2).name == "normnet-it2" and runner.run_dir(cfg, 1000).name == "normnet"
+    assert runner.finished_run(cfg).name == "normnet"
