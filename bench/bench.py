@@ -137,14 +137,15 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
         if it >= warmup:
             for key, val in zip(parts, (a, b, c, d, e, total)):
                 parts[key].append(val)
+    # peak memory of the fit itself, before the floor measurement allocates its own tensors
+    rec["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    if device.type == "cuda":
+        rec["peak_cuda_mb"] = round(torch.cuda.max_memory_allocated() / 2 ** 20, 1)
     rec["stages_s"] = {k: round(v, 4) for k, v in stage.items()}
     rec["iteration_s"] = {k: round(statistics.median(v), 4) for k, v in parts.items()}
     rec["iterations_timed"] = iters
     rec["floor_s"] = round(floor_time(mesh.n_vertices, mesh.n_faces, cfg, device, max(5, iters // 2)), 4)
     rec["ratio_to_floor"] = round(rec["iteration_s"]["iteration"] / rec["floor_s"], 3)
-    rec["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
-    if device.type == "cuda":
-        rec["peak_cuda_mb"] = round(torch.cuda.max_memory_allocated() / 2 ** 20, 1)
     rec["baselines_s"] = {}
     from ddmp import baselines
     for name in baselines.NAMES:
