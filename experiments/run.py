@@ -224,7 +224,11 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true", help="exit 1 if a full-length DDMP row misses its tolerance")
     ap.add_argument("--figures", action="store_true", help="also draw the figures of each run")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--results", type=Path, help="results folder (default: experiments/results)")
     args = ap.parse_args(argv)
+    if args.results:
+        global RESULTS
+        RESULTS = args.results
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)

@@ -1,0 +1,36 @@
+k_pos: 3.0
+k_lap: 0.0
+k_nrm: 3.0
+k_bnf: 4.0
+k_con: 2.0
+bnf_iterations: 5
+bnf_sigma_s: 0.3
+bnf_warmup: 100
+bnf_target_grad: true
+bnf_source: normnet
+iterations: 1000
+lr_pos: 0.01
+lr_nrm: 0.01
+betas:
+- 0.9
+- 0.999
+grad_clip_nrm: 0.8
+seed: 0
+smoothing: uniform
+smoothing_iterations: 30
+code_dim: 16
+widths:
+- 32
+- 64
+- 128
+- 256
+- 256
+- 512
+- 512
+- 256
+- 256
+- 128
+- 64
+- 32
+negative_slope: 0.01
+preset: cad
