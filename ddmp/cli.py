@@ -75,11 +75,15 @@ def _fit_kwargs(args) -> dict:
 
 
 def _summary(metrics: dict) -> str:
-    if "output_aad_deg" in metrics:
-        return (f"AAD {metrics['input_aad_deg']:.2f} -> {metrics['output_aad_deg']:.2f} deg, "
-                f"AHD {metrics['input_ahd'] * 1e3:.2f} -> {metrics['output_ahd'] * 1e3:.2f} e-3 "
-                f"({metrics['iterations']} iterations, {metrics['wall_time_s']:.1f} s on {metrics['device']})")
-    return f"{metrics['iterations']} iterations, {metrics['wall_time_s']:.1f} s on {metrics['device']}"
+    """One line: AAD/AHD before and after (with a ground truth), then what the run took."""
+    if "iterations" in metrics:
+        took = f"{metrics['iterations']} iterations, {metrics['wall_time_s']:.1f} s on {metrics['device']}"
+    else:                                   # a classical baseline: no iterations, no device
+        took = f"{metrics['wall_time_s']:.2f} s"
+    if "output_aad_deg" not in metrics:
+        return took
+    return (f"AAD {metrics['input_aad_deg']:.2f} -> {metrics['output_aad_deg']:.2f} deg, "
+            f"AHD {metrics['input_ahd'] * 1e3:.2f} -> {metrics['output_ahd'] * 1e3:.2f} e-3 ({took})")
 
 
 def cmd_denoise(args) -> int:
@@ -122,12 +126,7 @@ def cmd_baseline(args, extra) -> int:
     result = run_baseline(args.method, noisy, gt=args.gt, **_baseline_params(args.method, extra))
     out = Path(args.out) if args.out else Path("ddmp_out") / f"{noisy.stem}_{args.method}"
     paths = result.save(out, stem=f"{noisy.stem}_{args.method}", suffix=noisy.suffix.lower())
-    m = result.metrics
-    if "output_aad_deg" in m:
-        print(f"{args.method}: AAD {m['input_aad_deg']:.2f} -> {m['output_aad_deg']:.2f} deg, "
-              f"AHD {m['input_ahd'] * 1e3:.2f} -> {m['output_ahd'] * 1e3:.2f} e-3 ({m['wall_time_s']:.2f} s)")
-    else:
-        print(f"{args.method}: {m['wall_time_s']:.2f} s")
+    print(f"{args.method}: {_summary(result.metrics)}")
     print(f"wrote {paths['mesh']}, {paths['metrics']}, {paths['config']}")
     return 0
 
@@ -146,12 +145,10 @@ def cmd_noise(args) -> int:
 
 def cmd_eval(args) -> int:
     from .mesh import load
-    from .metrics import evaluate
+    from .metrics import check_same_connectivity, evaluate
     out, gt = load(args.output), load(args.gt)
-    try:
-        m = evaluate(out.V, out.F, gt.V, gt.F)
-    except InputError as exc:
-        raise InputError(f"{args.gt}: {exc}".replace(f"{args.gt}: ground truth: ", f"{args.gt}: ")) from None
+    check_same_connectivity(out.F, gt.F, args.gt)       # so the error names the file
+    m = evaluate(out.V, out.F, gt.V, gt.F)
     print(json.dumps(m) if args.json else f"AAD {m['aad_deg']:.3f} deg  AHD {m['ahd'] * 1e3:.3f} e-3")
     return 0
 
