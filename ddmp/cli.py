@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
@@ -32,6 +33,12 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--gt", help="ground truth with the same faces, for scoring only")
     d.add_argument("-o", "--out", metavar="DIR", help="output folder (default: ddmp_out/<name>)")
     d.add_argument("--save-every", type=int, default=0, metavar="N", help="also write the mesh every N iterations")
+    d.add_argument("--viewer", action="store_true",
+                   help="live 3D view in the browser while fitting (needs ddmp[viewer])")
+    d.add_argument("--port", type=int, default=8080, help="viewer port (0: any free port; default 8080)")
+    d.add_argument("--host", default="127.0.0.1",
+                   help="viewer interface (default 127.0.0.1, this machine only; 0.0.0.0 exposes it)")
+    d.add_argument("--keep-viewer", action="store_true", help="keep serving the result after the fit, until Ctrl-C")
     _add_fit_args(d)
 
     n = sub.add_parser("noise", help="add synthetic noise along vertex normals")
@@ -54,6 +61,18 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("output")
     e.add_argument("gt")
     e.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+    r = sub.add_parser("render", help="offscreen PNG of a mesh, faces coloured by error against a ground truth")
+    r.add_argument("mesh")
+    r.add_argument("--gt", help="ground truth with the same faces: colour faces by angular error (0-30 deg)")
+    r.add_argument("--views", type=int, default=3, choices=[1, 2, 3], help="standard viewpoints, side by side")
+    r.add_argument("--size", type=int, nargs=2, metavar=("W", "H"), help="image size in pixels (default 400 x 400 a view)")
+    r.add_argument("--title", help="title over the image (default: the file name, and AAD with --gt)")
+    r.add_argument("-o", "--out", required=True, metavar="PNG")
+
+    c = sub.add_parser("curves", help="plot the loss terms (and AAD) of a denoise run against iteration")
+    c.add_argument("run", metavar="RUN_DIR", help="output folder of `ddmp denoise` (or its log.jsonl / metrics.json)")
+    c.add_argument("-o", "--out", required=True, metavar="PNG")
 
     m = sub.add_parser("demo", help="make a noisy CAD-like part, denoise it, print AAD before and after")
     m.add_argument("-o", "--out", default="demo_out", metavar="DIR")
@@ -88,13 +107,90 @@ def _summary(metrics: dict) -> str:
 
 def cmd_denoise(args) -> int:
     from . import denoise
+    from .mesh import load
     noisy = Path(args.noisy)
     out = Path(args.out) if args.out else Path("ddmp_out") / noisy.stem
-    result = denoise(noisy, gt=args.gt, save_every=args.save_every,
-                     save_dir=out / "iterations" if args.save_every else None, **_fit_kwargs(args))
-    paths = result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
-    print(_summary(result.metrics))
-    print(f"wrote {paths['mesh']}, {paths['metrics']}, {paths['config']}")
+    kwargs = _fit_kwargs(args)
+    viewer = None
+    if args.viewer:
+        from .fit import load_ground_truth
+        from .viewer import Viewer
+        mesh = load(noisy)
+        viewer = Viewer(mesh, load_ground_truth(args.gt, mesh), host=args.host, port=args.port)
+        print(f"viewer: {viewer.url}", file=sys.stderr)
+        kwargs["on_mesh"] = viewer.update
+    try:
+        result = denoise(noisy, gt=args.gt, save_every=args.save_every, log_path=out / "log.jsonl",
+                         save_dir=out / "iterations" if args.save_every else None, **kwargs)
+        paths = result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
+        print(_summary(result.metrics))
+        print(f"wrote {paths['mesh']}, {paths['metrics']}, {paths['config']}, {out / 'log.jsonl'}")
+        if viewer is not None and args.keep_viewer:
+            print(f"viewer: still serving {viewer.url}; Ctrl-C to quit", file=sys.stderr)
+            try:
+                while True:
+                    time.sleep(3600)
+            except KeyboardInterrupt:
+                pass
+    finally:
+        if viewer is not None:
+            viewer.close()
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .mesh import load
+    from .metrics import check_same_connectivity, face_angle_errors
+    from .viz import VIEWS, render
+    mesh = load(args.mesh)
+    errors, title = None, args.title or Path(args.mesh).name
+    if args.gt:
+        gt = load(args.gt)
+        check_same_connectivity(mesh.F, gt.F, args.gt)
+        errors = face_angle_errors(mesh.V, gt.V, mesh.F).numpy()
+        title = args.title or f"{Path(args.mesh).name}: AAD {errors.mean():.2f} deg"
+    if args.size and min(args.size) < 16:
+        raise InputError(f"--size must be at least 16 x 16 pixels, got {args.size[0]} x {args.size[1]}")
+    pixels = tuple(args.size) if args.size else (400 * args.views, 400)
+    path = render([dict(V=mesh.V, F=mesh.F, errors=errors, title=title)], args.out, views=VIEWS[:args.views],
+                  pixels=pixels)
+    print(f"wrote {path}")
+    return 0
+
+
+def read_log(run) -> list:
+    """The per-iteration records of a denoise run: ``log.jsonl``, else ``metrics.json``'s history."""
+    run = Path(run)
+    candidates = [run] if run.is_file() else [run / "log.jsonl", run / "metrics.json"]
+    for path in candidates:
+        if not path.is_file():
+            continue
+        text = path.read_text()
+        try:
+            if path.suffix == ".jsonl":
+                # the last line of a log that is still being written may be cut off
+                lines = text.splitlines()
+                records = [json.loads(line) for line in lines[:-1] if line.strip()]
+                if lines:
+                    try:
+                        records.append(json.loads(lines[-1]))
+                    except json.JSONDecodeError:
+                        pass
+            else:
+                records = json.loads(text).get("history", [])
+        except (json.JSONDecodeError, AttributeError) as exc:
+            raise InputError(f"{path}: not a ddmp log ({exc})") from None
+        if records and all(isinstance(r, dict) and "iteration" in r for r in records):
+            return records
+        raise InputError(f"{path}: no iteration records in it")
+    raise InputError(f"{run}: no log.jsonl or metrics.json (is it the output folder of `ddmp denoise`?)")
+
+
+def cmd_curves(args) -> int:
+    from .viz import plot_log
+    records = read_log(args.run)
+    path = plot_log(records, args.out, title=str(args.run))
+    print(f"wrote {path} ({len(records)} iterations)")
     return 0
 
 
@@ -178,7 +274,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args, extra = parser.parse_known_args(argv)
     if extra and args.command != "baseline":
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
-    handlers = {"denoise": cmd_denoise, "noise": cmd_noise, "eval": cmd_eval, "demo": cmd_demo}
+    handlers = {"denoise": cmd_denoise, "noise": cmd_noise, "eval": cmd_eval, "demo": cmd_demo,
+                "render": cmd_render, "curves": cmd_curves}
     try:
         return cmd_baseline(args, extra) if args.command == "baseline" else handlers[args.command](args)
     except DDMPError as exc:

@@ -125,6 +125,15 @@ def score(noisy: Mesh, out: Mesh, gt: Optional[Mesh]) -> dict:
             "input_ahd": before["ahd"], "output_ahd": after["ahd"]}
 
 
+def _open_log(path):
+    """A fresh JSON-lines log (truncated: one log per run), or None."""
+    if path is None:
+        return None
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path.open("w")
+
+
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
     """Constant learning rate (the paper), or a cosine decay to ``lr * lr_final`` at the last iteration."""
     if config.lr_schedule == "constant":
@@ -207,7 +216,9 @@ def versions() -> dict:
 def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] = None, preset: Optional[str] = None,
             config: Optional[Union[Config, str, Path]] = None, *, device=None, progress: bool = False,
             eval_every: int = 10, save_every: int = 0, save_dir: Optional[Union[str, Path]] = None,
-            callback: Optional[Callable[[int, dict], None]] = None, **overrides) -> DenoiseResult:
+            callback: Optional[Callable[[int, dict], None]] = None, log_path: Optional[Union[str, Path]] = None,
+            on_mesh: Optional[Callable[[int, np.ndarray, dict], None]] = None, mesh_every: int = 10,
+            **overrides) -> DenoiseResult:
     """Denoise one mesh with DDMP.
 
     Args:
@@ -220,6 +231,12 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         eval_every: with ``gt``, record AAD every this many iterations.
         save_every, save_dir: write the intermediate mesh every ``save_every`` iterations.
         callback: called as ``callback(iteration, record)`` after each iteration.
+        log_path: append one JSON line per iteration (the record: loss, each E_ term, AAD when
+            scored) to this file while fitting, for ``ddmp curves`` and for watching a long run.
+            It is a log: a failed run leaves the lines it got to.
+        on_mesh: called as ``on_mesh(iteration, V, record)`` every ``mesh_every`` iterations (and
+            at the last) with the current output positions ``V [N_v, 3]`` in the input's frame
+            (the live viewer).
         overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1``.
     """
     mesh = as_mesh(mesh)
@@ -230,6 +247,8 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
     gt_mesh = load_ground_truth(gt, mesh)
     if save_every and save_dir is None:
         raise InputError("save_every needs save_dir")
+    if on_mesh is not None and mesh_every < 1:
+        raise InputError(f"mesh_every must be at least 1, got {mesh_every}")
     device = resolve_device(device)
 
     # Unreferenced vertices take no part in the fit and are written back unchanged.
@@ -267,6 +286,7 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         return V
 
     history = []
+    log = _open_log(log_path)
     start = time.perf_counter()
     bar = tqdm(range(cfg.iterations), disable=not progress, desc="ddmp", unit="it", dynamic_ncols=True)
     x_out, n_out, shown = p.x_in, None, {}
@@ -295,15 +315,22 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         if x_gt is not None and ((it + 1) % eval_every == 0 or last):
             record["aad_deg"] = aad(output_positions(x_out, n_out), x_gt, p.faces)
         history.append(record)
+        if log is not None:
+            log.write(json.dumps(record) + "\n")
+            log.flush()
         if progress:
             shown.update({k: round(v, 3) for k, v in record.items() if k in ("loss", "aad_deg")})
             bar.set_postfix(shown, refresh=False)
         if save_every and ((it + 1) % save_every == 0 or last):
             save(Path(save_dir) / f"iter_{it + 1:05d}{Path(mesh.name).suffix or '.obj'}",
                  to_input_frame(output_positions(x_out, n_out)), mesh.F)
+        if on_mesh is not None and ((it + 1) % mesh_every == 0 or last):
+            on_mesh(it + 1, to_input_frame(output_positions(x_out, n_out)), record)
         if callback is not None:
             callback(it + 1, record)
     wall = time.perf_counter() - start
+    if log is not None:
+        log.close()
 
     out = Mesh(to_input_frame(output_positions(x_out, n_out)), mesh.F.copy(), name=f"{mesh.name} (denoised)")
     metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,

@@ -2,6 +2,7 @@
 AAD curves. Needs matplotlib (``pip install ddmp[viz]``); nothing here is on the fitting path."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -21,6 +22,21 @@ def _matplotlib():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
+
+
+def _savefig(fig, path, dpi: int) -> Path:
+    """Write the PNG atomically (a temporary file beside it, then a rename) and close the figure."""
+    import matplotlib.pyplot as plt
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.part")
+    try:
+        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+    return path
 
 
 def _rotation(azimuth: float, elevation: float) -> np.ndarray:
@@ -64,29 +80,74 @@ def draw_mesh(ax, V: np.ndarray, F: np.ndarray, errors: Optional[np.ndarray] = N
 
 
 def render(panels: Sequence[dict], path, views: Sequence = VIEWS[:1], size: tuple = (4.0, 4.0),
-           colorbar: bool = True, dpi: int = 100) -> Path:
+           colorbar: bool = True, dpi: int = 100, pixels: Optional[tuple] = None) -> Path:
     """Render ``panels`` (dicts with ``V``, ``F``, optional ``errors``, ``title``) side by side,
-    one row per view, to a PNG at ``path``."""
+    one row per view (one panel: the views side by side), to a PNG at ``path``.
+
+    ``size`` is inches per cell; ``pixels = (width, height)`` fixes the whole image instead.
+    """
     plt = _matplotlib()
-    fig, axes = plt.subplots(len(views), len(panels), figsize=(size[0] * len(panels), size[1] * len(views)),
-                             squeeze=False)
+    cells = [(r, c, view, p) for r, view in enumerate(views) for c, p in enumerate(panels)]
+    if len(panels) == 1:
+        cells = [(0, r, view, p) for r, _, view, p in cells]
+    rows, cols = max(r for r, *_ in cells) + 1, max(c for _, c, *_ in cells) + 1
+    figsize = (pixels[0] / dpi, pixels[1] / dpi) if pixels else (size[0] * cols, size[1] * rows)
+    fig, axes = plt.subplots(rows, cols, figsize=figsize, squeeze=False)
     all_V = np.concatenate([p["V"] for p in panels])
     frame = (0.5 * (all_V.max(0) + all_V.min(0)), 0.6 * np.ptp(all_V, 0).max())
-    for r, view in enumerate(views):
-        for c, p in enumerate(panels):
-            draw_mesh(axes[r][c], p["V"], p["F"], p.get("errors"), view, frame=frame)
-            if r == 0 and p.get("title"):
-                axes[r][c].set_title(p["title"], fontsize=11)
+    for r, c, view, p in cells:
+        draw_mesh(axes[r][c], p["V"], p["F"], p.get("errors"), view, frame=frame)
+        if r == 0 and p.get("title") and (c == 0 or len(panels) > 1):
+            axes[r][c].set_title(p["title"], fontsize=11)
     if colorbar and any(p.get("errors") is not None for p in panels):
         import matplotlib.cm as cm
         from matplotlib.colors import Normalize
         sm = cm.ScalarMappable(norm=Normalize(*ERROR_RANGE_DEG), cmap="jet")
         fig.colorbar(sm, ax=axes.ravel().tolist(), shrink=0.6, label="angular error (deg)")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _savefig(fig, path, dpi)
+
+
+def _log_degrees(ax) -> None:
+    """A log axis labelled in plain degrees (2, 3, 5, 10 rather than 10^0.3)."""
+    from matplotlib.ticker import FormatStrFormatter, LogLocator
+    ax.set_yscale("log")
+    ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0)))
+    ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(FormatStrFormatter(""))
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def plot_log(records: Sequence[dict], path, title: str = "") -> Path:
+    """Loss terms (left, log scale) and, where the records have it, AAD (right) against
+    iteration, from the per-iteration records of a fit (``log.jsonl`` or ``history``)."""
+    plt = _matplotlib()
+    terms = [k for k in records[0] if k == "loss" or k.startswith("E_")]
+    scored = [r for r in records if "aad_deg" in r]
+    fig, axes = plt.subplots(1, 2 if scored else 1, figsize=(11 if scored else 6, 4), squeeze=False)
+    ax = axes[0][0]
+    it = [r["iteration"] for r in records]
+    for k in terms:
+        y = np.array([r.get(k, np.nan) for r in records], dtype=float)
+        if np.all(~np.isfinite(y) | (y <= 0)):      # a term that is zero throughout (k = 0) has no log plot
+            continue
+        ax.plot(it, y, label=k, lw=2.0 if k == "loss" else 1.2)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("value (unweighted terms; loss weighted)")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("loss terms")
+    if scored:
+        ax = axes[0][1]
+        ax.plot([r["iteration"] for r in scored], [r["aad_deg"] for r in scored], color="k")
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("AAD (deg)")
+        _log_degrees(ax)
+        ax.set_title(f"AAD against the ground truth (last {scored[-1]['aad_deg']:.2f} deg)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _savefig(fig, path, 100)
 
 
 def plot_curves(curves: dict, path, reference: Optional[dict] = None, title: str = "") -> Path:
@@ -100,13 +161,8 @@ def plot_curves(curves: dict, path, reference: Optional[dict] = None, title: str
         ax.plot(x, y, "o", label=label)
     ax.set_xlabel("iteration")
     ax.set_ylabel("AAD (deg)")
-    ax.set_yscale("log")
-    ax.grid(True, which="both", alpha=0.3)
+    _log_degrees(ax)
     ax.legend()
     ax.set_title(title)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _savefig(fig, path, 100)

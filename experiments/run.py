@@ -57,7 +57,7 @@ def configs(table: int, mesh=None, variant=None) -> list:
     for path in sorted((HERE / "configs" / f"table{table}").glob("*.yaml")):
         cfg = yaml.safe_load(path.read_text())
         cfg["slug"] = path.stem.split("__", 1)[1]
-        if (mesh is None or cfg["mesh"] == mesh) and (variant is None or cfg["variant"] == variant):
+        if (mesh is None or cfg["mesh"] == mesh) and (variant is None or variant in (cfg["variant"], cfg["slug"])):
             out.append(cfg)
     return out
 
@@ -215,7 +215,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Reproduce the paper's tables.")
     ap.add_argument("--table", type=int, required=True, choices=sorted(TABLES))
     ap.add_argument("--mesh")
-    ap.add_argument("--variant")
+    ap.add_argument("--variant", help="a variant name as in the paper (\"DDMP w/o E_con\") or its slug (ddmp-nocon)")
     ap.add_argument("--iters", type=int, help="iterations for DDMP rows (default: the preset's 1000)")
     ap.add_argument("--device", default=None)
     ap.add_argument("--threads", type=int)

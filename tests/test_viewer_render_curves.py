@@ -1,0 +1,170 @@
+"""Issue 7: the live viewer, `ddmp render` and `ddmp curves`."""
+import json
+import time
+import urllib.error
+import urllib.request
+
+import numpy as np
+import pytest
+
+from ddmp import shapes
+from ddmp.cli import main
+from ddmp.mesh import Mesh, save
+from ddmp.noise import gaussian_noise
+
+pytest.importorskip("matplotlib", reason="render and curves need matplotlib (ddmp[viz])")
+
+
+@pytest.fixture
+def pair(tmp_path):
+    V, F = shapes.flanged_ring(24)
+    gt = save(tmp_path / "part_gt.obj", V, F)
+    noisy = save(tmp_path / "part_noise.obj", gaussian_noise(V, F, 0.3, seed=0), F)
+    return noisy, gt
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+# ------------------------------------------------------------------ viewer
+
+def _wait(pred, timeout=10.0):
+    end = time.time() + timeout
+    while not pred() and time.time() < end:
+        time.sleep(0.05)
+    return pred()
+
+
+def test_viewer_serves_on_localhost_and_stops(pair):
+    pytest.importorskip("viser", reason="the viewer needs viser (ddmp[viewer])")
+    from ddmp.mesh import load
+    from ddmp.viewer import Viewer
+    noisy, gt = load(pair[0]), load(pair[1])
+    viewer = Viewer(noisy, gt, port=0)
+    try:
+        assert viewer.host == "127.0.0.1" and viewer.url.startswith("http://127.0.0.1:")
+        with urllib.request.urlopen(viewer.url, timeout=10) as r:
+            assert r.status == 200 and b"<html" in r.read(2000).lower()
+        viewer.update(10, gt.V, {"loss": 1.5, "E_pos": 0.25})
+        assert _wait(lambda: viewer.shown == 10)
+        # the panel shows the AAD of the mesh on screen: the ground truth itself scores 0
+        assert "iteration** 10" in viewer._status.content and "AAD** 0.00 deg" in viewer._status.content
+    finally:
+        viewer.close()
+    viewer.close()                                   # idempotent
+    with pytest.raises((urllib.error.URLError, ConnectionError, OSError)):
+        urllib.request.urlopen(viewer.url, timeout=3)
+
+
+def test_viewer_drops_stale_snapshots(pair):
+    """update() only stores the newest snapshot: a burst of updates draws the last one."""
+    pytest.importorskip("viser", reason="the viewer needs viser (ddmp[viewer])")
+    from ddmp.mesh import load
+    from ddmp.viewer import Viewer
+    noisy = load(pair[0])
+    with Viewer(noisy, None, port=0) as viewer:
+        for it in range(1, 201):
+            viewer.update(it, noisy.V, {"loss": 1.0})
+        assert _wait(lambda: viewer.shown == 200)
+        assert "AAD" not in viewer._status.content                # no ground truth, no AAD
+
+
+def test_viewer_on_a_busy_port_moves_and_says_where(pair):
+    """viser moves to the next free port; the URL the viewer reports is the one it serves."""
+    pytest.importorskip("viser", reason="the viewer needs viser (ddmp[viewer])")
+    import socket
+    from ddmp.mesh import load
+    from ddmp.viewer import Viewer
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        with Viewer(load(pair[0]), port=port) as viewer:
+            assert viewer.port != port
+            with urllib.request.urlopen(viewer.url, timeout=10) as r:
+                assert r.status == 200
+
+
+def test_denoise_hands_meshes_to_on_mesh_in_the_input_frame(pair):
+    from ddmp import denoise
+    from ddmp.mesh import load
+    noisy = load(pair[0])
+    shifted = Mesh(noisy.V * 7.0 + np.array([100.0, -5.0, 3.0]), noisy.F, name="shifted")
+    seen = []
+    denoise(shifted, preset="cad", iterations=12, on_mesh=lambda it, V, rec: seen.append((it, V, rec)))
+    assert [it for it, _, _ in seen] == [10, 12]                 # every 10, and the last
+    V = seen[-1][1]
+    assert V.shape == noisy.V.shape
+    assert np.abs(V.mean(0) - shifted.V.mean(0)).max() < 0.05 * np.ptp(shifted.V, 0).max()
+
+
+def test_cli_denoise_with_viewer(pair, tmp_path, capsys):
+    pytest.importorskip("viser", reason="the viewer needs viser (ddmp[viewer])")
+    noisy, gt = pair
+    code, out, err = run(capsys, "denoise", noisy, "--gt", gt, "--iters", 10, "--quiet", "-o", tmp_path / "o",
+                         "--viewer", "--port", 0)
+    assert code == 0, err
+    assert "viewer: http://127.0.0.1:" in err
+    assert (tmp_path / "o" / "metrics.json").is_file()
+
+
+# ------------------------------------------------------------------ render
+
+def test_render_png_of_requested_size(pair, tmp_path, capsys):
+    import matplotlib.image as mpimg
+    noisy, gt = pair
+    code, out, _ = run(capsys, "render", noisy, "--gt", gt, "--views", 2, "--size", 500, 260, "-o", tmp_path / "r.png")
+    assert code == 0 and "wrote" in out
+    img = mpimg.imread(tmp_path / "r.png")
+    assert img.shape[:2] == (260, 500)
+    painted = np.abs(img[:, :, :3] - 1.0).sum(axis=2) > 0.1
+    assert painted.mean() > 0.03
+    # coloured by error: the noisy input has faces well above 0 deg, so not only grey/blue shading
+    rgb = img[painted][:, :3]
+    assert (rgb[:, 0] - rgb[:, 2] > 0.3).any()
+
+
+def test_render_plain_is_grey(pair, tmp_path, capsys):
+    import matplotlib.image as mpimg
+    code, _, _ = run(capsys, "render", pair[1], "--views", 1, "-o", tmp_path / "g.png")
+    img = mpimg.imread(tmp_path / "g.png")[:, :, :3]
+    assert img.shape[:2] == (400, 400)
+    painted = img[np.abs(img - 1.0).sum(axis=2) > 0.1]
+    assert len(painted) > 1000 and np.abs(painted - painted.mean(axis=1, keepdims=True)).max() < 0.02
+
+
+def test_render_rejects_other_connectivity(pair, tmp_path, capsys):
+    V, F = shapes.octahedron()
+    other = save(tmp_path / "octa.obj", V, F)
+    code, _, err = run(capsys, "render", pair[0], "--gt", other, "-o", tmp_path / "x.png")
+    assert code == 2 and "connectivity differs" in err and not (tmp_path / "x.png").exists()
+
+
+# ------------------------------------------------------------------ curves
+
+def test_curves_from_a_real_log(pair, tmp_path, capsys):
+    noisy, gt = pair
+    assert run(capsys, "denoise", noisy, "--gt", gt, "--iters", 12, "--quiet", "-o", tmp_path / "o")[0] == 0
+    lines = (tmp_path / "o" / "log.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines]
+    assert [r["iteration"] for r in records] == list(range(1, 13))
+    assert [r["iteration"] for r in records if "aad_deg" in r] == [10, 12]
+    assert {"loss", "E_pos", "E_nrm", "E_bnf", "E_con"} <= set(records[0])
+    code, out, _ = run(capsys, "curves", tmp_path / "o", "-o", tmp_path / "c.png")
+    assert code == 0 and "(12 iterations)" in out
+    assert (tmp_path / "c.png").stat().st_size > 5000
+
+
+def test_curves_tolerates_a_log_being_written(tmp_path, capsys):
+    log = tmp_path / "log.jsonl"
+    log.write_text('{"iteration": 1, "loss": 2.0, "E_pos": 1.0}\n{"iteration": 2, "loss": 1.5, "E_pos": 0.8}\n{"itera')
+    code, out, _ = run(capsys, "curves", log, "-o", tmp_path / "c.png")
+    assert code == 0 and "(2 iterations)" in out
+
+
+def test_curves_without_a_log_is_a_clear_error(tmp_path, capsys):
+    code, _, err = run(capsys, "curves", tmp_path, "-o", tmp_path / "c.png")
+    assert code == 2 and "no log.jsonl or metrics.json" in err
