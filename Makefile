@@ -23,14 +23,22 @@ $(STAMP): setup.cfg pyproject.toml
 demo: install
 	$(BIN)/ddmp demo -o demo_out
 
-test: install
+# The tests also cover the optional extras (viewer, Ray), so they are installed here, not for the demo.
+EXTRAS_STAMP := $(VENV)/.ddmp-extras-installed
+$(EXTRAS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[test,viewer,ray]"
+	touch $@
+
+test: install $(EXTRAS_STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
 
 # Reproduce the paper's tables (CPU: hours at 1000 iterations; pass ARGS="--iters 50" for a quick pass,
 # ARGS="--device cuda" on a GPU). Finished runs are reused; results land in experiments/results/.
+# RAY=1 runs the rows as Ray tasks (a local instance, or RAY_ADDRESS's cluster; ARGS="--gpus-per-run 0.5").
 ARGS ?=
-table1 table3 table4: install
-	$(BIN)/python -m experiments.run --table $(subst table,,$@) --figures $(ARGS)
+RAY ?=
+table1 table3 table4: install $(if $(RAY),$(EXTRAS_STAMP))
+	$(BIN)/python -m experiments.run --table $(subst table,,$@) --figures $(if $(RAY),--ray) $(ARGS)
 
 bench: install
 	$(BIN)/python -m bench.bench $(ARGS)

@@ -24,6 +24,14 @@ def _add_fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_ray_args(p: argparse.ArgumentParser, unit: str) -> None:
+    p.add_argument("--address", help="join this Ray cluster (default: $RAY_ADDRESS, else a local instance)")
+    p.add_argument(f"--cpus-per-{unit}", type=float, default=2 if unit == "run" else 1, dest="cpus",
+                   help=f"CPUs per {unit}; also its torch threads (default {2 if unit == 'run' else 1})")
+    p.add_argument(f"--gpus-per-{unit}", type=float, default=0, dest="gpus",
+                   help=f"GPUs per {unit}, fractions share one (default 0)")
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ddmp", description="Dual Deep Mesh Prior: denoise a triangle mesh from itself alone.")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -73,6 +81,28 @@ def _parser() -> argparse.ArgumentParser:
     c = sub.add_parser("curves", help="plot the loss terms (and AAD) of a denoise run against iteration")
     c.add_argument("run", metavar="RUN_DIR", help="output folder of `ddmp denoise` (or its log.jsonl / metrics.json)")
     c.add_argument("-o", "--out", required=True, metavar="PNG")
+
+    bt = sub.add_parser("batch", help="denoise many meshes as Ray tasks (needs ddmp[ray])")
+    bt.add_argument("source", metavar="CONFIG_OR_FOLDER",
+                    help="a folder of *_noise meshes (ground truth *_gt beside them), or a table's experiment "
+                         "configs (experiments/configs/table1)")
+    bt.add_argument("-o", "--out", default="ddmp_out/batch", metavar="DIR", help="output folder (folder mode)")
+    bt.add_argument("--force", action="store_true", help="rerun meshes whose results are complete")
+    _add_ray_args(bt, "run")
+    _add_fit_args(bt)
+
+    t = sub.add_parser("tune", help="search the loss weights on validation meshes with Ray Tune (needs ddmp[ray])")
+    t.add_argument("meshes", nargs="+", metavar="NOISY[,GT]",
+                   help="validation meshes: a noisy file (with x_gt beside x_noise), NOISY,GT, or a dataset name")
+    t.add_argument("--preset", choices=["cad", "non-cad", "real-scan", "cad-fast"], default="non-cad",
+                   help="the preset the weights are searched for (its other fields are kept)")
+    t.add_argument("--trials", type=int, default=16, help="trial budget (default 16)")
+    t.add_argument("--iters", type=int, default=200, help="iterations per fit (default 200)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the random search")
+    t.add_argument("--device", default=None)
+    t.add_argument("-o", "--out", required=True, metavar="YAML", help="best config, as a preset for --config")
+    t.add_argument("--quiet", action="store_true")
+    _add_ray_args(t, "trial")
 
     m = sub.add_parser("demo", help="make a noisy CAD-like part, denoise it, print AAD before and after")
     m.add_argument("-o", "--out", default="demo_out", metavar="DIR")
@@ -155,6 +185,53 @@ def cmd_render(args) -> int:
     path = render([dict(V=mesh.V, F=mesh.F, errors=errors, title=title)], args.out, views=VIEWS[:args.views],
                   pixels=pixels)
     print(f"wrote {path}")
+    return 0
+
+
+def cmd_batch(args) -> int:
+    source = Path(args.source)
+    if source.is_dir() and any(source.glob("*.yaml")):       # a table's experiment list
+        import yaml
+        tables = {yaml.safe_load(p.read_text()).get("table") for p in source.glob("*.yaml")}
+        if len(tables) != 1 or None in tables:
+            raise InputError(f"{source}: not the experiment configs of one table")
+        try:
+            from experiments.run import main as run_table
+        except ImportError:
+            raise InputError("experiment configs need the experiments/ folder: run from the repository root") from None
+        argv = ["--table", str(tables.pop()), "--ray", "--cpus-per-run", str(args.cpus), "--gpus-per-run", str(args.gpus)]
+        argv += [a for flag, v in (("--address", args.address), ("--iters", args.iters), ("--device", args.device))
+                 if v is not None for a in (flag, str(v))]
+        argv += ["--force"] * args.force + ["--quiet"] * args.quiet
+        return run_table(argv)
+    if not source.is_dir():
+        raise InputError(f"{source}: not a folder")
+    from .batch import batch_folder
+    kwargs = _fit_kwargs(args)
+    kwargs.pop("progress")
+    rows = batch_folder(source, args.out, force=args.force, cpus_per_run=args.cpus, gpus_per_run=args.gpus,
+                        address=args.address, progress=not args.quiet, **kwargs)
+    for r in sorted(rows, key=lambda r: r["name"]):
+        if r["status"] == "error":
+            print(f"{r['name']}: error: {r['error']}")
+        else:
+            score = f"AAD {r['input_aad_deg']:.2f} -> {r['output_aad_deg']:.2f} deg" if r.get("output_aad_deg") is not None else "no ground truth"
+            print(f"{r['name']}: {score}{' (already complete)' if r['status'] == 'done' else ''}")
+    errors = sum(r["status"] == "error" for r in rows)
+    print(f"{len(rows) - errors} of {len(rows)} meshes done; wrote {Path(args.out) / 'batch.csv'}")
+    return 1 if errors else 0
+
+
+def cmd_tune(args) -> int:
+    from .tune import tune, validation_set
+    meshes = validation_set(args.meshes)
+    r = tune(meshes, args.out, preset=args.preset, trials=args.trials, iterations=args.iters,
+             cpus_per_trial=args.cpus, gpus_per_trial=args.gpus, address=args.address, seed=args.seed,
+             device=args.device, progress=not args.quiet)
+    best = ", ".join(f"{k} {v:g}" for k, v in r["best"].items())
+    done = sum(t["status"] == "complete" for t in r["trials"])
+    print(f"best of {len(r['trials'])} trials ({done} ran every mesh): mean AAD {r['best_mean_aad']:.3f} deg with {best}")
+    print(f"wrote {r['preset_path']} (use: ddmp denoise MESH --config {r['preset_path']})")
     return 0
 
 
@@ -275,7 +352,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if extra and args.command != "baseline":
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     handlers = {"denoise": cmd_denoise, "noise": cmd_noise, "eval": cmd_eval, "demo": cmd_demo,
-                "render": cmd_render, "curves": cmd_curves}
+                "render": cmd_render, "curves": cmd_curves, "batch": cmd_batch, "tune": cmd_tune}
     try:
         return cmd_baseline(args, extra) if args.command == "baseline" else handlers[args.command](args)
     except DDMPError as exc:

@@ -118,6 +118,28 @@ def run_one(cfg: dict, iters, device, force: bool, progress: bool = True) -> dic
     return result.metrics
 
 
+def ray_row(item: tuple, threads: int) -> dict:
+    """One row as a Ray task (``--ray``): ``item = (cfg, iters, device, force, results)``."""
+    global RESULTS
+    cfg, iters, device, force, RESULTS = item
+    m = run_one(cfg, iters, device, force, progress=False)
+    return {"status": "ok", **{k: m.get(k) for k in ("output_aad_deg", "output_ahd", "iterations", "wall_time_s")}}
+
+
+def run_on_ray(todo: list, args) -> None:
+    """All rows of ``todo`` as Ray tasks (``make table1 RAY=1``); errors are printed per row."""
+    from ddmp.batch import run_many
+    items = [(cfg, args.iters, args.device, args.force, RESULTS) for cfg in todo]
+    names = [f"table {args.table} {cfg['mesh']} / {cfg['variant']}" for cfg in todo]
+    for row in run_many(ray_row, items, names, cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run,
+                        address=args.address, progress=not args.quiet):
+        if row["status"] == "ok":
+            print(f"{row['name']}: AAD {row['output_aad_deg']:.2f} deg ({row.get('iterations') or '-'} iterations, "
+                  f"{row['wall_time_s']:.0f} s)")
+        else:
+            print(f"{row['name']}: {'skipped' if 'InputError' in row['error'] else 'failed'}: {row['error']}")
+
+
 def _paper(table: int) -> dict:
     return {(r["model"], variant_of(table, r)): r for r in paper_rows(table)}
 
@@ -225,6 +247,10 @@ def main(argv=None) -> int:
     ap.add_argument("--figures", action="store_true", help="also draw the figures of each run")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--results", type=Path, help="results folder (default: experiments/results)")
+    ap.add_argument("--ray", action="store_true", help="run the rows as Ray tasks (needs ddmp[ray])")
+    ap.add_argument("--address", help="with --ray: join this Ray cluster (default: start a local instance)")
+    ap.add_argument("--cpus-per-run", type=float, default=2)
+    ap.add_argument("--gpus-per-run", type=float, default=0)
     args = ap.parse_args(argv)
     if args.results:
         global RESULTS
@@ -236,9 +262,11 @@ def main(argv=None) -> int:
     if not todo:
         print(f"no config matches table {args.table} mesh={args.mesh} variant={args.variant}", file=sys.stderr)
         return 2
+    if args.ray and not args.collect_only:
+        run_on_ray(todo, args)
     for cfg in todo:
         label = f"table {args.table} {cfg['mesh']} / {cfg['variant']}"
-        if not args.collect_only:
+        if not args.collect_only and not args.ray:
             try:
                 m = run_one(cfg, args.iters, args.device, args.force, progress=not args.quiet)
                 print(f"{label}: AAD {m['output_aad_deg']:.2f} deg ({m.get('iterations', '-')} iterations, "

@@ -1,0 +1,198 @@
+"""Many meshes at once: one Ray task per mesh (``pip install 'ddmp[ray]'``).
+
+    ddmp batch FOLDER_OR_CONFIGS [--address ADDR] [--cpus-per-run 2] [--gpus-per-run 0.5] [-o OUT]
+
+A folder of ``*_noise.<ext>`` meshes (each scored against the ``*_gt.<ext>`` beside it, where
+there is one) runs into ``OUT/<name>/``, as ``ddmp denoise`` would write it; a folder of
+experiment configs (``experiments/configs/table1``) runs through the reproduction runner. Each
+finished mesh is a row of ``OUT/batch.csv``. A failed mesh (a broken file, a worker killed for
+memory) becomes a row with its error and does not stop the others; a mesh whose result is
+already complete is not run again.
+
+Ray is only a scheduler here: :func:`run_many` takes any picklable ``fn(item, threads) -> dict``,
+so the same code runs a table, a folder or a tuning study, on a laptop or a cluster.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+from .errors import InputError
+from .mesh import write_text_atomic
+
+MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
+COLUMNS = ["name", "status", "error", "input", "input_aad_deg", "output_aad_deg", "input_ahd", "output_ahd",
+           "iterations", "wall_time_s", "device", "out_dir"]
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise InputError("batch runs need Ray: pip install 'ddmp[ray]'") from None
+    return ray
+
+
+def init_ray(address: Optional[str] = None, num_cpus: Optional[int] = None):
+    """Join the cluster at ``address`` (``auto``, ``ray://host:10001``, ``host:6379``), or start a
+    local Ray instance with ``num_cpus`` (default: all cores). Reuses a running connection."""
+    import os
+    ray = _ray()
+    if ray.is_initialized():
+        return ray
+    address = address or os.environ.get("RAY_ADDRESS")
+    kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+    if address:
+        kwargs["address"] = address
+    else:
+        kwargs["num_cpus"] = num_cpus
+        # a small object store: tasks return metrics, not meshes
+        kwargs["object_store_memory"] = 256 * 2 ** 20
+        # Ray starts workers at nice 15; on a shared machine that let any other process take
+        # their cores (a 3-iteration fit went from 1.6 s to 34 s here beside two busy processes)
+        kwargs["_system_config"] = {"worker_niceness": 0}
+    try:
+        ray.init(**kwargs)
+    except ConnectionError as exc:
+        raise InputError(f"cannot reach the Ray cluster at {address}: {exc}") from None
+    return ray
+
+
+def _call(fn: Callable, item, threads: int) -> dict:
+    """Run one item in a worker; an exception becomes an error row instead of a failed task."""
+    import torch
+    torch.set_num_threads(max(1, threads))
+    try:
+        return fn(item, threads)
+    except Exception as exc:  # noqa: BLE001 -- reported per row; the batch goes on
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        return {"status": "error", "error": f"{type(exc).__name__}: {message}",
+                "traceback": traceback.format_exc(limit=3)}
+
+
+def run_many(fn: Callable, items: Sequence, names: Sequence[str], *, cpus_per_run: float = 2,
+             gpus_per_run: float = 0, address: Optional[str] = None, progress: bool = True,
+             on_row: Optional[Callable[[dict], None]] = None) -> list:
+    """Run ``fn(item, threads)`` for every item as a Ray task; rows (dicts with ``name`` and
+    ``status``) in the order they finish. A task that dies (OOM, a crashed worker) is an
+    ``error`` row too."""
+    from tqdm.auto import tqdm
+    if cpus_per_run <= 0 or gpus_per_run < 0:
+        raise InputError(f"--cpus-per-run must be > 0 and --gpus-per-run >= 0 (got {cpus_per_run}, {gpus_per_run})")
+    ray = init_ray(address)
+    task = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=0)(_call)
+    threads = max(1, int(cpus_per_run))
+    pending = {task.remote(fn, item, threads): name for item, name in zip(items, names)}
+    rows = []
+    with tqdm(total=len(pending), disable=not progress, desc="batch", unit="mesh") as bar:
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            name = pending.pop(done[0])
+            try:
+                row = ray.get(done[0])
+            except ray.exceptions.RayError as exc:     # the worker itself died
+                row = {"status": "error", "error": f"{type(exc).__name__}: {str(exc).strip().splitlines()[0]}"}
+            row = {"name": name, **row}
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
+            bar.update(1)
+            bar.set_postfix(errors=sum(r["status"] == "error" for r in rows), refresh=False)
+    return rows
+
+
+# --------------------------------------------------------------------------- a folder of meshes
+
+
+@dataclass
+class Job:
+    """One mesh of a folder batch: denoise ``noisy`` (scored against ``gt``) into ``out_dir``."""
+
+    name: str
+    noisy: str
+    gt: Optional[str]
+    out_dir: str
+    preset: Optional[str] = None
+    config: Optional[str] = None
+    overrides: dict = field(default_factory=dict)
+    device: Optional[str] = None
+
+
+def folder_jobs(folder, out, preset=None, config=None, device=None, **overrides) -> list:
+    """A :class:`Job` for every ``*_noise.<ext>`` in ``folder`` (sorted)."""
+    folder = Path(folder)
+    noisy = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.stem.endswith("_noise"))
+    if not noisy:
+        raise InputError(f"{folder}: no *_noise.obj (or .ply/.off/.stl) meshes in it")
+    jobs = []
+    for p in noisy:
+        name = p.stem[: -len("_noise")]
+        gt = p.with_name(f"{name}_gt{p.suffix}")
+        jobs.append(Job(name, str(p), str(gt) if gt.exists() else None, str(Path(out) / name), preset,
+                        None if config is None else str(config),
+                        {k: v for k, v in overrides.items() if v is not None}, device))
+    return jobs
+
+
+def complete(job: Job) -> Optional[dict]:
+    """The metrics of a finished run of ``job`` with the same preset and iterations, else None."""
+    from .config import load_config
+    path = Path(job.out_dir) / "metrics.json"
+    if not path.is_file():
+        return None
+    try:
+        metrics = json.loads(path.read_text())
+        want = load_config(job.preset, job.config, **job.overrides)
+    except (json.JSONDecodeError, InputError):
+        return None
+    same = metrics.get("iterations") == want.iterations and metrics.get("preset") == want.preset
+    return metrics if same else None
+
+
+def row_of(metrics: dict, status: str, out_dir) -> dict:
+    row = {k: metrics.get(k) for k in COLUMNS if k in metrics}
+    return {**row, "status": status, "out_dir": str(out_dir)}
+
+
+def denoise_job(job: Job, threads: int) -> dict:
+    """Denoise one mesh of a folder batch (runs in a Ray worker)."""
+    from .fit import denoise
+    noisy = Path(job.noisy)
+    out = Path(job.out_dir)
+    result = denoise(noisy, gt=job.gt, preset=job.preset, config=job.config, device=job.device,
+                     log_path=out / "log.jsonl", **job.overrides)
+    result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
+    return row_of(result.metrics, "ok", out)
+
+
+def write_csv(rows: Sequence[dict], path) -> Path:
+    """``rows`` sorted by name, in :data:`COLUMNS` order (written atomically)."""
+    import io
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
+    w.writeheader()
+    for r in sorted(rows, key=lambda r: r["name"]):
+        w.writerow({k: ("" if r.get(k) is None else r[k]) for k in COLUMNS})
+    return write_text_atomic(Path(path), buf.getvalue())
+
+
+def batch_folder(folder, out, *, force: bool = False, cpus_per_run: float = 2, gpus_per_run: float = 0,
+                 address: Optional[str] = None, progress: bool = True, **job_kwargs) -> list:
+    """Denoise every ``*_noise`` mesh of ``folder`` on Ray; returns the rows written to ``out/batch.csv``."""
+    jobs = folder_jobs(folder, out, **job_kwargs)
+    rows, todo = [], []
+    for job in jobs:
+        done = None if force else complete(job)
+        if done is not None:
+            rows.append({"name": job.name, **row_of(done, "done", job.out_dir)})
+        else:
+            todo.append(job)
+    if todo:
+        rows += run_many(denoise_job, todo, [j.name for j in todo], cpus_per_run=cpus_per_run,
+                         gpus_per_run=gpus_per_run, address=address, progress=progress)
+    write_csv(rows, Path(out) / "batch.csv")
+    return rows

@@ -1,0 +1,159 @@
+"""The paper's hyperparameter search, on Ray Tune (``pip install 'ddmp[ray]'``).
+
+    ddmp tune NOISY[,GT] ... [--preset cad] [--trials 16] [--iters 200] -o best.yaml
+
+Searches the loss weights k1..k5 (``k_pos, k_lap, k_nrm, k_bnf, k_con``) and the bilateral pass
+count (Eq. 7) on validation meshes with ground truth, minimizing their mean AAD, as the paper
+did on sharp-sphere, twelve, carter and grayloc. Random search (seeded) proposes the trials and
+ASHA stops the bad ones early: a trial fits the validation meshes one after another, always
+in the same order, and reports the mean AAD of the meshes done so far, so trials are compared
+on the same meshes at every rung and a trial that is bad on the first meshes never fits the
+rest. The best trial is written as a YAML preset that ``ddmp denoise --config`` takes.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+from .errors import InputError
+from .mesh import write_text_atomic
+
+WEIGHTS = ("k_pos", "k_lap", "k_nrm", "k_bnf", "k_con")
+
+
+@dataclass(frozen=True)
+class Validation:
+    """One validation mesh: the noisy input and its ground truth (paths)."""
+
+    name: str
+    noisy: str
+    gt: str
+
+
+def validation_set(specs: Sequence[str]) -> list:
+    """``NOISY``, ``NOISY,GT`` or a dataset name (``sharp-sphere``) -> :class:`Validation` list.
+
+    ``NOISY`` alone needs its ground truth beside it (``x_noise.obj`` -> ``x_gt.obj``); a name
+    is looked up in the data search path (:mod:`ddmp.data`) and needs both files there.
+    """
+    from .data import find_mesh
+    out = []
+    for spec in specs:
+        noisy, _, gt = spec.partition(",")
+        path = Path(noisy)
+        if not gt and not path.suffix:                         # a dataset name
+            noisy, gt = str(find_mesh(noisy, "noise")), str(find_mesh(noisy, "gt"))
+        elif not gt:
+            stem = path.stem[: -len("_noise")] if path.stem.endswith("_noise") else path.stem
+            guess = path.with_name(f"{stem}_gt{path.suffix}")
+            if not guess.is_file():
+                raise InputError(f"{noisy}: tuning needs a ground truth; give it as {noisy},GT (no {guess.name} beside it)")
+            gt = str(guess)
+        for p in (noisy, gt):
+            if not Path(p).is_file():
+                raise InputError(f"{p}: no such file")
+        stem = Path(noisy).stem
+        out.append(Validation(stem[: -len("_noise")] if stem.endswith("_noise") else stem, noisy, gt))
+    if not out:
+        raise InputError("tuning needs at least one validation mesh")
+    return out
+
+
+def search_space(base=None) -> dict:
+    """Ranges around the paper's presets (non-CAD 3,4,4,4,1 with 1 pass; CAD 3,0,3,4,2 with 5).
+
+    Log-uniform where a weight scales a term; ``k_lap`` may be 0, as in the CAD preset.
+    """
+    from ray import tune
+    return {
+        "k_pos": tune.loguniform(0.5, 10.0),
+        "k_lap": tune.choice([0.0, 0.5, 1.0, 2.0, 4.0, 8.0]),
+        "k_nrm": tune.loguniform(0.5, 10.0),
+        "k_bnf": tune.loguniform(0.5, 10.0),
+        "k_con": tune.loguniform(0.2, 5.0),
+        "bnf_iterations": tune.randint(1, 6),               # 1..5
+    }
+
+
+def _trial(params: dict, meshes: Sequence[Validation], preset: str, iterations: int, device=None, threads: int = 1):
+    """A Ray Tune function trainable: fit the meshes in order, report the running mean AAD."""
+    import torch
+    from ray import tune
+
+    from .fit import denoise
+    torch.set_num_threads(max(1, threads))
+    aads = []
+    for i, v in enumerate(meshes):
+        r = denoise(v.noisy, gt=v.gt, preset=preset, device=device, iterations=iterations,
+                    **{k: params[k] for k in (*WEIGHTS, "bnf_iterations")})
+        aads.append(r.metrics["output_aad_deg"])
+        tune.report({"mean_aad": sum(aads) / len(aads), "meshes_done": i + 1,
+                     **{f"aad_{m.name}": a for m, a in zip(meshes, aads)}})
+
+
+def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: int = 16, iterations: int = 200,
+         cpus_per_trial: float = 1, gpus_per_trial: float = 0, address: Optional[str] = None, seed: int = 0,
+         device=None, progress: bool = True) -> dict:
+    """Run the search; write the best config to ``out`` (YAML) and every trial to ``<out>.trials.csv``.
+
+    Returns ``{"best": params, "best_mean_aad": float, "trials": [rows], "preset_path": Path}``.
+    """
+    from ray import tune as rtune
+    from ray.tune.schedulers import ASHAScheduler
+    from ray.tune.search import BasicVariantGenerator
+
+    from .batch import init_ray
+    from .config import load_config
+    if trials < 1 or iterations < 1:
+        raise InputError(f"--trials and --iters must be at least 1 (got {trials}, {iterations})")
+    base = load_config(preset)                      # fails early on a bad preset name
+    out = Path(out).resolve()
+    init_ray(address)
+    trainable = rtune.with_resources(
+        rtune.with_parameters(_trial, meshes=list(meshes), preset=preset, iterations=iterations, device=device,
+                              threads=max(1, int(cpus_per_trial))),
+        {"cpu": cpus_per_trial, "gpu": gpus_per_trial})
+    scheduler = ASHAScheduler(time_attr="meshes_done", max_t=len(meshes), grace_period=1, reduction_factor=2)
+    tuner = rtune.Tuner(
+        trainable,
+        param_space=search_space(base),
+        tune_config=rtune.TuneConfig(metric="mean_aad", mode="min", num_samples=trials, scheduler=scheduler,
+                                     search_alg=BasicVariantGenerator(random_state=seed)),
+        run_config=rtune.RunConfig(name=out.stem, storage_path=str(out.parent / ".ray_tune"), verbose=1 if progress else 0),
+    )
+    results = tuner.fit()
+    rows = []
+    for r in results:
+        m = r.metrics or {}
+        rows.append({**{k: r.config.get(k) for k in (*WEIGHTS, "bnf_iterations")},
+                     "mean_aad": m.get("mean_aad"), "meshes_done": m.get("meshes_done", 0),
+                     "status": "error" if r.error else ("complete" if m.get("meshes_done") == len(meshes) else "stopped early"),
+                     "error": "" if not r.error else str(r.error).strip().splitlines()[0],
+                     **{f"aad_{v.name}": m.get(f"aad_{v.name}") for v in meshes}})
+    finished = [r for r in rows if r["status"] == "complete" and r["mean_aad"] is not None and math.isfinite(r["mean_aad"])]
+    if not finished:
+        _write_trials(rows, out)
+        errors = sorted({r["error"] for r in rows if r["error"]})
+        raise InputError(f"no trial finished all {len(meshes)} meshes" + (f": {'; '.join(errors)}" if errors else ""))
+    best = min(finished, key=lambda r: r["mean_aad"])
+    params = {k: (int(best[k]) if k == "bnf_iterations" else round(float(best[k]), 4)) for k in (*WEIGHTS, "bnf_iterations")}
+    text = (f"# ddmp tune: best of {len(rows)} trials, mean AAD {best['mean_aad']:.3f} deg over "
+            f"{', '.join(v.name for v in meshes)} at {iterations} iterations (base preset {preset})\n"
+            + base.replace(**params).to_yaml())
+    path = write_text_atomic(out, text)
+    _write_trials(rows, out)
+    return {"best": params, "best_mean_aad": best["mean_aad"], "trials": rows, "preset_path": path}
+
+
+def _write_trials(rows: Sequence[dict], out: Path) -> Path:
+    buf = io.StringIO()
+    names = list(rows[0]) if rows else list(WEIGHTS)
+    w = csv.DictWriter(buf, fieldnames=names)
+    w.writeheader()
+    for r in sorted(rows, key=lambda r: (r["mean_aad"] is None, r["mean_aad"] or 0)):
+        w.writerow({k: "" if r.get(k) is None else r[k] for k in names})
+    return write_text_atomic(out.with_suffix(".trials.csv"), buf.getvalue())

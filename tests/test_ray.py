@@ -1,0 +1,98 @@
+"""Issue 6: `ddmp batch` and `ddmp tune` on a local Ray instance (tiny meshes, few iterations)."""
+import csv
+import os
+
+import pytest
+import yaml
+
+from ddmp import shapes
+from ddmp.cli import main
+from ddmp.mesh import save
+from ddmp.noise import gaussian_noise
+
+ray = pytest.importorskip("ray", reason="Ray is not installed: pip install 'ddmp[ray]' (make test installs it)")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():
+    from ddmp.batch import init_ray
+    init_ray(num_cpus=2)
+    yield
+    ray.shutdown()
+
+
+def _pair(folder, name, segments=12, level=0.3, gt=True):
+    V, F = shapes.flanged_ring(segments)
+    save(folder / f"{name}_noise.obj", gaussian_noise(V, F, level, seed=1), F)
+    if gt:
+        save(folder / f"{name}_gt.obj", V, F)
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_batch_reports_the_broken_mesh_and_finishes_the_others(tmp_path, capsys):
+    src, out = tmp_path / "meshes", tmp_path / "out"
+    src.mkdir()
+    _pair(src, "a")
+    _pair(src, "b", gt=False)
+    (src / "broken_noise.obj").write_text("v 0 0 0\nf 1 2 3\n")
+    code, stdout, _ = run(capsys, "batch", src, "-o", out, "--iters", 2, "--cpus-per-run", 1, "--quiet")
+    assert code == 1                                         # one mesh failed
+    assert "2 of 3 meshes done" in stdout
+    assert "broken: error: InputError:" in stdout and "out of range" in stdout
+    rows = {r["name"]: r for r in csv.DictReader((out / "batch.csv").open())}
+    assert set(rows) == {"a", "b", "broken"}
+    assert rows["a"]["status"] == rows["b"]["status"] == "ok" and rows["broken"]["status"] == "error"
+    assert float(rows["a"]["output_aad_deg"]) > 0 and rows["b"]["output_aad_deg"] == ""   # b has no ground truth
+    assert (out / "a" / "a_noise_ddmp.obj").is_file() and not (out / "broken").exists()
+
+    # a second run skips the complete results and retries only the failure
+    stamp = os.stat(out / "a" / "metrics.json").st_mtime_ns
+    code, stdout, _ = run(capsys, "batch", src, "-o", out, "--iters", 2, "--cpus-per-run", 1, "--quiet")
+    assert code == 1 and "a: AAD" in stdout and "(already complete)" in stdout
+    assert os.stat(out / "a" / "metrics.json").st_mtime_ns == stamp
+    rows = {r["name"]: r for r in csv.DictReader((out / "batch.csv").open())}
+    assert rows["a"]["status"] == "done" and rows["broken"]["status"] == "error"
+
+    # other iterations: not the same result, so it runs again
+    code, stdout, _ = run(capsys, "batch", src, "-o", out, "--iters", 3, "--cpus-per-run", 1, "--quiet")
+    assert "(already complete)" not in stdout
+    assert os.stat(out / "a" / "metrics.json").st_mtime_ns != stamp
+
+
+def test_batch_of_an_empty_folder_is_a_clear_error(tmp_path, capsys):
+    code, _, err = run(capsys, "batch", tmp_path, "--quiet")
+    assert code == 2 and "no *_noise.obj" in err
+
+
+def test_tune_writes_a_preset_that_denoise_accepts(tmp_path, capsys):
+    from ddmp.config import load_config
+    _pair(tmp_path, "v1", segments=12)
+    _pair(tmp_path, "v2", segments=10, level=0.2)
+    preset = tmp_path / "best.yaml"
+    code, out, err = run(capsys, "tune", tmp_path / "v1_noise.obj", f"{tmp_path / 'v2_noise.obj'},{tmp_path / 'v2_gt.obj'}",
+                         "--preset", "cad", "--trials", 4, "--iters", 2, "-o", preset, "--quiet")
+    assert code == 0, err
+    assert "best of 4 trials" in out
+    cfg = load_config(None, preset)
+    assert cfg.preset == "cad" and cfg.iterations == 1000 and cfg.bnf_warmup == 100   # the preset's other fields
+    assert 0.5 <= cfg.k_pos <= 10 and 0.2 <= cfg.k_con <= 5 and 1 <= cfg.bnf_iterations <= 5
+    trials = list(csv.DictReader(preset.with_suffix(".trials.csv").open()))
+    assert len(trials) == 4
+    best = min(float(t["mean_aad"]) for t in trials if t["status"] == "complete")
+    assert f"mean AAD {best:.3f} deg" in out
+    assert yaml.safe_load(preset.read_text())["k_pos"] == cfg.k_pos
+    # the preset is a config for denoise
+    code, out, err = run(capsys, "denoise", tmp_path / "v1_noise.obj", "--config", preset, "--iters", 1, "--quiet",
+                         "-o", tmp_path / "d")
+    assert code == 0, err
+
+
+def test_tune_needs_a_ground_truth(tmp_path, capsys):
+    _pair(tmp_path, "x", gt=False)
+    code, _, err = run(capsys, "tune", tmp_path / "x_noise.obj", "-o", tmp_path / "b.yaml")
+    assert code == 2 and "tuning needs a ground truth" in err
