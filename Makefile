@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install demo test data clean table1 table3 table4 bench
+.PHONY: install install-extras demo test data clean table1 table3 table4 bench real-scans
 
 install: $(STAMP)
 
@@ -29,6 +29,8 @@ $(EXTRAS_STAMP): $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,viewer,ray]"
 	touch $@
 
+install-extras: $(EXTRAS_STAMP)
+
 test: install $(EXTRAS_STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
 
@@ -39,6 +41,10 @@ ARGS ?=
 RAY ?=
 table1 table3 table4: install $(if $(RAY),$(EXTRAS_STAMP))
 	$(BIN)/python -m experiments.run --table $(subst table,,$@) --figures $(if $(RAY),--ray) $(ARGS)
+
+# Real scans without ground truth (angel, rabbit): real-scan preset, renders of input and output
+real-scans: install
+	$(BIN)/python -m experiments.real_scans $(ARGS)
 
 bench: install
 	$(BIN)/python -m bench.bench $(ARGS)

@@ -359,7 +359,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"ddmp: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("ddmp: interrupted; nothing was written", file=sys.stderr)
+        print("ddmp: interrupted; no mesh was written", file=sys.stderr)
         return 130
 
 

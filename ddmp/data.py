@@ -30,13 +30,14 @@ def search_path() -> list:
 
 
 def find_mesh(name: str, role: str = "gt", roots: Optional[list] = None) -> Path:
-    """Path of ``<name>/<name>_<role>.obj`` in the first data root that has it."""
+    """Path of ``<name>/<name>_<role>.obj`` in the first data root that has it; ``name`` may
+    be a sub-folder (``real/angel`` -> ``real/angel/angel_noise.obj``)."""
     if role not in ROLES:
         raise ValueError(f"role must be one of {ROLES}, got {role!r}")
     roots = search_path() if roots is None else roots
     for root in roots:
-        p = Path(root) / name / f"{name}_{role}.obj"
+        p = Path(root) / name / f"{Path(name).name}_{role}.obj"
         if p.is_file():
             return p
-    raise InputError(f"{name}_{role}.obj: not found in the data search path "
+    raise InputError(f"{Path(name).name}_{role}.obj: not found in the data search path "
                      f"({', '.join(str(r) for r in roots)}); run `make data` or set DDMP_DATA")

@@ -125,13 +125,25 @@ def score(noisy: Mesh, out: Mesh, gt: Optional[Mesh]) -> dict:
             "input_ahd": before["ahd"], "output_ahd": after["ahd"]}
 
 
-def _open_log(path):
-    """A fresh JSON-lines log (truncated: one log per run), or None."""
-    if path is None:
-        return None
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path.open("w")
+class _Log:
+    """The per-iteration JSON-lines log of one run. Opened (truncated) at the first record, so a
+    run that fails before its first iteration leaves no file; each line is flushed at once."""
+
+    def __init__(self, path):
+        self.path, self.file = (None if path is None else Path(path)), None
+
+    def write(self, record: dict) -> None:
+        if self.path is None:
+            return
+        if self.file is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.file = self.path.open("w")
+        self.file.write(json.dumps(record) + "\n")
+        self.file.flush()
+
+    def close(self) -> None:
+        if self.file is not None:
+            self.file.close()
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
@@ -233,7 +245,8 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         callback: called as ``callback(iteration, record)`` after each iteration.
         log_path: append one JSON line per iteration (the record: loss, each E_ term, AAD when
             scored) to this file while fitting, for ``ddmp curves`` and for watching a long run.
-            It is a log: a failed run leaves the lines it got to.
+            It is a log: a run that fails mid-fit leaves the lines it got to and a last line
+            with the error.
         on_mesh: called as ``on_mesh(iteration, V, record)`` every ``mesh_every`` iterations (and
             at the last) with the current output positions ``V [N_v, 3]`` in the input's frame
             (the live viewer).
@@ -286,7 +299,7 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         return V
 
     history = []
-    log = _open_log(log_path)
+    log = _Log(log_path)
     start = time.perf_counter()
     bar = tqdm(range(cfg.iterations), disable=not progress, desc="ddmp", unit="it", dynamic_ncols=True)
     x_out, n_out, shown = p.x_in, None, {}
@@ -298,8 +311,11 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         k = weights(cfg, it)
         loss = sum(k[name] * value for name, value in terms.items())
         if not torch.isfinite(loss):
-            raise FitError(f"loss became {loss.item()} at iteration {it} "
-                           f"({', '.join(f'{n}={v.item():.4g}' for n, v in terms.items())}); nothing was written. "
+            problem = (f"loss became {loss.item()} at iteration {it} "
+                       f"({', '.join(f'{n}={v.item():.4g}' for n, v in terms.items())})")
+            log.write({"iteration": it + 1, "error": problem})
+            log.close()
+            raise FitError(f"{problem}; no mesh was written. "
                            "Try a lower learning rate, another seed, or check the input mesh")
         for opt in optimizers:
             opt.zero_grad(set_to_none=True)
@@ -315,9 +331,7 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         if x_gt is not None and ((it + 1) % eval_every == 0 or last):
             record["aad_deg"] = aad(output_positions(x_out, n_out), x_gt, p.faces)
         history.append(record)
-        if log is not None:
-            log.write(json.dumps(record) + "\n")
-            log.flush()
+        log.write(record)
         if progress:
             shown.update({k: round(v, 3) for k, v in record.items() if k in ("loss", "aad_deg")})
             bar.set_postfix(shown, refresh=False)
@@ -329,8 +343,7 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
         if callback is not None:
             callback(it + 1, record)
     wall = time.perf_counter() - start
-    if log is not None:
-        log.close()
+    log.close()
 
     out = Mesh(to_input_frame(output_positions(x_out, n_out)), mesh.F.copy(), name=f"{mesh.name} (denoised)")
     metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,

@@ -95,15 +95,20 @@ def render(panels: Sequence[dict], path, views: Sequence = VIEWS[:1], size: tupl
     fig, axes = plt.subplots(rows, cols, figsize=figsize, squeeze=False)
     all_V = np.concatenate([p["V"] for p in panels])
     frame = (0.5 * (all_V.max(0) + all_V.min(0)), 0.6 * np.ptp(all_V, 0).max())
+    scored = colorbar and any(p.get("errors") is not None for p in panels)
+    fig.subplots_adjust(left=0.01, right=0.86 if scored else 0.99, bottom=0.01, top=0.9, wspace=0.02, hspace=0.02)
     for r, c, view, p in cells:
         draw_mesh(axes[r][c], p["V"], p["F"], p.get("errors"), view, frame=frame)
-        if r == 0 and p.get("title") and (c == 0 or len(panels) > 1):
+        if len(panels) > 1 and r == 0 and p.get("title"):
             axes[r][c].set_title(p["title"], fontsize=11)
-    if colorbar and any(p.get("errors") is not None for p in panels):
+    if len(panels) == 1 and panels[0].get("title"):
+        fig.suptitle(panels[0]["title"], fontsize=11)
+    if scored:
         import matplotlib.cm as cm
         from matplotlib.colors import Normalize
         sm = cm.ScalarMappable(norm=Normalize(*ERROR_RANGE_DEG), cmap="jet")
-        fig.colorbar(sm, ax=axes.ravel().tolist(), shrink=0.6, label="angular error (deg)")
+        cax = fig.add_axes([0.89, 0.2, 0.015, 0.6])
+        fig.colorbar(sm, cax=cax, label="angular error (deg)")
     return _savefig(fig, path, dpi)
 
 

@@ -80,7 +80,11 @@ def test_nan_during_fit_writes_nothing(pair, tmp_path, capsys, monkeypatch):
     noisy, _ = pair
     monkeypatch.setattr(ddmp.fit, "consistency_loss", lambda x, n, f: torch.tensor(float("inf")))
     code, _, err = run(capsys, "denoise", noisy, "--iters", 3, "--quiet", "-o", tmp_path / "out")
-    assert code == 2 and "loss became inf" in err and not (tmp_path / "out").exists()
+    assert code == 2 and "loss became inf" in err
+    # no mesh, metrics or config; only the log, which says what went wrong
+    assert [p.name for p in (tmp_path / "out").iterdir()] == ["log.jsonl"]
+    last = json.loads((tmp_path / "out" / "log.jsonl").read_text().splitlines()[-1])
+    assert last["iteration"] == 1 and "loss became inf" in last["error"]
 
 
 def test_bad_config_and_args(pair, tmp_path, capsys):
