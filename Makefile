@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras demo test data clean table1 table3 table4 bench real-scans
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench real-scans
 
 install: $(STAMP)
 
@@ -43,6 +43,10 @@ table1 table3 table4: install $(if $(RAY),$(EXTRAS_STAMP))
 	$(BIN)/python -m experiments.run --table $(subst table,,$@) --figures $(if $(RAY),--ray) $(ARGS)
 
 # Real scans without ground truth (angel, rabbit): real-scan preset, renders of input and output
+# Fit time with and without the live viewer (bench/viewer_overhead.json)
+bench-viewer: install $(EXTRAS_STAMP)
+	$(BIN)/python -m bench.viewer_overhead $(ARGS)
+
 real-scans: install
 	$(BIN)/python -m experiments.real_scans $(ARGS)
 
