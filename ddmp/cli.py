@@ -231,6 +231,8 @@ def cmd_tune(args) -> int:
     best = ", ".join(f"{k} {v:g}" for k, v in r["best"].items())
     done = sum(t["status"] == "complete" for t in r["trials"])
     print(f"best of {len(r['trials'])} trials ({done} ran every mesh): mean AAD {r['best_mean_aad']:.3f} deg with {best}")
+    if r["preset_mean_aad"] is not None:
+        print(f"the {args.preset} preset's own weights (trial 1): mean AAD {r['preset_mean_aad']:.3f} deg")
     print(f"wrote {r['preset_path']} (use: ddmp denoise MESH --config {r['preset_path']})")
     return 0
 

@@ -5,7 +5,7 @@
 Searches the loss weights k1..k5 (``k_pos, k_lap, k_nrm, k_bnf, k_con``) and the bilateral pass
 count (Eq. 7) on validation meshes with ground truth, minimizing their mean AAD, as the paper
 did on sharp-sphere, twelve, carter and grayloc. Random search (seeded) proposes the trials and
-ASHA stops the bad ones early: a trial fits the validation meshes one after another, always
+ASHA stops the bad ones early (the first trial is the preset's own weights): a trial fits the validation meshes one after another, always
 in the same order, and reports the mean AAD of the meshes done so far, so trials are compared
 on the same meshes at every rung and a trial that is bad on the first meshes never fits the
 rest. The best trial is written as a YAML preset that ``ddmp denoise --config`` takes.
@@ -100,7 +100,11 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
          device=None, progress: bool = True) -> dict:
     """Run the search; write the best config to ``out`` (YAML) and every trial to ``<out>.trials.csv``.
 
-    Returns ``{"best": params, "best_mean_aad": float, "trials": [rows], "preset_path": Path}``.
+    The first trial is the base preset's own weights (its row says ``trial: preset``), so the
+    search is always compared with the paper's choice on the same meshes and budget.
+
+    Returns ``{"best": params, "best_mean_aad": float, "preset_mean_aad": float or None,
+    "trials": [rows], "preset_path": Path}``.
     """
     from ray import tune as rtune
     from ray.tune.schedulers import ASHAScheduler
@@ -112,6 +116,8 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
         raise InputError(f"--trials and --iters must be at least 1 (got {trials}, {iterations})")
     base = load_config(preset)                      # fails early on a bad preset name
     out = Path(out).resolve()
+    # the first trial is the base preset itself: the search is judged against it on the same budget
+    start = {k: getattr(base, k) for k in (*WEIGHTS, "bnf_iterations")}
     init_ray(address)
     trainable = rtune.with_resources(
         rtune.with_parameters(_trial, meshes=list(meshes), preset=preset, iterations=iterations, device=device,
@@ -122,14 +128,15 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
         trainable,
         param_space=search_space(base),
         tune_config=rtune.TuneConfig(metric="mean_aad", mode="min", num_samples=trials, scheduler=scheduler,
-                                     search_alg=BasicVariantGenerator(random_state=seed)),
+                                     search_alg=BasicVariantGenerator(points_to_evaluate=[start], random_state=seed)),
         run_config=rtune.RunConfig(name=out.stem, storage_path=str(out.parent / ".ray_tune"), verbose=1 if progress else 0),
     )
     results = tuner.fit()
     rows = []
     for r in results:
         m = r.metrics or {}
-        rows.append({**{k: r.config.get(k) for k in (*WEIGHTS, "bnf_iterations")},
+        rows.append({"trial": "preset" if all(r.config.get(k) == v for k, v in start.items()) else "search",
+                     **{k: r.config.get(k) for k in (*WEIGHTS, "bnf_iterations")},
                      "mean_aad": m.get("mean_aad"), "meshes_done": m.get("meshes_done", 0),
                      "status": "error" if r.error else ("complete" if m.get("meshes_done") == len(meshes) else "stopped early"),
                      "error": "" if not r.error else str(r.error).strip().splitlines()[0],
@@ -146,7 +153,9 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
             + base.replace(**params).to_yaml())
     path = write_text_atomic(out, text)
     _write_trials(rows, out)
-    return {"best": params, "best_mean_aad": best["mean_aad"], "trials": rows, "preset_path": path}
+    ref = [r for r in rows if r["trial"] == "preset" and r["status"] == "complete"]
+    return {"best": params, "best_mean_aad": best["mean_aad"], "trials": rows, "preset_path": path,
+            "preset_mean_aad": ref[0]["mean_aad"] if ref else None}
 
 
 def _write_trials(rows: Sequence[dict], out: Path) -> Path:

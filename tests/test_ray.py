@@ -83,6 +83,9 @@ def test_tune_writes_a_preset_that_denoise_accepts(tmp_path, capsys):
     assert 0.5 <= cfg.k_pos <= 10 and 0.2 <= cfg.k_con <= 5 and 1 <= cfg.bnf_iterations <= 5
     trials = list(csv.DictReader(preset.with_suffix(".trials.csv").open()))
     assert len(trials) == 4
+    preset_row = [t for t in trials if t["trial"] == "preset"]
+    assert len(preset_row) == 1                            # the preset's own weights are trial 1
+    assert float(preset_row[0]["k_con"]) == 2.0 and int(preset_row[0]["bnf_iterations"]) == 5   # cad: 3,0,3,4,2 / 5
     best = min(float(t["mean_aad"]) for t in trials if t["status"] == "complete")
     assert f"mean AAD {best:.3f} deg" in out
     assert yaml.safe_load(preset.read_text())["k_pos"] == cfg.k_pos
