@@ -89,7 +89,10 @@ class GCNStack(nn.Module):
         return self.head(x)
 
     def _block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
-        return self.act(norm(gcn_layer(conv, x, adj_t) if self.fast else conv(x, adj_t)))
+        h = norm(gcn_layer(conv, x, adj_t) if self.fast else conv(x, adj_t))
+        # In place: BatchNorm's backward needs its input, not its output, and LeakyReLU's (slope > 0)
+        # needs only its output, which the next layer keeps anyway; one activation less per block.
+        return nn.functional.leaky_relu(h, self.act.negative_slope, inplace=True)
 
 
 class PosNet(GCNStack):

@@ -73,3 +73,38 @@ def test_fast_gcn_path_equals_gcnconv(ring):
     (out_ref ** 2).sum().backward()
     for (name, a), (_, b) in zip(fast.named_parameters(), ref.named_parameters()):
         torch.testing.assert_close(a.grad, b.grad, rtol=1e-5, atol=1e-8, msg=name)
+
+
+def test_gcn_stack_equals_the_plain_formula(ring):
+    """The network (fast path, in-place activation, checkpointing on or off) against the paper's
+    formula written out densely: H' = LeakyReLU(BN(Â H W + b)), then the head; same outputs and
+    parameter gradients to 1e-5."""
+    import torch.nn.functional as fn
+    from ddmp.nets import NormNet
+    V, F = ring
+    g = face_graph(F)
+    A = g.adj_t.to(torch.float64).to_dense()
+    torch.manual_seed(0)
+    x = torch.randn(F.shape[0], 7, dtype=torch.float64)
+
+    def plain(net):
+        h = x
+        for conv, norm in zip(net.convs, net.norms):
+            h = A @ h @ conv.lin.weight.t() + conv.bias
+            h = fn.batch_norm(h, None, None, norm.weight, norm.bias, training=True, eps=norm.eps)
+            h = fn.leaky_relu(h, 0.01)
+        lin1, _, lin2 = net.head
+        return fn.normalize(torch.tanh(lin2(fn.leaky_relu(lin1(h), 0.01))), dim=1)
+
+    for checkpoint in (False, True):
+        net = NormNet(7, checkpoint=checkpoint).double()
+        torch.manual_seed(1)
+        for p in net.parameters():
+            p.data.normal_(0, 0.3)
+        out = net(x, g.adj_t.to(torch.float64))
+        ref = plain(net)
+        torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-8)
+        grads = torch.autograd.grad((out[:, 0] ** 3).sum(), list(net.parameters()))
+        grads_ref = torch.autograd.grad((ref[:, 0] ** 3).sum(), list(net.parameters()))
+        for (name, _), a, b in zip(net.named_parameters(), grads, grads_ref):
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-8, msg=f"{name} (checkpoint={checkpoint})")
