@@ -74,6 +74,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("mesh")
     r.add_argument("--gt", help="ground truth with the same faces: colour faces by angular error (0-30 deg)")
     r.add_argument("--views", type=int, default=3, choices=[1, 2, 3], help="standard viewpoints, side by side")
+    r.add_argument("--front", action="store_true",
+                   help="one view from where the faces point (the scanner's side of a scan) instead of --views")
+    r.add_argument("--up", default="y", choices=["x", "y", "z", "-x", "-y", "-z"],
+                   help="with --front: the world axis shown pointing up (default y)")
     r.add_argument("--size", type=int, nargs=2, metavar=("W", "H"), help="image size in pixels (default 400 x 400 a view)")
     r.add_argument("--title", help="title over the image (default: the file name, and AAD with --gt)")
     r.add_argument("-o", "--out", required=True, metavar="PNG")
@@ -169,9 +173,10 @@ def cmd_denoise(args) -> int:
 
 
 def cmd_render(args) -> int:
+    import numpy as np
     from .mesh import load
     from .metrics import check_same_connectivity, face_angle_errors
-    from .viz import VIEWS, render
+    from .viz import VIEWS, front_view, render
     mesh = load(args.mesh)
     errors, title = None, args.title or Path(args.mesh).name
     if args.gt:
@@ -181,9 +186,10 @@ def cmd_render(args) -> int:
         title = args.title or f"{Path(args.mesh).name}: AAD {errors.mean():.2f} deg"
     if args.size and min(args.size) < 16:
         raise InputError(f"--size must be at least 16 x 16 pixels, got {args.size[0]} x {args.size[1]}")
-    pixels = tuple(args.size) if args.size else (400 * args.views, 400)
-    path = render([dict(V=mesh.V, F=mesh.F, errors=errors, title=title)], args.out, views=VIEWS[:args.views],
-                  pixels=pixels)
+    up = np.eye(3)["xyz".index(args.up[-1])] * (-1 if args.up.startswith("-") else 1)
+    views = [front_view(mesh.V, mesh.F, up)] if args.front else VIEWS[:args.views]
+    pixels = tuple(args.size) if args.size else (400 * len(views) + (100 if errors is not None else 0), 400)
+    path = render([dict(V=mesh.V, F=mesh.F, errors=errors, title=title)], args.out, views=views, pixels=pixels)
     print(f"wrote {path}")
     return 0
 

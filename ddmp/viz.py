@@ -39,12 +39,35 @@ def _savefig(fig, path, dpi: int) -> Path:
     return path
 
 
-def _rotation(azimuth: float, elevation: float) -> np.ndarray:
-    a, e = np.radians(azimuth), np.radians(elevation)
+def _rotation(azimuth: float, elevation: float, roll: float = 0.0) -> np.ndarray:
+    a, e, r = np.radians(azimuth), np.radians(elevation), np.radians(roll)
     Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
     Rx = np.array([[1, 0, 0], [0, np.cos(e), -np.sin(e)], [0, np.sin(e), np.cos(e)]])
-    # looking down -y after the rotation: x right, z up
-    return Rx @ Rz
+    Ry = np.array([[np.cos(r), 0, np.sin(r)], [0, 1, 0], [-np.sin(r), 0, np.cos(r)]])
+    # looking down -y after the rotation: x right, z up; roll turns the picture about the eye axis
+    return Ry @ Rx @ Rz
+
+
+def view_toward(direction, up=(0.0, 1.0, 0.0)) -> tuple:
+    """``(azimuth, elevation, roll)`` of an eye placed along ``direction`` from the mesh, looking
+    back at it, turned so that world ``up`` points up in the picture as far as it can (+y, the
+    usual up of scans and OBJ files)."""
+    d = -np.asarray(direction, dtype=float)
+    r = np.hypot(d[0], d[1])
+    az, el = float(np.degrees(np.arctan2(d[0], d[1]))), float(np.degrees(np.arctan2(-d[2], r)))
+    u = _rotation(az, el) @ np.asarray(up, dtype=float)      # where "up" lands: x right, z up
+    roll = float(np.degrees(np.arctan2(-u[0], u[2]))) if np.hypot(u[0], u[2]) > 1e-6 else 0.0
+    return az, el, roll
+
+
+def front_view(V: np.ndarray, F: np.ndarray, up=(0.0, 1.0, 0.0)) -> tuple:
+    """The view from where the faces point, on the (area-weighted) mean face normal: a scan seen
+    from its scanner. Falls back to the first standard view for closed meshes (mean normal ~ 0)."""
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]).sum(axis=0)
+    scale = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()
+    if np.linalg.norm(n) < 0.05 * max(scale, 1e-300):
+        return VIEWS[0]
+    return view_toward(n, up)
 
 
 def draw_mesh(ax, V: np.ndarray, F: np.ndarray, errors: Optional[np.ndarray] = None, view=VIEWS[0],

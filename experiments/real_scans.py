@@ -18,21 +18,26 @@ from ddmp.errors import InputError
 
 HERE = Path(__file__).parent
 RESULTS = HERE / "results"
-SCANS = ("angel", "rabbit")
+# the axis each scan has pointing up (seen from the scanner's side with `ddmp render --front`)
+SCANS = {"angel": "-y", "rabbit": "y"}
 
 
-def run(name: str, threads: int = 0, quiet: bool = False) -> int:
+def run(name: str, threads: int = 0, quiet: bool = False, force: bool = False) -> int:
     noisy = find_mesh(f"real/{name}", "noise")
     out = RESULTS / "real" / name
     fig = RESULTS / "figures"
-    args = ["denoise", str(noisy), "--preset", "real-scan", "-o", str(out)]
-    args += ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet
-    code = ddmp(args)
-    if code:
-        return code
-    code = ddmp(["render", str(noisy), "--title", f"{name}: input (real scan)", "-o", str(fig / f"real_{name}_input.png")])
-    return code or ddmp(["render", str(out / f"{noisy.stem}_ddmp.obj"), "--title", f"{name}: DDMP, real-scan preset",
-                         "-o", str(fig / f"real_{name}_ddmp.png")])
+    output = out / f"{noisy.stem}_ddmp.obj"
+    if force or not (out / "metrics.json").is_file() or not output.is_file():
+        args = ["denoise", str(noisy), "--preset", "real-scan", "-o", str(out)]
+        code = ddmp(args + ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet)
+        if code:
+            return code
+    view = ["--front", f"--up={SCANS[name]}", "--size", "700", "520"]
+    for mesh, title, png in ((noisy, "input (real scan)", "input"), (output, "DDMP, real-scan preset (50 iterations)", "ddmp")):
+        code = ddmp(["render", str(mesh), *view, "--title", f"{name}: {title}", "-o", str(fig / f"real_{name}_{png}.png")])
+        if code:
+            return code
+    return 0
 
 
 def main(argv=None) -> int:
@@ -40,10 +45,11 @@ def main(argv=None) -> int:
     ap.add_argument("--mesh", choices=SCANS, action="append", help="default: both")
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--force", action="store_true", help="denoise again even where a result exists")
     args = ap.parse_args(argv)
     for name in args.mesh or SCANS:
         try:
-            code = run(name, args.threads, args.quiet)
+            code = run(name, args.threads, args.quiet, args.force)
         except InputError as exc:
             print(f"{name}: skipped: {exc}", file=sys.stderr)
             continue

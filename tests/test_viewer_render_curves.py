@@ -168,3 +168,20 @@ def test_curves_tolerates_a_log_being_written(tmp_path, capsys):
 def test_curves_without_a_log_is_a_clear_error(tmp_path, capsys):
     code, _, err = run(capsys, "curves", tmp_path, "-o", tmp_path / "c.png")
     assert code == 2 and "no log.jsonl or metrics.json" in err
+
+
+def test_render_front_looks_at_a_scan_face_on(tmp_path, capsys):
+    """--front puts the eye where the faces point: a flat patch fills the frame face-on."""
+    import matplotlib.image as mpimg
+    from ddmp.viz import front_view, view_toward
+    V, F = shapes.grid(8, 8)
+    assert front_view(V, F)[1] == pytest.approx(90.0)           # normals +z: the eye straight above
+    assert view_toward([0.0, -1.0, 0.0], up=(0, 0, 1)) == pytest.approx((0.0, 0.0, 0.0))   # the renderer's own eye
+    grid = save(tmp_path / "grid.obj", V, F)
+    painted = {}
+    for flag in ("--front", "--views"):
+        args = ["render", grid, "-o", tmp_path / f"{flag}.png"] + (["--front"] if flag == "--front" else ["--views", 1])
+        assert run(capsys, *args)[0] == 0
+        img = mpimg.imread(tmp_path / f"{flag}.png")[:, :, :3]
+        painted[flag] = (np.abs(img - 1.0).sum(axis=2) > 0.1).mean()
+    assert painted["--front"] > 0.4 and painted["--front"] > 1.5 * painted["--views"]
