@@ -43,3 +43,25 @@ def paper_pair():
         except InputError as exc:
             pytest.skip(f"paper data not present ({exc})")
     return _pair
+
+
+@pytest.fixture
+def pair(tmp_path):
+    """``(noisy, gt)`` files of a 24-segment procedural part, Gaussian noise 0.3 x mean edge, seed 0."""
+    from ddmp.noise import gaussian_noise
+    V, F = shapes.flanged_ring(24)
+    gt = save(tmp_path / "part_gt.obj", V, F)
+    noisy = save(tmp_path / "part_noise.obj", gaussian_noise(V, F, 0.3, seed=0), F)
+    return noisy, gt
+
+
+@pytest.fixture
+def cli(capsys):
+    """``cli(*argv) -> (exit code, stdout, stderr)`` of the ``ddmp`` command, in process."""
+    from ddmp.cli import main
+
+    def _run(*argv):
+        code = main([str(a) for a in argv])
+        out, err = capsys.readouterr()
+        return code, out, err
+    return _run

@@ -10,26 +10,13 @@ import ddmp.fit
 from ddmp import shapes
 from ddmp.cli import main
 from ddmp.mesh import load, save
-from ddmp.noise import gaussian_noise
 
 
-@pytest.fixture
-def pair(tmp_path):
-    V, F = shapes.flanged_ring(24)
-    gt = save(tmp_path / "part_gt.obj", V, F)
-    noisy = save(tmp_path / "part_noise.obj", gaussian_noise(V, F, 0.3, seed=0), F)
-    return noisy, gt
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def test_denoise_writes_outputs(pair, tmp_path, capsys):
+def test_denoise_writes_outputs(pair, tmp_path, cli):
     noisy, gt = pair
-    code, out, err = run(capsys, "denoise", noisy, "--gt", gt, "--iters", 3, "--quiet", "-o", tmp_path / "o")
+    code, out, err = cli("denoise", noisy, "--gt", gt, "--iters", 3, "--quiet", "-o", tmp_path / "o")
     assert code == 0
     assert out.startswith("AAD ") and " -> " in out.splitlines()[0]
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
@@ -60,26 +47,28 @@ def write_bad(tmp_path, case):
 def test_bad_input_exit_2_no_output(tmp_path, capfd, case, message):
     bad = write_bad(tmp_path, case)
     out_dir = tmp_path / "out"
-    code, out, err = run(capfd, "denoise", bad, "--iters", 2, "--quiet", "-o", out_dir)   # capfd: libigl's own stderr too
+    # capfd, not capsys: libigl's own stderr must be folded into the one line too
+    code = main([str(a) for a in ("denoise", bad, "--iters", 2, "--quiet", "-o", out_dir)])
+    out, err = capfd.readouterr()
     assert code == 2
     assert err.strip().splitlines() == [err.strip()]                  # one line
     assert err.startswith(f"ddmp: error: {bad}: ") and message in err
     assert not out_dir.exists()
 
 
-def test_gt_with_other_faces(pair, tmp_path, capsys):
+def test_gt_with_other_faces(pair, tmp_path, cli):
     noisy, _ = pair
     other = save(tmp_path / "other.obj", *shapes.octahedron())
-    code, _, err = run(capsys, "denoise", noisy, "--gt", other, "--iters", 2, "--quiet", "-o", tmp_path / "out")
+    code, _, err = cli("denoise", noisy, "--gt", other, "--iters", 2, "--quiet", "-o", tmp_path / "out")
     assert code == 2 and f"{other}: connectivity differs" in err and not (tmp_path / "out").exists()
-    code, _, err = run(capsys, "eval", noisy, other)
+    code, _, err = cli("eval", noisy, other)
     assert code == 2 and "connectivity differs" in err
 
 
-def test_nan_during_fit_writes_nothing(pair, tmp_path, capsys, monkeypatch):
+def test_nan_during_fit_writes_nothing(pair, tmp_path, cli, monkeypatch):
     noisy, _ = pair
     monkeypatch.setattr(ddmp.fit, "consistency_loss", lambda x, n, f: torch.tensor(float("inf")))
-    code, _, err = run(capsys, "denoise", noisy, "--iters", 3, "--quiet", "-o", tmp_path / "out")
+    code, _, err = cli("denoise", noisy, "--iters", 3, "--quiet", "-o", tmp_path / "out")
     assert code == 2 and "loss became inf" in err
     # no mesh, metrics or config; only the log, which says what went wrong
     assert [p.name for p in (tmp_path / "out").iterdir()] == ["log.jsonl"]
@@ -87,13 +76,13 @@ def test_nan_during_fit_writes_nothing(pair, tmp_path, capsys, monkeypatch):
     assert last["iteration"] == 1 and "loss became inf" in last["error"]
 
 
-def test_bad_config_and_args(pair, tmp_path, capsys):
+def test_bad_config_and_args(pair, tmp_path, cli):
     noisy, _ = pair
     cfg = tmp_path / "c.yaml"
     cfg.write_text("k_typo: 3\n")
-    code, _, err = run(capsys, "denoise", noisy, "--config", cfg, "--quiet", "-o", tmp_path / "out")
+    code, _, err = cli("denoise", noisy, "--config", cfg, "--quiet", "-o", tmp_path / "out")
     assert code == 2 and "unknown config field" in err
-    code, _, err = run(capsys, "denoise", noisy, "--iters", 0, "--quiet", "-o", tmp_path / "out")
+    code, _, err = cli("denoise", noisy, "--iters", 0, "--quiet", "-o", tmp_path / "out")
     assert code == 2 and "--iters" in err
     with pytest.raises(SystemExit) as exc:
         main(["denoise", str(noisy), "--preset", "fancy"])
@@ -102,20 +91,20 @@ def test_bad_config_and_args(pair, tmp_path, capsys):
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
-def test_cuda_unavailable(pair, tmp_path, capsys):
-    code, _, err = run(capsys, "denoise", pair[0], "--device", "cuda", "--quiet", "-o", tmp_path / "out")
+def test_cuda_unavailable(pair, tmp_path, cli):
+    code, _, err = cli("denoise", pair[0], "--device", "cuda", "--quiet", "-o", tmp_path / "out")
     assert code == 2 and "CUDA is not available" in err
 
 
-def test_noise_and_eval(pair, tmp_path, capsys):
+def test_noise_and_eval(pair, tmp_path, cli):
     _, gt = pair
     out = tmp_path / "n.obj"
-    code, _, _ = run(capsys, "noise", gt, "--level", 0.2, "--seed", 1, "-o", out)
+    code, _, _ = cli("noise", gt, "--level", 0.2, "--seed", 1, "-o", out)
     assert code == 0 and out.exists()
-    code, text, _ = run(capsys, "eval", out, gt, "--json")
+    code, text, _ = cli("eval", out, gt, "--json")
     m = json.loads(text)
     assert code == 0 and m["aad_deg"] > 5 and m["ahd"] > 0
-    code, _, err = run(capsys, "noise", gt, "--level", -1, "-o", tmp_path / "m.obj")
+    code, _, err = cli("noise", gt, "--level", -1, "-o", tmp_path / "m.obj")
     assert code == 2 and "noise level" in err and not (tmp_path / "m.obj").exists()
 
 

@@ -6,7 +6,6 @@ import pytest
 import yaml
 
 from ddmp import shapes
-from ddmp.cli import main
 from ddmp.mesh import save
 from ddmp.noise import gaussian_noise
 
@@ -28,19 +27,15 @@ def _pair(folder, name, segments=12, level=0.3, gt=True):
         save(folder / f"{name}_gt.obj", V, F)
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
-def test_batch_reports_the_broken_mesh_and_finishes_the_others(tmp_path, capsys):
+def test_batch_reports_the_broken_mesh_and_finishes_the_others(tmp_path, cli):
     src, out = tmp_path / "meshes", tmp_path / "out"
     src.mkdir()
     _pair(src, "a")
     _pair(src, "b", gt=False)
     (src / "broken_noise.obj").write_text("v 0 0 0\nf 1 2 3\n")
-    code, stdout, _ = run(capsys, "batch", src, "-o", out, "--iters", 2, "--cpus-per-run", 1, "--quiet")
+    code, stdout, _ = cli("batch", src, "-o", out, "--iters", 2, "--cpus-per-run", 1, "--quiet")
     assert code == 1                                         # one mesh failed
     assert "2 of 3 meshes done" in stdout
     assert "broken: error: InputError:" in stdout and "out of range" in stdout
@@ -52,29 +47,29 @@ def test_batch_reports_the_broken_mesh_and_finishes_the_others(tmp_path, capsys)
 
     # a second run skips the complete results and retries only the failure
     stamp = os.stat(out / "a" / "metrics.json").st_mtime_ns
-    code, stdout, _ = run(capsys, "batch", src, "-o", out, "--iters", 2, "--cpus-per-run", 1, "--quiet")
+    code, stdout, _ = cli("batch", src, "-o", out, "--iters", 2, "--cpus-per-run", 1, "--quiet")
     assert code == 1 and "a: AAD" in stdout and "(already complete)" in stdout
     assert os.stat(out / "a" / "metrics.json").st_mtime_ns == stamp
     rows = {r["name"]: r for r in csv.DictReader((out / "batch.csv").open())}
     assert rows["a"]["status"] == "done" and rows["broken"]["status"] == "error"
 
     # other iterations: not the same result, so it runs again
-    code, stdout, _ = run(capsys, "batch", src, "-o", out, "--iters", 3, "--cpus-per-run", 1, "--quiet")
+    code, stdout, _ = cli("batch", src, "-o", out, "--iters", 3, "--cpus-per-run", 1, "--quiet")
     assert "(already complete)" not in stdout
     assert os.stat(out / "a" / "metrics.json").st_mtime_ns != stamp
 
 
-def test_batch_of_an_empty_folder_is_a_clear_error(tmp_path, capsys):
-    code, _, err = run(capsys, "batch", tmp_path, "--quiet")
+def test_batch_of_an_empty_folder_is_a_clear_error(tmp_path, cli):
+    code, _, err = cli("batch", tmp_path, "--quiet")
     assert code == 2 and "no *_noise.obj" in err
 
 
-def test_tune_writes_a_preset_that_denoise_accepts(tmp_path, capsys):
+def test_tune_writes_a_preset_that_denoise_accepts(tmp_path, cli):
     from ddmp.config import load_config
     _pair(tmp_path, "v1", segments=12)
     _pair(tmp_path, "v2", segments=10, level=0.2)
     preset = tmp_path / "best.yaml"
-    code, out, err = run(capsys, "tune", tmp_path / "v1_noise.obj", f"{tmp_path / 'v2_noise.obj'},{tmp_path / 'v2_gt.obj'}",
+    code, out, err = cli("tune", tmp_path / "v1_noise.obj", f"{tmp_path / 'v2_noise.obj'},{tmp_path / 'v2_gt.obj'}",
                          "--preset", "cad", "--trials", 4, "--iters", 2, "-o", preset, "--quiet")
     assert code == 0, err
     assert "best of 4 trials" in out
@@ -90,12 +85,12 @@ def test_tune_writes_a_preset_that_denoise_accepts(tmp_path, capsys):
     assert f"mean AAD {best:.3f} deg" in out
     assert yaml.safe_load(preset.read_text())["k_pos"] == cfg.k_pos
     # the preset is a config for denoise
-    code, out, err = run(capsys, "denoise", tmp_path / "v1_noise.obj", "--config", preset, "--iters", 1, "--quiet",
+    code, out, err = cli("denoise", tmp_path / "v1_noise.obj", "--config", preset, "--iters", 1, "--quiet",
                          "-o", tmp_path / "d")
     assert code == 0, err
 
 
-def test_tune_needs_a_ground_truth(tmp_path, capsys):
+def test_tune_needs_a_ground_truth(tmp_path, cli):
     _pair(tmp_path, "x", gt=False)
-    code, _, err = run(capsys, "tune", tmp_path / "x_noise.obj", "-o", tmp_path / "b.yaml")
+    code, _, err = cli("tune", tmp_path / "x_noise.obj", "-o", tmp_path / "b.yaml")
     assert code == 2 and "tuning needs a ground truth" in err

@@ -8,25 +8,11 @@ import numpy as np
 import pytest
 
 from ddmp import shapes
-from ddmp.cli import main
 from ddmp.mesh import Mesh, save
-from ddmp.noise import gaussian_noise
 
 pytest.importorskip("matplotlib", reason="render and curves need matplotlib (ddmp[viz])")
 
 
-@pytest.fixture
-def pair(tmp_path):
-    V, F = shapes.flanged_ring(24)
-    gt = save(tmp_path / "part_gt.obj", V, F)
-    noisy = save(tmp_path / "part_noise.obj", gaussian_noise(V, F, 0.3, seed=0), F)
-    return noisy, gt
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 # ------------------------------------------------------------------ viewer
@@ -101,10 +87,10 @@ def test_denoise_hands_meshes_to_on_mesh_in_the_input_frame(pair):
     assert np.abs(V.mean(0) - shifted.V.mean(0)).max() < 0.05 * np.ptp(shifted.V, 0).max()
 
 
-def test_cli_denoise_with_viewer(pair, tmp_path, capsys):
+def test_cli_denoise_with_viewer(pair, tmp_path, cli):
     pytest.importorskip("viser", reason="the viewer needs viser (ddmp[viewer])")
     noisy, gt = pair
-    code, out, err = run(capsys, "denoise", noisy, "--gt", gt, "--iters", 10, "--quiet", "-o", tmp_path / "o",
+    code, out, err = cli("denoise", noisy, "--gt", gt, "--iters", 10, "--quiet", "-o", tmp_path / "o",
                          "--viewer", "--port", 0)
     assert code == 0, err
     assert "viewer: http://127.0.0.1:" in err
@@ -113,10 +99,10 @@ def test_cli_denoise_with_viewer(pair, tmp_path, capsys):
 
 # ------------------------------------------------------------------ render
 
-def test_render_png_of_requested_size(pair, tmp_path, capsys):
+def test_render_png_of_requested_size(pair, tmp_path, cli):
     import matplotlib.image as mpimg
     noisy, gt = pair
-    code, out, _ = run(capsys, "render", noisy, "--gt", gt, "--views", 2, "--size", 500, 260, "-o", tmp_path / "r.png")
+    code, out, _ = cli("render", noisy, "--gt", gt, "--views", 2, "--size", 500, 260, "-o", tmp_path / "r.png")
     assert code == 0 and "wrote" in out
     img = mpimg.imread(tmp_path / "r.png")
     assert img.shape[:2] == (260, 500)
@@ -127,50 +113,50 @@ def test_render_png_of_requested_size(pair, tmp_path, capsys):
     assert (rgb[:, 0] - rgb[:, 2] > 0.3).any()
 
 
-def test_render_plain_is_grey(pair, tmp_path, capsys):
+def test_render_plain_is_grey(pair, tmp_path, cli):
     import matplotlib.image as mpimg
-    code, _, _ = run(capsys, "render", pair[1], "--views", 1, "-o", tmp_path / "g.png")
+    code, _, _ = cli("render", pair[1], "--views", 1, "-o", tmp_path / "g.png")
     img = mpimg.imread(tmp_path / "g.png")[:, :, :3]
     assert img.shape[:2] == (400, 400)
     painted = img[np.abs(img - 1.0).sum(axis=2) > 0.1]
     assert len(painted) > 1000 and np.abs(painted - painted.mean(axis=1, keepdims=True)).max() < 0.02
 
 
-def test_render_rejects_other_connectivity(pair, tmp_path, capsys):
+def test_render_rejects_other_connectivity(pair, tmp_path, cli):
     V, F = shapes.octahedron()
     other = save(tmp_path / "octa.obj", V, F)
-    code, _, err = run(capsys, "render", pair[0], "--gt", other, "-o", tmp_path / "x.png")
+    code, _, err = cli("render", pair[0], "--gt", other, "-o", tmp_path / "x.png")
     assert code == 2 and "connectivity differs" in err and not (tmp_path / "x.png").exists()
 
 
 # ------------------------------------------------------------------ curves
 
-def test_curves_from_a_real_log(pair, tmp_path, capsys):
+def test_curves_from_a_real_log(pair, tmp_path, cli):
     noisy, gt = pair
-    assert run(capsys, "denoise", noisy, "--gt", gt, "--iters", 12, "--quiet", "-o", tmp_path / "o")[0] == 0
+    assert cli("denoise", noisy, "--gt", gt, "--iters", 12, "--quiet", "-o", tmp_path / "o")[0] == 0
     lines = (tmp_path / "o" / "log.jsonl").read_text().splitlines()
     records = [json.loads(line) for line in lines]
     assert [r["iteration"] for r in records] == list(range(1, 13))
     assert [r["iteration"] for r in records if "aad_deg" in r] == [10, 12]
     assert {"loss", "E_pos", "E_nrm", "E_bnf", "E_con"} <= set(records[0])
-    code, out, _ = run(capsys, "curves", tmp_path / "o", "-o", tmp_path / "c.png")
+    code, out, _ = cli("curves", tmp_path / "o", "-o", tmp_path / "c.png")
     assert code == 0 and "(12 iterations)" in out
     assert (tmp_path / "c.png").stat().st_size > 5000
 
 
-def test_curves_tolerates_a_log_being_written(tmp_path, capsys):
+def test_curves_tolerates_a_log_being_written(tmp_path, cli):
     log = tmp_path / "log.jsonl"
     log.write_text('{"iteration": 1, "loss": 2.0, "E_pos": 1.0}\n{"iteration": 2, "loss": 1.5, "E_pos": 0.8}\n{"itera')
-    code, out, _ = run(capsys, "curves", log, "-o", tmp_path / "c.png")
+    code, out, _ = cli("curves", log, "-o", tmp_path / "c.png")
     assert code == 0 and "(2 iterations)" in out
 
 
-def test_curves_without_a_log_is_a_clear_error(tmp_path, capsys):
-    code, _, err = run(capsys, "curves", tmp_path, "-o", tmp_path / "c.png")
+def test_curves_without_a_log_is_a_clear_error(tmp_path, cli):
+    code, _, err = cli("curves", tmp_path, "-o", tmp_path / "c.png")
     assert code == 2 and "no log.jsonl or metrics.json" in err
 
 
-def test_render_front_looks_at_a_scan_face_on(tmp_path, capsys):
+def test_render_front_looks_at_a_scan_face_on(tmp_path, cli):
     """--front puts the eye where the faces point: a flat patch fills the frame face-on."""
     import matplotlib.image as mpimg
     from ddmp.viz import front_view, view_toward
@@ -181,7 +167,7 @@ def test_render_front_looks_at_a_scan_face_on(tmp_path, capsys):
     painted = {}
     for flag in ("--front", "--views"):
         args = ["render", grid, "-o", tmp_path / f"{flag}.png"] + (["--front"] if flag == "--front" else ["--views", 1])
-        assert run(capsys, *args)[0] == 0
+        assert cli(*args)[0] == 0
         img = mpimg.imread(tmp_path / f"{flag}.png")[:, :, :3]
         painted[flag] = (np.abs(img - 1.0).sum(axis=2) > 0.1).mean()
     assert painted["--front"] > 0.4 and painted["--front"] > 1.5 * painted["--views"]
