@@ -90,7 +90,8 @@ def _parser() -> argparse.ArgumentParser:
     bt.add_argument("source", metavar="CONFIG_OR_FOLDER",
                     help="a folder of *_noise meshes (ground truth *_gt beside them), or a table's experiment "
                          "configs (experiments/configs/table1)")
-    bt.add_argument("-o", "--out", default="ddmp_out/batch", metavar="DIR", help="output folder (folder mode)")
+    bt.add_argument("-o", "--out", metavar="DIR",
+                    help="output folder (default: ddmp_out/batch; for table configs experiments/results)")
     bt.add_argument("--force", action="store_true", help="rerun meshes whose results are complete")
     _add_ray_args(bt, "run")
     _add_fit_args(bt)
@@ -205,9 +206,10 @@ def cmd_batch(args) -> int:
             from experiments.run import main as run_table
         except ImportError:
             raise InputError("experiment configs need the experiments/ folder: run from the repository root") from None
-        argv = ["--table", str(tables.pop()), "--ray", "--cpus-per-run", str(args.cpus), "--gpus-per-run", str(args.gpus)]
-        argv += [a for flag, v in (("--address", args.address), ("--iters", args.iters), ("--device", args.device))
-                 if v is not None for a in (flag, str(v))]
+        argv = ["--table", str(tables.pop()), "--configs", str(source), "--ray",
+                "--cpus-per-run", str(args.cpus), "--gpus-per-run", str(args.gpus)]
+        argv += [a for flag, v in (("--address", args.address), ("--iters", args.iters), ("--device", args.device),
+                                   ("--results", args.out)) if v is not None for a in (flag, str(v))]
         argv += ["--force"] * args.force + ["--quiet"] * args.quiet
         return run_table(argv)
     if not source.is_dir():
@@ -215,6 +217,7 @@ def cmd_batch(args) -> int:
     from .batch import batch_folder
     kwargs = _fit_kwargs(args)
     kwargs.pop("progress")
+    args.out = args.out or "ddmp_out/batch"
     rows = batch_folder(source, args.out, force=args.force, cpus_per_run=args.cpus, gpus_per_run=args.gpus,
                         address=args.address, progress=not args.quiet, **kwargs)
     for r in sorted(rows, key=lambda r: r["name"]):

@@ -52,9 +52,9 @@ def commit() -> str:
         return "unknown"
 
 
-def configs(table: int, mesh=None, variant=None) -> list:
+def configs(table: int, mesh=None, variant=None, folder=None) -> list:
     out = []
-    for path in sorted((HERE / "configs" / f"table{table}").glob("*.yaml")):
+    for path in sorted(Path(folder or HERE / "configs" / f"table{table}").glob("*.yaml")):
         cfg = yaml.safe_load(path.read_text())
         cfg["slug"] = path.stem.split("__", 1)[1]
         if (mesh is None or cfg["mesh"] == mesh) and (variant is None or variant in (cfg["variant"], cfg["slug"])):
@@ -247,6 +247,7 @@ def main(argv=None) -> int:
     ap.add_argument("--figures", action="store_true", help="also draw the figures of each run")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--results", type=Path, help="results folder (default: experiments/results)")
+    ap.add_argument("--configs", type=Path, help="run these row configs (default: experiments/configs/table<N>)")
     ap.add_argument("--ray", action="store_true", help="run the rows as Ray tasks (needs ddmp[ray])")
     ap.add_argument("--address", help="with --ray: join this Ray cluster (default: start a local instance)")
     ap.add_argument("--cpus-per-run", type=float, default=2)
@@ -258,7 +259,7 @@ def main(argv=None) -> int:
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)
-    todo = configs(args.table, args.mesh, args.variant)
+    todo = configs(args.table, args.mesh, args.variant, args.configs)
     if not todo:
         print(f"no config matches table {args.table} mesh={args.mesh} variant={args.variant}", file=sys.stderr)
         return 2

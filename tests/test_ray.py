@@ -94,3 +94,27 @@ def test_tune_needs_a_ground_truth(tmp_path, cli):
     _pair(tmp_path, "x", gt=False)
     code, _, err = cli("tune", tmp_path / "x_noise.obj", "-o", tmp_path / "b.yaml")
     assert code == 2 and "tuning needs a ground truth" in err
+
+
+def test_batch_runs_table_configs_through_the_runner(tmp_path, cli):
+    """`ddmp batch <folder of row configs>` = `python -m experiments.run --ray` on those rows."""
+    import shutil
+    from pathlib import Path
+
+    from ddmp.data import find_mesh
+    from ddmp.errors import InputError
+    try:
+        find_mesh("part-lp", "gt")
+    except InputError as exc:
+        pytest.skip(f"needs the paper's meshes: {exc}")
+    rows = tmp_path / "rows"
+    rows.mkdir()
+    shutil.copy(Path(__file__).parents[1] / "experiments" / "configs" / "table1" / "part-lp__ddmp.yaml", rows)
+    results = tmp_path / "results"
+    code, out, err = cli("batch", rows, "--iters", 2, "--cpus-per-run", 1, "--quiet", "-o", results)
+    assert code == 0, err
+    assert "table 1 part-lp / DDMP: AAD" in out
+    metrics = results / "runs" / "part-lp" / "ddmp-it2" / "metrics.json"
+    assert metrics.is_file()
+    table = (results / "table1.md").read_text()
+    assert "| part-lp | DDMP |" in table and "quick run" in table
