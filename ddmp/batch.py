@@ -62,6 +62,17 @@ def init_ray(address: Optional[str] = None, num_cpus: Optional[int] = None):
     return ray
 
 
+def error_text(exc: BaseException) -> str:
+    """``Type: message`` of what really went wrong: the cause inside a Ray error, without Ray's
+    header lines and terminal colours."""
+    import re
+    cause = getattr(exc, "cause", None)
+    if isinstance(cause, BaseException) and cause is not exc:
+        exc = cause
+    lines = [ln.strip() for ln in re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).splitlines() if ln.strip()]
+    return f"{type(exc).__name__}: {lines[-1] if lines else ''}".rstrip(": ")
+
+
 def _call(fn: Callable, item, threads: int) -> dict:
     """Run one item in a worker; an exception becomes an error row instead of a failed task."""
     import torch
@@ -69,9 +80,7 @@ def _call(fn: Callable, item, threads: int) -> dict:
     try:
         return fn(item, threads)
     except Exception as exc:  # noqa: BLE001 -- reported per row; the batch goes on
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        return {"status": "error", "error": f"{type(exc).__name__}: {message}",
-                "traceback": traceback.format_exc(limit=3)}
+        return {"status": "error", "error": error_text(exc), "traceback": traceback.format_exc(limit=3)}
 
 
 def run_many(fn: Callable, items: Sequence, names: Sequence[str], *, cpus_per_run: float = 2,
@@ -95,7 +104,7 @@ def run_many(fn: Callable, items: Sequence, names: Sequence[str], *, cpus_per_ru
             try:
                 row = ray.get(done[0])
             except ray.exceptions.RayError as exc:     # the worker itself died
-                row = {"status": "error", "error": f"{type(exc).__name__}: {str(exc).strip().splitlines()[0]}"}
+                row = {"status": "error", "error": error_text(exc)}
             row = {"name": name, **row}
             rows.append(row)
             if on_row is not None:
@@ -132,8 +141,9 @@ def folder_jobs(folder, out, preset=None, config=None, device=None, **overrides)
     for p in noisy:
         name = p.stem[: -len("_noise")]
         gt = p.with_name(f"{name}_gt{p.suffix}")
-        jobs.append(Job(name, str(p), str(gt) if gt.exists() else None, str(Path(out) / name), preset,
-                        None if config is None else str(config),
+        # absolute: a worker (or another node) need not share the driver's working directory
+        jobs.append(Job(name, str(p.resolve()), str(gt.resolve()) if gt.exists() else None,
+                        str((Path(out) / name).resolve()), preset, None if config is None else str(Path(config).resolve()),
                         {k: v for k, v in overrides.items() if v is not None}, device))
     return jobs
 

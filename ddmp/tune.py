@@ -57,7 +57,9 @@ def validation_set(specs: Sequence[str]) -> list:
             if not Path(p).is_file():
                 raise InputError(f"{p}: no such file")
         stem = Path(noisy).stem
-        out.append(Validation(stem[: -len("_noise")] if stem.endswith("_noise") else stem, noisy, gt))
+        # absolute: Ray Tune runs each trial in a folder of its own
+        out.append(Validation(stem[: -len("_noise")] if stem.endswith("_noise") else stem,
+                              str(Path(noisy).resolve()), str(Path(gt).resolve())))
     if not out:
         raise InputError("tuning needs at least one validation mesh")
     return out
@@ -110,7 +112,7 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
     from ray.tune.schedulers import ASHAScheduler
     from ray.tune.search import BasicVariantGenerator
 
-    from .batch import init_ray
+    from .batch import error_text, init_ray
     from .config import load_config
     if trials < 1 or iterations < 1:
         raise InputError(f"--trials and --iters must be at least 1 (got {trials}, {iterations})")
@@ -139,7 +141,7 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
                      **{k: r.config.get(k) for k in (*WEIGHTS, "bnf_iterations")},
                      "mean_aad": m.get("mean_aad"), "meshes_done": m.get("meshes_done", 0),
                      "status": "error" if r.error else ("complete" if m.get("meshes_done") == len(meshes) else "stopped early"),
-                     "error": "" if not r.error else str(r.error).strip().splitlines()[0],
+                     "error": "" if not r.error else error_text(r.error),
                      **{f"aad_{v.name}": m.get(f"aad_{v.name}") for v in meshes}})
     finished = [r for r in rows if r["status"] == "complete" and r["mean_aad"] is not None and math.isfinite(r["mean_aad"])]
     if not finished:

@@ -64,12 +64,13 @@ def test_batch_of_an_empty_folder_is_a_clear_error(tmp_path, cli):
     assert code == 2 and "no *_noise.obj" in err
 
 
-def test_tune_writes_a_preset_that_denoise_accepts(tmp_path, cli):
+def test_tune_writes_a_preset_that_denoise_accepts(tmp_path, cli, monkeypatch):
     from ddmp.config import load_config
     _pair(tmp_path, "v1", segments=12)
     _pair(tmp_path, "v2", segments=10, level=0.2)
     preset = tmp_path / "best.yaml"
-    code, out, err = cli("tune", tmp_path / "v1_noise.obj", f"{tmp_path / 'v2_noise.obj'},{tmp_path / 'v2_gt.obj'}",
+    monkeypatch.chdir(tmp_path)               # relative paths: trials run in folders of their own
+    code, out, err = cli("tune", "v1_noise.obj", "v2_noise.obj,v2_gt.obj",
                          "--preset", "cad", "--trials", 4, "--iters", 2, "-o", preset, "--quiet")
     assert code == 0, err
     assert "best of 4 trials" in out
@@ -118,3 +119,14 @@ def test_batch_runs_table_configs_through_the_runner(tmp_path, cli):
     assert metrics.is_file()
     table = (results / "table1.md").read_text()
     assert "| part-lp | DDMP |" in table and "quick run" in table
+
+
+def test_error_text_digs_out_the_cause():
+    from ddmp.batch import error_text
+    from ddmp.errors import InputError
+
+    class WrappedError(Exception):                     # what Ray raises around a task's exception
+        cause = InputError("x.obj: no such file")
+    assert error_text(WrappedError("\x1b[36mray::ImplicitFunc.train()\x1b[39m (pid=1)\n  raise ...")) == \
+        "InputError: x.obj: no such file"
+    assert error_text(ValueError("first\nlast line")) == "ValueError: last line"
