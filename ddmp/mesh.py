@@ -90,11 +90,20 @@ def save(path: PathLike, V: np.ndarray, F: np.ndarray) -> Path:
     os.close(fd)
     try:
         igl.write_triangle_mesh(tmp, np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64))
-        os.replace(tmp, path)
+        _publish(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
     return path
+
+def _publish(tmp: str, path: Path) -> None:
+    """Rename the finished temporary file into place with the permissions a plain ``open`` would
+    give (mkstemp makes it owner-only, which hides results from the rest of a shared group)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    os.replace(tmp, path)
+
 
 def write_text_atomic(path: PathLike, text: str) -> Path:
     """Write a text file atomically (same rule as :func:`save`)."""
@@ -104,7 +113,7 @@ def write_text_atomic(path: PathLike, text: str) -> Path:
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
-        os.replace(tmp, path)
+        _publish(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)

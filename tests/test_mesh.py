@@ -96,3 +96,15 @@ def test_boundaries_and_components_are_accepted():
     V2 = np.vstack([V, V + [10, 0, 0]])
     F2 = np.vstack([F, F + V.shape[0]])
     validate(Mesh(V2, F2))
+
+
+def test_atomic_writes_get_ordinary_permissions(tmp_path, octa):
+    import os
+    from ddmp.mesh import write_text_atomic
+    umask = os.umask(0o022)
+    try:
+        a = save(tmp_path / "m.obj", *octa)
+        b = write_text_atomic(tmp_path / "t.json", "{}")
+    finally:
+        os.umask(umask)
+    assert oct(a.stat().st_mode & 0o777) == oct(b.stat().st_mode & 0o777) == oct(0o644)
