@@ -1,0 +1,62 @@
+"""Table 3, DDMP w/o E_con on twelve: is the miss the vertex update or NormNet's normals?
+
+    python -m experiments.vertex_update_sweep [--iters 1000] [--seed 0]
+
+Fits the row once (CAD preset, k_con = 0, output by the vertex update) and applies NormNet's
+final normals with 10, 20, 50, 100 and 200 vertex-update iterations (Eq. 8), starting from
+PosNet's positions (the paper's variant) and from the noisy input. Writes
+``experiments/results/investigations/ddmp-nocon_twelve_seed<S>.json``: ``{"<start>-<k>": [AAD deg, AHD]}``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import ddmp.fit as fit
+from ddmp.baselines import vertex_update
+from ddmp.metrics import evaluate
+from ddmp.mesh import Transform, load
+
+from .run import RESULTS, configs, inputs
+
+COUNTS = (10, 20, 50, 100, 200)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iters", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    cfg = configs(3, "twelve", "ddmp-nocon")[0]
+    noisy, gt = inputs(cfg)
+    seen = {}
+    original = fit.vertex_update
+
+    def spy(V, F, normals, iterations):         # keep what the fit hands to the vertex update
+        seen.update(V=V.copy(), F=F.copy(), normals=normals.copy())
+        return original(V, F, normals, iterations)
+
+    fit.vertex_update = spy
+    try:
+        r = fit.denoise(noisy, gt=gt, preset=cfg["preset"], iterations=args.iters, seed=args.seed, **cfg["config"])
+    finally:
+        fit.vertex_update = original
+    print(f"fit: AAD {r.metrics['output_aad_deg']:.2f} deg with {r.config.vertex_update_iterations} vertex-update iterations")
+    T = Transform.fit(noisy.V, noisy.F)         # the fit's own frame (AAD and AHD do not depend on it)
+    gt_V = T.apply(gt.V)
+    out = {}
+    for start, V0 in (("posnet", seen["V"]), ("noisy", T.apply(noisy.V))):
+        for k in COUNTS:
+            e = evaluate(vertex_update(V0, seen["F"], seen["normals"], k), seen["F"], gt_V, gt.F)
+            out[f"{start}-{k}"] = [e["aad_deg"], e["ahd"]]
+            print(f"from {start}, {k} iterations: AAD {e['aad_deg']:.2f} deg, AHD {1e3 * e['ahd']:.2f} e-3")
+    path = RESULTS / "investigations" / f"ddmp-nocon_twelve_seed{args.seed}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
