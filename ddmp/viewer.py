@@ -95,6 +95,10 @@ class Viewer:
         self._show("output", noisy.V)
         if gt is not None:
             self._show("ground truth", gt.V, errors=False)
+        # in front of the row of panels, a little above, far enough back to see all of them
+        width = self._step * len(panels)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
+        self.server.initial_camera.position = (0.0, -0.7 * width, 0.35 * width)
         with self.server.gui.add_folder("ddmp"):
             self._status = self.server.gui.add_markdown("waiting for the first iteration")
         self._latest = None
