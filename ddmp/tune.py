@@ -165,6 +165,7 @@ def _write_trials(rows: Sequence[dict], out: Path) -> Path:
     names = list(rows[0]) if rows else list(WEIGHTS)
     w = csv.DictWriter(buf, fieldnames=names)
     w.writeheader()
-    for r in sorted(rows, key=lambda r: (r["mean_aad"] is None, r["mean_aad"] or 0)):
+    # means over more meshes first: a mean over one mesh is not comparable with one over four
+    for r in sorted(rows, key=lambda r: (-(r["meshes_done"] or 0), r["mean_aad"] is None, r["mean_aad"] or 0)):
         w.writerow({k: "" if r.get(k) is None else r[k] for k in names})
     return write_text_atomic(out.with_suffix(".trials.csv"), buf.getvalue())
