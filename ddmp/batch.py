@@ -73,6 +73,15 @@ def error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {lines[-1] if lines else ''}".rstrip(": ")
 
 
+def check_resources(ray, cpus: float, gpus: float, unit: str = "run") -> None:
+    """Refuse what the cluster cannot ever give: Ray would otherwise wait forever for it."""
+    have = ray.cluster_resources()
+    for name, want in (("CPU", cpus), ("GPU", gpus)):
+        if want > have.get(name, 0):
+            raise InputError(f"each {unit} asks for {want:g} {name}(s) but the Ray cluster has {have.get(name, 0):g}"
+                             + (" (is torch's CUDA build installed, and a GPU visible?)" if name == "GPU" else ""))
+
+
 def _call(fn: Callable, item, threads: int) -> dict:
     """Run one item in a worker; an exception becomes an error row instead of a failed task."""
     import torch
@@ -93,6 +102,7 @@ def run_many(fn: Callable, items: Sequence, names: Sequence[str], *, cpus_per_ru
     if cpus_per_run <= 0 or gpus_per_run < 0:
         raise InputError(f"--cpus-per-run must be > 0 and --gpus-per-run >= 0 (got {cpus_per_run}, {gpus_per_run})")
     ray = init_ray(address)
+    check_resources(ray, cpus_per_run, gpus_per_run)
     task = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=0)(_call)
     threads = max(1, int(cpus_per_run))
     pending = {task.remote(fn, item, threads): name for item, name in zip(items, names)}

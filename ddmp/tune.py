@@ -112,7 +112,7 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
     from ray.tune.schedulers import ASHAScheduler
     from ray.tune.search import BasicVariantGenerator
 
-    from .batch import error_text, init_ray
+    from .batch import check_resources, error_text, init_ray
     from .config import load_config
     if trials < 1 or iterations < 1:
         raise InputError(f"--trials and --iters must be at least 1 (got {trials}, {iterations})")
@@ -120,7 +120,7 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
     out = Path(out).resolve()
     # the first trial is the base preset itself: the search is judged against it on the same budget
     start = {k: getattr(base, k) for k in (*WEIGHTS, "bnf_iterations")}
-    init_ray(address)
+    check_resources(init_ray(address), cpus_per_trial, gpus_per_trial, "trial")
     trainable = rtune.with_resources(
         rtune.with_parameters(_trial, meshes=list(meshes), preset=preset, iterations=iterations, device=device,
                               threads=max(1, int(cpus_per_trial))),

@@ -130,3 +130,12 @@ def test_error_text_digs_out_the_cause():
     assert error_text(WrappedError("\x1b[36mray::ImplicitFunc.train()\x1b[39m (pid=1)\n  raise ...")) == \
         "InputError: x.obj: no such file"
     assert error_text(ValueError("first\nlast line")) == "ValueError: last line"
+
+
+def test_batch_refuses_gpus_the_cluster_does_not_have(tmp_path, cli):
+    """Ray would wait forever for a GPU that is not there; say so instead."""
+    src = tmp_path / "m"
+    src.mkdir()
+    _pair(src, "a")
+    code, _, err = cli("batch", src, "--gpus-per-run", 0.5, "--quiet", "-o", tmp_path / "o")
+    assert code == 2 and "asks for 0.5 GPU(s) but the Ray cluster has 0" in err
