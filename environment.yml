@@ -15,7 +15,8 @@ dependencies:
   - pyyaml
   - tqdm
   - pytest
+  - matplotlib
   - pip
   - pip:
       - libigl>=2.6
-      - -e .
+      - -e .[viewer,ray]
