@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 import ddmp.fit as fit
 from ddmp.baselines import vertex_update
 from ddmp.metrics import evaluate
-from ddmp.mesh import Transform, load
+from ddmp.mesh import Transform
 
 from .run import RESULTS, configs, inputs
 
