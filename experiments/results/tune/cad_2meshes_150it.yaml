@@ -1,0 +1,44 @@
+# ddmp tune: best of 8 trials, mean AAD 5.483 deg over twelve_noise_0.2_seed0, sharp-sphere at 150 iterations (base preset cad)
+k_pos: 1.5781
+k_lap: 1.0
+k_nrm: 9.442
+k_bnf: 3.8983
+k_con: 1.6231
+bnf_iterations: 5
+bnf_sigma_s: 0.3
+bnf_warmup: 100
+bnf_target_grad: true
+bnf_source: normnet
+iterations: 1000
+lr_pos: 0.01
+lr_nrm: 0.01
+betas:
+- 0.9
+- 0.999
+grad_clip_nrm: 0.8
+lr_schedule: constant
+lr_final: 0.1
+seed: 0
+smoothing: uniform
+smoothing_iterations: 30
+networks: both
+output: posnet
+vertex_update_iterations: 10
+checkpoint: false
+precision: fp32
+code_dim: 16
+widths:
+- 32
+- 64
+- 128
+- 256
+- 256
+- 512
+- 512
+- 256
+- 256
+- 128
+- 64
+- 32
+negative_slope: 0.01
+preset: cad
