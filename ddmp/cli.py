@@ -146,16 +146,17 @@ def cmd_denoise(args) -> int:
     noisy = Path(args.noisy)
     out = Path(args.out) if args.out else Path("ddmp_out") / noisy.stem
     kwargs = _fit_kwargs(args)
-    viewer = None
+    mesh, gt, viewer = noisy, args.gt, None
     if args.viewer:
         from .fit import load_ground_truth
         from .viewer import Viewer
-        mesh = load(noisy)
-        viewer = Viewer(mesh, load_ground_truth(args.gt, mesh), host=args.host, port=args.port)
+        mesh = load(noisy)                      # loaded once, for the viewer and the fit
+        gt = load_ground_truth(args.gt, mesh)
+        viewer = Viewer(mesh, gt, host=args.host, port=args.port)
         print(f"viewer: {viewer.url}", file=sys.stderr)
         kwargs["on_mesh"] = viewer.update
     try:
-        result = denoise(noisy, gt=args.gt, save_every=args.save_every, log_path=out / "log.jsonl",
+        result = denoise(mesh, gt=gt, save_every=args.save_every, log_path=out / "log.jsonl",
                          save_dir=out / "iterations" if args.save_every else None, **kwargs)
         paths = result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
         print(_summary(result.metrics))

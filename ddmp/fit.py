@@ -302,7 +302,7 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
     log = _Log(log_path)
     start = time.perf_counter()
     bar = tqdm(range(cfg.iterations), disable=not progress, desc="ddmp", unit="it", dynamic_ncols=True)
-    x_out, n_out, shown = p.x_in, None, {}
+    x_out, n_out, x_now, shown = p.x_in, None, None, {}
     for it in bar:
         with precision_context(cfg.precision, device):
             x_out = p.x_smooth + posnet(z, p.vertex_graph.adj_t).float() if posnet is not None else p.x_in
@@ -328,24 +328,30 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
 
         record = {"iteration": it + 1, "loss": loss.item(), **{f"E_{n}": v.item() for n, v in terms.items()}}
         last = it + 1 == cfg.iterations
-        if x_gt is not None and ((it + 1) % eval_every == 0 or last):
-            record["aad_deg"] = aad(output_positions(x_out, n_out), x_gt, p.faces)
+        score_now = x_gt is not None and ((it + 1) % eval_every == 0 or last)
+        save_now = bool(save_every) and ((it + 1) % save_every == 0 or last)
+        show_now = on_mesh is not None and ((it + 1) % mesh_every == 0 or last)
+        # the output once per iteration at most: with output=vertex_update it runs Eq. (8)
+        x_now = output_positions(x_out, n_out) if score_now or save_now or show_now else None
+        V_now = to_input_frame(x_now) if save_now or show_now else None
+        if score_now:
+            record["aad_deg"] = aad(x_now, x_gt, p.faces)
         history.append(record)
         log.write(record)
         if progress:
             shown.update({k: round(v, 3) for k, v in record.items() if k in ("loss", "aad_deg")})
             bar.set_postfix(shown, refresh=False)
-        if save_every and ((it + 1) % save_every == 0 or last):
-            save(Path(save_dir) / f"iter_{it + 1:05d}{Path(mesh.name).suffix or '.obj'}",
-                 to_input_frame(output_positions(x_out, n_out)), mesh.F)
-        if on_mesh is not None and ((it + 1) % mesh_every == 0 or last):
-            on_mesh(it + 1, to_input_frame(output_positions(x_out, n_out)), record)
+        if save_now:
+            save(Path(save_dir) / f"iter_{it + 1:05d}{Path(mesh.name).suffix or '.obj'}", V_now, mesh.F)
+        if show_now:
+            on_mesh(it + 1, V_now, record)
         if callback is not None:
             callback(it + 1, record)
     wall = time.perf_counter() - start
     log.close()
 
-    out = Mesh(to_input_frame(output_positions(x_out, n_out)), mesh.F.copy(), name=f"{mesh.name} (denoised)")
+    final = x_now if x_now is not None else output_positions(x_out, n_out)
+    out = Mesh(to_input_frame(final), mesh.F.copy(), name=f"{mesh.name} (denoised)")
     metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,
                "wall_time_s": round(wall, 3), "s_per_iteration": round(wall / max(cfg.iterations, 1), 4),
                "device": str(device), "threads": torch.get_num_threads(),
