@@ -21,7 +21,7 @@ import numpy as np
 from .errors import InputError
 from .mesh import Mesh
 from .metrics import face_angle_errors
-from .viz import ERROR_RANGE_DEG
+from .viz import error_colors
 
 GREY = (190, 190, 190)
 
@@ -48,9 +48,7 @@ def face_colors(errors: Optional[np.ndarray], n_faces: int, cmap: str = "jet") -
         rgba = np.empty((n_faces, 4), np.uint8)
         rgba[:, :3], rgba[:, 3] = GREY, 255
         return rgba
-    from matplotlib import colormaps
-    lo, hi = ERROR_RANGE_DEG
-    return colormaps[cmap](np.clip((errors - lo) / (hi - lo), 0, 1), bytes=True)
+    return error_colors(errors, cmap, bytes=True)
 
 
 def glb(V: np.ndarray, F: np.ndarray, rgba: np.ndarray) -> bytes:

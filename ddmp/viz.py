@@ -24,6 +24,14 @@ def _matplotlib():
     return plt
 
 
+def error_colors(errors, cmap: str = "jet", bytes: bool = False) -> np.ndarray:
+    """RGBA per face for angular errors (deg) on ``ERROR_RANGE_DEG``: floats in [0, 1], or uint8
+    with ``bytes``. ``[N_f] -> [N_f, 4]``. The one colour scale of renders, figures and the viewer."""
+    from matplotlib import colormaps
+    lo, hi = ERROR_RANGE_DEG
+    return colormaps[cmap](np.clip((np.asarray(errors) - lo) / (hi - lo), 0, 1), bytes=bytes)
+
+
 def _savefig(fig, path, dpi: int) -> Path:
     """Write the PNG atomically (a temporary file beside it, then a rename) and close the figure."""
     import matplotlib.pyplot as plt
@@ -63,9 +71,9 @@ def view_toward(direction, up=(0.0, 1.0, 0.0)) -> tuple:
 def front_view(V: np.ndarray, F: np.ndarray, up=(0.0, 1.0, 0.0)) -> tuple:
     """The view from where the faces point, on the (area-weighted) mean face normal: a scan seen
     from its scanner. Falls back to the first standard view for closed meshes (mean normal ~ 0)."""
-    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]).sum(axis=0)
-    scale = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()
-    if np.linalg.norm(n) < 0.05 * max(scale, 1e-300):
+    area2 = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])     # twice the area, along the normal
+    n = area2.sum(axis=0)
+    if np.linalg.norm(n) < 0.05 * max(np.linalg.norm(area2, axis=1).sum(), 1e-300):
         return VIEWS[0]
     return view_toward(n, up)
 
@@ -77,7 +85,6 @@ def draw_mesh(ax, V: np.ndarray, F: np.ndarray, errors: Optional[np.ndarray] = N
     ``errors`` (degrees per face) colour the faces on ``ERROR_RANGE_DEG``; otherwise grey.
     Lambert shading from a light at the eye. ``frame = (center, radius)`` fixes the framing.
     """
-    import matplotlib
     from matplotlib.collections import PolyCollection
     R = _rotation(*view)
     center, radius = frame if frame is not None else (0.5 * (V.max(0) + V.min(0)), 0.6 * np.ptp(V, 0).max())
@@ -87,11 +94,7 @@ def draw_mesh(ax, V: np.ndarray, F: np.ndarray, errors: Optional[np.ndarray] = N
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
     facing = -n[:, 1]                       # the eye looks along +y
     shade = 0.25 + 0.75 * np.abs(facing)
-    if errors is None:
-        rgb = np.full((len(F), 3), 0.75)
-    else:
-        lo, hi = ERROR_RANGE_DEG
-        rgb = matplotlib.colormaps[cmap](np.clip((np.asarray(errors) - lo) / (hi - lo), 0, 1))[:, :3]
+    rgb = np.full((len(F), 3), 0.75) if errors is None else error_colors(errors, cmap)[:, :3]
     colors = np.clip(rgb * shade[:, None], 0, 1)
     order = np.argsort(-tri[:, :, 1].mean(axis=1))   # far to near
     ax.add_collection(PolyCollection(tri[order][:, :, [0, 2]], facecolors=colors[order], edgecolors="none",

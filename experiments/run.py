@@ -118,6 +118,10 @@ def run_one(cfg: dict, iters, device, force: bool, progress: bool = True) -> dic
     return result.metrics
 
 
+def _ran(label: str, m: dict) -> str:
+    return f"{label}: AAD {m['output_aad_deg']:.2f} deg ({m.get('iterations') or '-'} iterations, {m['wall_time_s']:.0f} s)"
+
+
 def ray_row(item: tuple, threads: int) -> dict:
     """One row as a Ray task (``--ray``): ``item = (cfg, iters, device, force, results)``."""
     global RESULTS
@@ -134,8 +138,7 @@ def run_on_ray(todo: list, args) -> None:
     for row in run_many(ray_row, items, names, cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run,
                         address=args.address, progress=not args.quiet):
         if row["status"] == "ok":
-            print(f"{row['name']}: AAD {row['output_aad_deg']:.2f} deg ({row.get('iterations') or '-'} iterations, "
-                  f"{row['wall_time_s']:.0f} s)")
+            print(_ran(row["name"], row))
         else:
             print(f"{row['name']}: {'skipped' if 'InputError' in row['error'] else 'failed'}: {row['error']}")
 
@@ -269,9 +272,7 @@ def main(argv=None) -> int:
         label = f"table {args.table} {cfg['mesh']} / {cfg['variant']}"
         if not args.collect_only and not args.ray:
             try:
-                m = run_one(cfg, args.iters, args.device, args.force, progress=not args.quiet)
-                print(f"{label}: AAD {m['output_aad_deg']:.2f} deg ({m.get('iterations', '-')} iterations, "
-                      f"{m['wall_time_s']:.0f} s)")
+                print(_ran(label, run_one(cfg, args.iters, args.device, args.force, progress=not args.quiet)))
             except DDMPError as exc:
                 print(f"{label}: skipped: {exc}")
         found = finished_run(cfg)
