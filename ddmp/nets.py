@@ -13,6 +13,11 @@ parameters, but (1) multiplies ``Â`` on the narrower side, ``(Â H) W`` when th
 and ``Â (H W)`` when it narrows, and (2) uses ``Â``'s symmetry in the backward pass
 (``d/dH (Â H) = Â``), where torch would transpose the sparse matrix on every call.
 ``fast=False`` calls ``GCNConv.forward`` itself; a test checks that both agree.
+
+Every GCNConv is followed by BatchNorm in training mode, which subtracts the per-channel batch
+mean, so the layer's bias ``b`` cancels exactly: ``BN(Â H W + b) = BN(Â H W)``, and its gradient
+is zero. The fast path therefore skips the bias (one pass over the activations less, forward and
+backward); the parameter stays, so both paths share one ``state_dict``.
 """
 from __future__ import annotations
 
@@ -45,14 +50,17 @@ class SymmetricSpMM(torch.autograd.Function):
             return (adj @ x.to(adj.dtype)).to(x.dtype)
 
 
-def gcn_layer(conv: GCNConv, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
-    """``Â x W + b`` with ``conv``'s parameters, propagating on the narrower side."""
+def gcn_layer(conv: GCNConv, x: torch.Tensor, adj_t: torch.Tensor, bias: bool = True) -> torch.Tensor:
+    """``Â x W + b`` with ``conv``'s parameters, propagating on the narrower side.
+
+    ``bias=False`` leaves ``b`` out (for a layer followed by batch normalization, where it cancels).
+    """
     weight = conv.lin.weight                  # [out, in]
     if conv.in_channels < conv.out_channels:
         h = SymmetricSpMM.apply(adj_t, x) @ weight.t()
     else:
         h = SymmetricSpMM.apply(adj_t, x @ weight.t())
-    return h + conv.bias if conv.bias is not None else h
+    return h + conv.bias if bias and conv.bias is not None else h
 
 
 class GCNStack(nn.Module):
@@ -89,7 +97,7 @@ class GCNStack(nn.Module):
         return self.head(x)
 
     def _block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
-        h = norm(gcn_layer(conv, x, adj_t) if self.fast else conv(x, adj_t))
+        h = norm(gcn_layer(conv, x, adj_t, bias=False) if self.fast else conv(x, adj_t))
         # In place: BatchNorm's backward needs its input, not its output, and LeakyReLU's (slope > 0)
         # needs only its output, which the next layer keeps anyway; one activation less per block.
         return nn.functional.leaky_relu(h, self.act.negative_slope, inplace=True)

@@ -61,6 +61,8 @@ def test_fast_gcn_path_equals_gcnconv(ring):
     torch.manual_seed(0)
     fast = PosNet(code_dim=7).double()
     ref = PosNet(code_dim=7, fast=False).double()
+    for conv in fast.convs:
+        conv.bias.data.normal_(0, 0.5)      # the fast path leaves biases out: they must cancel
     ref.load_state_dict(fast.state_dict())
     for conv in ref.convs:
         conv.normalize = conv.add_self_loops = True   # GCNConv normalizes edge_index itself, every call
@@ -72,13 +74,16 @@ def test_fast_gcn_path_equals_gcnconv(ring):
     (out_fast ** 2).sum().backward()
     (out_ref ** 2).sum().backward()
     for (name, a), (_, b) in zip(fast.named_parameters(), ref.named_parameters()):
-        torch.testing.assert_close(a.grad, b.grad, rtol=1e-5, atol=1e-8, msg=name)
+        expected = a.grad if a.grad is not None else torch.zeros_like(b.grad)   # skipped bias: gradient 0
+        torch.testing.assert_close(expected, b.grad, rtol=1e-5, atol=1e-8, msg=name)
 
 
 def test_gcn_stack_equals_the_plain_formula(ring):
     """The network (fast path, in-place activation, checkpointing on or off) against the paper's
     formula written out densely: H' = LeakyReLU(BN(Â H W + b)), then the head; same outputs and
-    parameter gradients to 1e-5."""
+    parameter gradients to 1e-5. The fast path leaves the GCN biases out (BatchNorm cancels them):
+    with biases far from zero the outputs must still agree, and the formula's bias gradients must
+    be zero."""
     import torch.nn.functional as fn
     from ddmp.nets import NormNet
     V, F = ring
@@ -104,7 +109,13 @@ def test_gcn_stack_equals_the_plain_formula(ring):
         out = net(x, g.adj_t.to(torch.float64))
         ref = plain(net)
         torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-8)
-        grads = torch.autograd.grad((out[:, 0] ** 3).sum(), list(net.parameters()))
-        grads_ref = torch.autograd.grad((ref[:, 0] ** 3).sum(), list(net.parameters()))
-        for (name, _), a, b in zip(net.named_parameters(), grads, grads_ref):
-            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-8, msg=f"{name} (checkpoint={checkpoint})")
+        params = list(net.parameters())
+        grads = torch.autograd.grad((out[:, 0] ** 3).sum(), params, allow_unused=True)
+        grads_ref = torch.autograd.grad((ref[:, 0] ** 3).sum(), params)
+        biases = {id(conv.bias) for conv in net.convs}
+        for (name, p), a, b in zip(net.named_parameters(), grads, grads_ref):
+            if id(p) in biases:
+                assert a is None, name
+                torch.testing.assert_close(b, torch.zeros_like(b), rtol=0, atol=1e-8, msg=name)
+            else:
+                torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-8, msg=f"{name} (checkpoint={checkpoint})")
