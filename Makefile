@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench real-scans
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench real-scans fast-mode
 
 install: $(STAMP)
 
@@ -42,16 +42,20 @@ RAY ?=
 table1 table3 table4: install $(if $(RAY),$(EXTRAS_STAMP))
 	$(BIN)/python -m experiments.run --table $(subst table,,$@) --figures $(if $(RAY),--ray) $(ARGS)
 
-# Real scans without ground truth (angel, rabbit): real-scan preset, renders of input and output
 # Fit time with and without the live viewer (bench/viewer_overhead.json)
 bench-viewer: install $(EXTRAS_STAMP)
 	$(BIN)/python -m bench.viewer_overhead $(ARGS)
 
+# Real scans without ground truth (angel, rabbit): real-scan preset, renders of input and output
 real-scans: install
 	$(BIN)/python -m experiments.real_scans $(ARGS)
 
 bench: install
 	$(BIN)/python -m bench.bench $(ARGS)
+
+# Time to result: cad-fast / non-cad-fast against the Table 1 reference runs (bench/fast_mode/fast_mode.md)
+fast-mode: install
+	$(BIN)/python -m experiments.fast_mode $(ARGS)
 
 # The official meshes (astaka-pe/Dual-DMP); needs the internet. Nothing partial is left behind.
 data:

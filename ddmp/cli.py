@@ -9,12 +9,13 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from .errors import DDMPError, InputError
+from .config import PRESETS
 
 EXIT_USAGE = 2
 
 
 def _add_fit_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", choices=["cad", "non-cad", "real-scan", "cad-fast"], default=None,
+    p.add_argument("--preset", choices=PRESETS, default=None,
                    help="parameter preset (default: non-cad, or the one a --config file names)")
     p.add_argument("--config", metavar="FILE", help="YAML file overriding any config field")
     p.add_argument("--iters", type=int, metavar="N", help="iterations (default: the preset's, 1000)")
@@ -99,7 +100,7 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("tune", help="search the loss weights on validation meshes with Ray Tune (needs ddmp[ray])")
     t.add_argument("meshes", nargs="+", metavar="NOISY[,GT]",
                    help="validation meshes: a noisy file (with x_gt beside x_noise), NOISY,GT, or a dataset name")
-    t.add_argument("--preset", choices=["cad", "non-cad", "real-scan", "cad-fast"], default="non-cad",
+    t.add_argument("--preset", choices=PRESETS, default="non-cad",
                    help="the preset the weights are searched for (its other fields are kept)")
     t.add_argument("--trials", type=int, default=16, help="trial budget (default 16)")
     t.add_argument("--iters", type=int, default=200, help="iterations per fit (default 200)")

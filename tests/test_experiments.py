@@ -70,3 +70,27 @@ def test_quick_pass_does_not_overwrite_a_full_run(results):
     cfg = [c for c in runner.configs(3, "twelve", "NormNet")][0]
     assert runner.run_dir(cfg, 2).name == "normnet-it2" and runner.run_dir(cfg, 1000).name == "normnet"
     assert runner.finished_run(cfg).name == "normnet"
+
+
+def test_fast_mode_table_judges_the_target(results, tmp_path, monkeypatch):
+    """experiments.fast_mode puts each fast run beside the reference and says met only where the
+    AAD is within 0.2 deg and the wall time at most half."""
+    import experiments.fast_mode as fast_mode
+    monkeypatch.setattr(fast_mode, "OUT", tmp_path / "fast")
+    rows = {c["mesh"]: c for c in fast_mode.rows()}
+    assert rows["fandisk"]["fast_preset"] == "cad-fast" and rows["ankylosaurus"]["fast_preset"] == "non-cad-fast"
+    assert "nut" not in rows                                  # no data here
+    history = [{"iteration": 500, "aad_deg": 2.6}]
+    for mesh, ref_aad, ref_wall, aad, wall in (("fandisk", 2.0, 1000, 2.15, 450),    # met
+                                               ("block", 2.0, 1000, 2.25, 450),      # AAD too high
+                                               ("part-lp", 2.0, 1000, 1.9, 600)):    # too slow
+        d = results / "runs" / mesh / "ddmp"
+        d.mkdir(parents=True)
+        (d / "metrics.json").write_text(json.dumps({"output_aad_deg": ref_aad, "wall_time_s": ref_wall,
+                                                     "history": history}))
+        fast_mode.OUT.mkdir(exist_ok=True)
+        fast_mode.result_path(rows[mesh]).write_text(json.dumps({"output_aad_deg": aad, "wall_time_s": wall}))
+    lines = {line.split(" | ")[0].strip("| "): line for line in fast_mode.table(list(rows.values())).splitlines()}
+    assert lines["fandisk"].endswith("| 2.60 | 2.15 | +0.15 | 1000 | 450 | 0.45 | met |")
+    assert lines["block"].endswith("| missed |") and lines["part-lp"].endswith("| missed |")
+    assert "not run" in lines["trim-star"]
