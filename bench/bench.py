@@ -77,10 +77,10 @@ def floor_time(n_v, n_f, cfg, device, repeats):
 
 
 def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fast: bool = True,
-            checkpoint: bool = False) -> dict:
+            checkpoint: bool = False, prompt_release: bool = False) -> dict:
     import torch
     from ddmp.config import load_config
-    from ddmp.fit import loss_terms, prepare, weights
+    from ddmp.fit import loss_terms, prepare, release_freed_memory_promptly, weights
     from ddmp.mesh import Transform, load, save
     from ddmp.nets import NormNet, PosNet
 
@@ -89,6 +89,8 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     V, F = ring_for(target_faces)
     rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "threads": torch.get_num_threads(),
            "device": str(device), "fast_path": fast, "checkpoint": checkpoint, "load_before": os.getloadavg()}
+    # the low-memory mode of a fit (checkpoint: true) also returns freed memory at once; so does the bench
+    rec["prompt_release"] = (checkpoint or prompt_release) and release_freed_memory_promptly()
     stage = {}
     with tempfile.TemporaryDirectory() as tmp:
         save(Path(tmp) / "m.obj", V, F)
@@ -178,20 +180,24 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", default="bench/results.json")
     ap.add_argument("--reference-path", action="store_true", help="GCNConv.forward instead of the fast path")
-    ap.add_argument("--checkpoint", action="store_true", help="activation checkpointing")
+    ap.add_argument("--checkpoint", action="store_true",
+                    help="the low-memory mode: activation checkpointing, freed memory returned at once")
+    ap.add_argument("--prompt-release", action="store_true",
+                    help="only return freed memory at once (glibc's mmap threshold fixed), no checkpointing")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     import torch
     torch.set_num_threads(args.threads)
     if args.one:
         print(json.dumps(run_one(args.one, args.iters, args.device, fast=not args.reference_path,
-                                 checkpoint=args.checkpoint)))
+                                 checkpoint=args.checkpoint, prompt_release=args.prompt_release)))
         return 0
     rows = []
     for faces in args.faces:
         cmd = [sys.executable, "-m", "bench.bench", "--one", str(faces), "--iters", str(args.iters),
                "--threads", str(args.threads), "--device", args.device] + \
-              (["--reference-path"] if args.reference_path else []) + (["--checkpoint"] if args.checkpoint else [])
+              (["--reference-path"] if args.reference_path else []) + (["--checkpoint"] if args.checkpoint else []) + \
+              (["--prompt-release"] if args.prompt_release else [])
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(f"{rows[-1]['faces']} faces: {rows[-1]['iteration_s']['iteration']} s/iteration "

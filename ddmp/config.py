@@ -46,7 +46,7 @@ class Config:
     output: str = "posnet"         # posnet: PosNet's positions | vertex_update: NormNet's normals applied by Eq. (8)
     vertex_update_iterations: int = 10
     # speed and memory (off in the reference presets)
-    checkpoint: bool = False       # activation checkpointing: less memory for large meshes
+    checkpoint: bool = False       # low-memory mode: activation checkpointing, freed memory returned at once
     precision: str = "fp32"        # fp32 | tf32 (CUDA matmuls) | bf16 (autocast)
     # networks
     code_dim: int = 16

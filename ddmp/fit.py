@@ -166,6 +166,24 @@ def precision_context(precision: str, device: torch.device):
     return contextlib.nullcontext()
 
 
+def release_freed_memory_promptly() -> bool:
+    """Make glibc hand every freed block of 1 MiB or more back to the OS at once (Linux only).
+
+    By default glibc raises its mmap threshold each time a large block is freed, after which blocks
+    of that size come from the heap, whose free space is kept by the process; over a fit, whose
+    activations come in many sizes, that held about 0.7-1 GB more at 50k faces (bench/NOTES.md).
+    A fixed threshold turns the adjustment off: each activation gets its own mapping, unmapped when
+    freed. The price is a page fault on every first touch (10-20 % per iteration here), so this is
+    part of the opt-in low-memory mode (``checkpoint: true``). Process-wide, and not undone.
+    """
+    import ctypes
+    try:
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(-3, 1 << 20))     # M_MMAP_THRESHOLD
+    except (OSError, AttributeError):
+        return False
+
+
 def resolve_device(device: Optional[Union[str, torch.device]]) -> torch.device:
     if device is None or str(device) == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -263,6 +281,8 @@ def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] =
     if on_mesh is not None and mesh_every < 1:
         raise InputError(f"mesh_every must be at least 1, got {mesh_every}")
     device = resolve_device(device)
+    if cfg.checkpoint:
+        release_freed_memory_promptly()
 
     # Unreferenced vertices take no part in the fit and are written back unchanged.
     work, keep = compact(mesh)

@@ -8,12 +8,14 @@ noisy file, or the same synthesized one) with ``cad-fast`` or ``non-cad-fast`` (
 puts each beside the reference run (``experiments/results/runs/<mesh>/ddmp``) in
 ``bench/fast_mode/fast_mode.md``. The target (issue 4): AAD within 0.2 deg of the reference in at
 most half its wall time. The reference AAD at 500 iterations is listed too, so that one can tell
-the schedule's effect from stopping early.
+the schedule's effect from stopping early, and the seconds per iteration of both, since on a shared
+machine the load, not the code, sets most of the difference between two runs' speeds.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -46,9 +48,10 @@ def fit(cfg: dict, threads, progress: bool) -> dict:
     if threads:
         torch.set_num_threads(threads)
     noisy, gt = run.inputs(cfg)
-    code = run.commit()
+    code, load = run.commit(), os.getloadavg()      # the machine is shared: say how busy it was
     result = denoise(noisy, gt=gt, preset=cfg["fast_preset"], progress=progress, **cfg.get("config", {}))
-    m = {**result.metrics, "commit": code, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "input_kind": cfg["input"]}
+    m = {**result.metrics, "commit": code, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "input_kind": cfg["input"],
+         "load_before": load, "load_after": os.getloadavg()}
     write_text_atomic(result_path(cfg), json.dumps(m, indent=2))
     return m
 
@@ -60,7 +63,7 @@ def _aad_at(history: list, iteration: int):
 
 def table(cfgs: list) -> str:
     head = ["mesh", "preset", "reference AAD (1000 it)", "reference AAD at 500 it", "fast AAD (500 it)", "diff",
-            "reference wall s", "fast wall s", "wall fraction", "target"]
+            "reference wall s", "fast wall s", "wall fraction", "s/it reference / fast", "target"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for cfg in cfgs:
         ref_path, fast_path = run.RESULTS / "runs" / cfg["mesh"] / "ddmp" / "metrics.json", result_path(cfg)
@@ -76,10 +79,12 @@ def table(cfgs: list) -> str:
         if ref and fast:
             diff, frac = fast["output_aad_deg"] - ref["output_aad_deg"], fast["wall_time_s"] / ref["wall_time_s"]
             ok = diff <= AAD_MARGIN and frac <= WALL_FRACTION
+            speed = f"{ref['s_per_iteration']:.2f} / {fast['s_per_iteration']:.2f}" if "s_per_iteration" in fast else ""
             cells += [f"{diff:+.2f}", f"{ref['wall_time_s']:.0f}", f"{fast['wall_time_s']:.0f}", f"{frac:.2f}",
-                      "met" if ok else "missed"]
+                      speed, "met" if ok else "missed"]
         else:
-            cells += ["", f"{ref['wall_time_s']:.0f}" if ref else "", f"{fast['wall_time_s']:.0f}" if fast else "", "", ""]
+            cells += ["", f"{ref['wall_time_s']:.0f}" if ref else "", f"{fast['wall_time_s']:.0f}" if fast else "",
+                      "", "", ""]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

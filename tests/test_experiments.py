@@ -87,10 +87,11 @@ def test_fast_mode_table_judges_the_target(results, tmp_path, monkeypatch):
         d = results / "runs" / mesh / "ddmp"
         d.mkdir(parents=True)
         (d / "metrics.json").write_text(json.dumps({"output_aad_deg": ref_aad, "wall_time_s": ref_wall,
-                                                     "history": history}))
+                                                     "s_per_iteration": ref_wall / 1000, "history": history}))
         fast_mode.OUT.mkdir(exist_ok=True)
-        fast_mode.result_path(rows[mesh]).write_text(json.dumps({"output_aad_deg": aad, "wall_time_s": wall}))
+        fast_mode.result_path(rows[mesh]).write_text(json.dumps({"output_aad_deg": aad, "wall_time_s": wall,
+                                                                 "s_per_iteration": wall / 500}))
     lines = {line.split(" | ")[0].strip("| "): line for line in fast_mode.table(list(rows.values())).splitlines()}
-    assert lines["fandisk"].endswith("| 2.60 | 2.15 | +0.15 | 1000 | 450 | 0.45 | met |")
+    assert lines["fandisk"].endswith("| 2.60 | 2.15 | +0.15 | 1000 | 450 | 0.45 | 1.00 / 0.90 | met |")
     assert lines["block"].endswith("| missed |") and lines["part-lp"].endswith("| missed |")
     assert "not run" in lines["trim-star"]

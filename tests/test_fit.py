@@ -1,3 +1,7 @@
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pytest
 import torch
@@ -140,3 +144,27 @@ def test_cosine_schedule_ends_at_lr_final():
         opt.step()
         sched.step()
     assert lrs[0] == pytest.approx(0.01) and lrs[5] == pytest.approx(0.0055) and lrs[10] == pytest.approx(0.001)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_low_memory_mode_returns_freed_memory():
+    """checkpoint: true also fixes glibc's mmap threshold: a freed 16 MiB activation leaves the
+    process at once; by default the second one of that size stays resident (in a subprocess,
+    since the setting is process-wide)."""
+    script = textwrap.dedent("""
+        import sys, torch
+        from ddmp.fit import release_freed_memory_promptly
+        def rss():
+            return int(open("/proc/self/statm").read().split()[1]) * 4096 / 2 ** 20
+        if sys.argv[1] == "on":
+            assert release_freed_memory_promptly()
+        for _ in range(2):
+            before = rss()
+            t = torch.ones(4 * 2 ** 20)
+            del t
+            kept = rss() - before
+        print(kept)
+    """)
+    kept = {mode: float(subprocess.run([sys.executable, "-c", script, mode], capture_output=True, text=True,
+                                       check=True).stdout) for mode in ("off", "on")}
+    assert kept["off"] > 8 and kept["on"] < 2, kept
