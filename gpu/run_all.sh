@@ -64,5 +64,8 @@ for t in 1 3 4; do
   timeout "$ROW_BUDGET_S" $PY -m experiments.run --table "$t" --device "$DEVICE" --quiet --results "$RESULTS" $it 2>&1 \
     | tee -a "$OUT/run_all.log"
 done
-tar czf "$OUT/runs.tgz" --exclude='*.obj' -C "$RESULTS" runs $(cd "$RESULTS" && ls table*.csv table*.md 2>/dev/null)
+log "fast mode against the references that ran on this device ($ROW_BUDGET_S s at most)"
+timeout "$ROW_BUDGET_S" $PY -m experiments.fast_mode --device "$DEVICE" --quiet --results "$RESULTS" \
+    --out "$RESULTS/fast_mode" 2>&1 | tee -a "$OUT/run_all.log"
+tar czf "$OUT/runs.tgz" --exclude='*.obj' -C "$RESULTS" runs fast_mode $(cd "$RESULTS" && ls table*.csv table*.md 2>/dev/null)
 log "done"

@@ -95,3 +95,7 @@ def test_fast_mode_table_judges_the_target(results, tmp_path, monkeypatch):
     assert lines["fandisk"].endswith("| 2.60 | 2.15 | +0.15 | 1000 | 450 | 0.45 | 1.00 / 0.90 | met |")
     assert lines["block"].endswith("| missed |") and lines["part-lp"].endswith("| missed |")
     assert "not run" in lines["trim-star"]
+    # a reference from another device is no yardstick for wall time
+    fast_mode.result_path(rows["fandisk"]).write_text(json.dumps({"output_aad_deg": 2.15, "wall_time_s": 45,
+                                                                  "s_per_iteration": 0.09, "device": "cuda"}))
+    assert "not comparable" in fast_mode.table([rows["fandisk"]]).splitlines()[-1]
