@@ -99,3 +99,21 @@ def test_fast_mode_table_judges_the_target(results, tmp_path, monkeypatch):
     fast_mode.result_path(rows["fandisk"]).write_text(json.dumps({"output_aad_deg": 2.15, "wall_time_s": 45,
                                                                   "s_per_iteration": 0.09, "device": "cuda"}))
     assert "not comparable" in fast_mode.table([rows["fandisk"]]).splitlines()[-1]
+
+
+def test_seeds_refits_a_row_with_other_seeds_and_noise_draws(results):
+    """experiments.seeds: one line per fit; another noise draw is another input, another network
+    seed the same input with another fit."""
+    import experiments.seeds as seeds
+    try:
+        runner.inputs({"mesh": "twelve", "input": "synthesized", "noise_level": 0.2, "noise_seed": 0})
+    except runner.InputError as exc:
+        pytest.skip(f"paper data not present ({exc})")
+    assert seeds.main(["--table", "3", "--mesh", "twelve", "--variant", "posnet-nolap", "--seeds", "0", "1",
+                       "--noise-seeds", "1", "--iters", "2"]) == 0
+    lines = [json.loads(x) for x in (results / "investigations" / "posnet-nolap_twelve_seeds.jsonl").open()]
+    assert [(x["seed"], x["noise_seed"]) for x in lines] == [(0, 0), (1, 0), (0, 1)]
+    assert lines[0]["input_aad_deg"] == lines[1]["input_aad_deg"] != lines[2]["input_aad_deg"]
+    assert lines[0]["output_aad_deg"] != lines[1]["output_aad_deg"]
+    assert all(x["iterations"] == 2 for x in lines)
+    assert seeds.main(["--table", "3", "--mesh", "sharp-sphere", "--variant", "ddmp", "--noise-seeds", "1"]) == 2

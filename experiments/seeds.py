@@ -1,0 +1,68 @@
+"""How much a row moves with the random seed and with the noise draw.
+
+    python -m experiments.seeds --table 3 --mesh twelve --variant posnet-nolap
+                                [--seeds 1 2] [--noise-seeds 1] [--iters 1000] [--threads 1]
+
+Refits one row of a table with other network seeds (``seed``: PosNet's code, the weights) on
+the row's own input, and, for synthesized inputs, with other noise draws (``noise_seed``) at the
+row's seed. Appends one line per fit to
+``experiments/results/investigations/<slug>_<mesh>_seeds.jsonl``:
+``{"seed", "noise_seed", "input_aad_deg", "output_aad_deg", "output_ahd", "iterations", "wall_time_s"}``,
+so the spread of a row that misses its tolerance can be read beside the paper's value.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ddmp.fit import denoise
+
+from . import run
+
+
+def fit(cfg: dict, seed: int, noise_seed: int, iters) -> dict:
+    noisy, gt = run.inputs({**cfg, "noise_seed": noise_seed} if cfg["input"] == "synthesized" else cfg)
+    r = denoise(noisy, gt=gt, preset=cfg["preset"], iterations=iters, seed=seed, **cfg.get("config", {}))
+    m = r.metrics
+    return {"seed": seed, "noise_seed": noise_seed if cfg["input"] == "synthesized" else None,
+            **{k: m[k] for k in ("input_aad_deg", "output_aad_deg", "output_ahd", "iterations", "wall_time_s")}}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--table", type=int, required=True, choices=(1, 3, 4))
+    ap.add_argument("--mesh", required=True)
+    ap.add_argument("--variant", required=True)
+    ap.add_argument("--seeds", type=int, nargs="*", default=[1, 2])
+    ap.add_argument("--noise-seeds", type=int, nargs="*", default=[])
+    ap.add_argument("--iters", type=int)
+    ap.add_argument("--threads", type=int)
+    args = ap.parse_args(argv)
+    found = run.configs(args.table, args.mesh, args.variant)
+    if len(found) != 1 or found[0]["method"] != "ddmp":
+        print(f"no DDMP row '{args.variant}' for {args.mesh} in Table {args.table}", file=sys.stderr)
+        return 2
+    cfg = found[0]
+    if args.noise_seeds and cfg["input"] != "synthesized":
+        print(f"{args.mesh}: the input is the paper's own file; there is no noise draw to vary", file=sys.stderr)
+        return 2
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
+    base_seed = cfg.get("config", {}).get("seed", 0)
+    todo = [(s, cfg.get("noise_seed", 0)) for s in args.seeds] + [(base_seed, n) for n in args.noise_seeds]
+    path = run.RESULTS / "investigations" / f"{cfg['slug']}_{cfg['mesh']}_seeds.jsonl"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for seed, noise_seed in todo:
+        line = fit(cfg, seed, noise_seed, args.iters)
+        with open(path, "a") as fh:                 # one complete line per finished fit
+            fh.write(json.dumps(line) + "\n")
+        print(f"seed {seed}, noise seed {noise_seed}: input {line['input_aad_deg']:.2f} -> "
+              f"AAD {line['output_aad_deg']:.2f} deg ({line['wall_time_s']:.0f} s)")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
