@@ -8,10 +8,11 @@ noisy file, or the same synthesized one) with ``cad-fast`` or ``non-cad-fast`` (
 500 iterations, cosine learning-rate decay), writes ``bench/fast_mode/<mesh>_<preset>.json``, and
 puts each beside the reference run (``experiments/results/runs/<mesh>/ddmp``) in
 ``bench/fast_mode/fast_mode.md``. The target (issue 4): AAD within 0.2 deg of the reference in at
-most half its wall time. ``--results`` says where the reference runs are (on a GPU, point it at
-the GPU's own Table 1 runs, and ``--out`` elsewhere, so that both sides ran on the same device). The reference AAD at 500 iterations is listed too, so that one can tell
+most half its wall time. The reference AAD at 500 iterations is listed too, so that one can tell
 the schedule's effect from stopping early, and the seconds per iteration of both, since on a shared
 machine the load, not the code, sets most of the difference between two runs' speeds.
+``--results`` says where the reference runs are: on a GPU, point it at the GPU's own Table 1
+runs and ``--out`` elsewhere, so that both sides ran on the same device.
 """
 from __future__ import annotations
 
@@ -19,10 +20,8 @@ import argparse
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
-from ddmp.fit import denoise
 from ddmp.mesh import write_text_atomic
 
 from . import run
@@ -49,12 +48,9 @@ def fit(cfg: dict, threads, progress: bool, device=None) -> dict:
     import torch
     if threads:
         torch.set_num_threads(threads)
-    noisy, gt = run.inputs(cfg)
-    code, load = run.commit(), os.getloadavg()      # the machine is shared: say how busy it was
-    result = denoise(noisy, gt=gt, preset=cfg["fast_preset"], device=device, progress=progress,
-                     **cfg.get("config", {}))
-    m = {**result.metrics, "commit": code, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "input_kind": cfg["input"],
-         "load_before": load, "load_after": os.getloadavg()}
+    load = os.getloadavg()                          # the machine is shared: say how busy it was
+    result = run.fit_row(cfg, preset=cfg["fast_preset"], device=device, progress=progress)
+    m = {**result.metrics, "load_before": load, "load_after": os.getloadavg()}
     write_text_atomic(result_path(cfg), json.dumps(m, indent=2))
     return m
 
@@ -84,7 +80,7 @@ def table(cfgs: list) -> str:
         elif ref and fast:
             diff, frac = fast["output_aad_deg"] - ref["output_aad_deg"], fast["wall_time_s"] / ref["wall_time_s"]
             ok = diff <= AAD_MARGIN and frac <= WALL_FRACTION
-            speed = f"{ref['s_per_iteration']:.2f} / {fast['s_per_iteration']:.2f}" if "s_per_iteration" in fast else ""
+            speed = f"{ref['s_per_iteration']:.2f} / {fast['s_per_iteration']:.2f}"
             cells += [f"{diff:+.2f}", f"{ref['wall_time_s']:.0f}", f"{fast['wall_time_s']:.0f}", f"{frac:.2f}",
                       speed, "met" if ok else "missed"]
         else:

@@ -104,18 +104,31 @@ def run_one(cfg: dict, iters, device, force: bool, progress: bool = True) -> dic
     want = iters or full_iterations(cfg)
     if done.exists() and not force:
         return json.loads(done.read_text())
-    noisy, gt = inputs(cfg)
-    stem = f"{cfg['mesh']}_{cfg['slug']}"
-    code = commit()                     # the code that runs, not what HEAD is when it ends
     if cfg["method"] == "ddmp":
-        result = denoise(noisy, gt=gt, preset=cfg["preset"], device=device, progress=progress,
-                         iterations=want, **cfg.get("config", {}))
+        result = fit_row(cfg, device=device, progress=progress, iterations=want)
     else:
-        result = run_baseline(cfg["method"], noisy, gt=gt)
-    result.metrics.update({"commit": code, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-                           "input_kind": cfg["input"], "variant_config": cfg.get("config", {})})
-    result.save(out, stem=stem)
+        code = commit()
+        result = run_baseline(cfg["method"], *inputs(cfg))
+        result.metrics.update(_provenance(cfg, code))
+    result.metrics["variant_config"] = cfg.get("config", {})
+    result.save(out, stem=f"{cfg['mesh']}_{cfg['slug']}")
     return result.metrics
+
+
+def _provenance(cfg: dict, code: str) -> dict:
+    return {"commit": code, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "input_kind": cfg["input"]}
+
+
+def fit_row(cfg: dict, *, preset=None, device=None, progress: bool = False, **overrides):
+    """DDMP on a row's own input with the row's preset and config; ``preset`` and ``overrides``
+    (config fields, e.g. ``seed``, ``iterations``) replace the row's. Used by the runner, the
+    fast mode and the seed study, so that all three fit a row the same way."""
+    noisy, gt = inputs(cfg)
+    code = commit()                     # the code that runs, not what HEAD is when it ends
+    result = denoise(noisy, gt=gt, preset=preset or cfg["preset"], device=device, progress=progress,
+                     **{**cfg.get("config", {}), **overrides})
+    result.metrics.update(_provenance(cfg, code))
+    return result
 
 
 def _ran(label: str, m: dict) -> str:

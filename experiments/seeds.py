@@ -16,15 +16,12 @@ import argparse
 import json
 import sys
 
-from ddmp.fit import denoise
-
 from . import run
 
 
 def fit(cfg: dict, seed: int, noise_seed: int, iters) -> dict:
-    noisy, gt = run.inputs({**cfg, "noise_seed": noise_seed} if cfg["input"] == "synthesized" else cfg)
-    r = denoise(noisy, gt=gt, preset=cfg["preset"], iterations=iters, seed=seed, **cfg.get("config", {}))
-    m = r.metrics
+    row = {**cfg, "noise_seed": noise_seed} if cfg["input"] == "synthesized" else cfg
+    m = run.fit_row(row, iterations=iters, seed=seed).metrics
     return {"seed": seed, "noise_seed": noise_seed if cfg["input"] == "synthesized" else None,
             **{k: m[k] for k in ("input_aad_deg", "output_aad_deg", "output_ahd", "iterations", "wall_time_s")}}
 
