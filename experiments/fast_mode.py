@@ -5,10 +5,10 @@
 
 For every Table 1 mesh that has data, fits the same input as the Table 1 DDMP row (the paper's
 noisy file, or the same synthesized one) with ``cad-fast`` or ``non-cad-fast`` (the row's weights,
-500 iterations, cosine learning-rate decay), writes ``bench/fast_mode/<mesh>_<preset>.json``, and
+400 iterations, cosine learning-rate decay), writes ``bench/fast_mode/<mesh>_<preset>.json``, and
 puts each beside the reference run (``experiments/results/runs/<mesh>/ddmp``) in
 ``bench/fast_mode/fast_mode.md``. The target (issue 4): AAD within 0.2 deg of the reference in at
-most half its wall time. The reference AAD at 500 iterations is listed too, so that one can tell
+most half its wall time. The reference AAD at the fast run's iteration count is listed too, so that one can tell
 the schedule's effect from stopping early, and the seconds per iteration of both, since on a shared
 machine the load, not the code, sets most of the difference between two runs' speeds.
 ``--results`` says where the reference runs are: on a GPU, point it at the GPU's own Table 1
@@ -61,7 +61,7 @@ def _aad_at(history: list, iteration: int):
 
 
 def table(cfgs: list) -> str:
-    head = ["mesh", "preset", "reference AAD (1000 it)", "reference AAD at 500 it", "fast AAD (500 it)", "diff",
+    head = ["mesh", "preset", "reference AAD (1000 it)", "fast iterations", "reference AAD there", "fast AAD", "diff",
             "reference wall s", "fast wall s", "wall fraction", "s/it reference / fast", "target"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for cfg in cfgs:
@@ -69,11 +69,12 @@ def table(cfgs: list) -> str:
         ref = json.loads(ref_path.read_text()) if ref_path.exists() else None
         fast = json.loads(fast_path.read_text()) if fast_path.exists() else None
         cells = [cfg["mesh"], cfg["fast_preset"]]
+        n_fast = fast.get("iterations") if fast else None
         if ref:
-            at500 = _aad_at(ref["history"], 500)
-            cells += [f"{ref['output_aad_deg']:.2f}", f"{at500:.2f}" if at500 is not None else ""]
+            at = _aad_at(ref["history"], n_fast) if n_fast else None
+            cells += [f"{ref['output_aad_deg']:.2f}", str(n_fast or ""), f"{at:.2f}" if at is not None else ""]
         else:
-            cells += ["not run", ""]
+            cells += ["not run", str(n_fast or ""), ""]
         cells += [f"{fast['output_aad_deg']:.2f}" if fast else "not run"]
         if ref and fast and ref.get("device", "cpu") != fast.get("device", "cpu"):
             cells += ["", "", "", "", "", f"not comparable: reference on {ref.get('device')}, fast on {fast.get('device')}"]

@@ -80,7 +80,7 @@ def test_fast_mode_table_judges_the_target(results, tmp_path, monkeypatch):
     rows = {c["mesh"]: c for c in fast_mode.rows()}
     assert rows["fandisk"]["fast_preset"] == "cad-fast" and rows["ankylosaurus"]["fast_preset"] == "non-cad-fast"
     assert "nut" not in rows                                  # no data here
-    history = [{"iteration": 500, "aad_deg": 2.6}]
+    history = [{"iteration": 400, "aad_deg": 2.6}, {"iteration": 500, "aad_deg": 2.4}]
     for mesh, ref_aad, ref_wall, aad, wall in (("fandisk", 2.0, 1000, 2.15, 450),    # met
                                                ("block", 2.0, 1000, 2.25, 450),      # AAD too high
                                                ("part-lp", 2.0, 1000, 1.9, 600)):    # too slow
@@ -90,9 +90,10 @@ def test_fast_mode_table_judges_the_target(results, tmp_path, monkeypatch):
                                                      "s_per_iteration": ref_wall / 1000, "history": history}))
         fast_mode.OUT.mkdir(exist_ok=True)
         fast_mode.result_path(rows[mesh]).write_text(json.dumps({"output_aad_deg": aad, "wall_time_s": wall,
-                                                                 "s_per_iteration": wall / 500}))
+                                                                 "iterations": 400, "s_per_iteration": wall / 400}))
     lines = {line.split(" | ")[0].strip("| "): line for line in fast_mode.table(list(rows.values())).splitlines()}
-    assert lines["fandisk"].endswith("| 2.60 | 2.15 | +0.15 | 1000 | 450 | 0.45 | 1.00 / 0.90 | met |")
+    # the reference's AAD is read at the fast run's own iteration count (400 here)
+    assert lines["fandisk"].endswith("| 400 | 2.60 | 2.15 | +0.15 | 1000 | 450 | 0.45 | 1.00 / 1.12 | met |")
     assert lines["block"].endswith("| missed |") and lines["part-lp"].endswith("| missed |")
     assert "not run" in lines["trim-star"]
     # a reference from another device is no yardstick for wall time
