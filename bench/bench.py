@@ -7,7 +7,9 @@ Each mesh size runs in a fresh subprocess so that peak RSS is that size's own. T
 time of the networks' dense matrix products alone (the same shapes as the 12 GCN layers and 2
 linear layers of both networks, forward and backward) plus the Adam steps, measured in the same
 process: what an iteration would cost if graph propagation, BatchNorm, activations and losses
-were free. Load averages are recorded around each measurement because the machine is shared.
+were free. The *traffic floor* (``traffic_floor``) is the least memory traffic those need, even
+fused into one kernel per block; ``bound x`` = (floor + traffic floor) / floor is the ratio that
+no change short of fusing them into the matrix products can beat. Load averages are recorded around each measurement because the machine is shared.
 """
 from __future__ import annotations
 
@@ -51,13 +53,18 @@ def ring_for(faces: int):
     return shapes.flanged_ring(lo)
 
 
+def layer_shapes(n_v, n_f, cfg, head: bool):
+    """``(rows, in, out)`` of each GCN layer of PosNet then NormNet (and of the two head layers)."""
+    tail = [16, 3] if head else []
+    dims_p, dims_n = [cfg.code_dim, *cfg.widths, *tail], [7, *cfg.widths, *tail]
+    return [(n_v, a, b) for a, b in zip(dims_p[:-1], dims_p[1:])] + \
+           [(n_f, a, b) for a, b in zip(dims_n[:-1], dims_n[1:])]
+
+
 def floor_time(n_v, n_f, cfg, device, repeats):
     """Median time of the dense work of one iteration: X W forward, dX and dW backward, Adam."""
     import torch
-    dims_p = [cfg.code_dim, *cfg.widths, 16, 3]
-    dims_n = [7, *cfg.widths, 16, 3]
-    shapes_ = [(n_v, a, b) for a, b in zip(dims_p[:-1], dims_p[1:])] + \
-              [(n_f, a, b) for a, b in zip(dims_n[:-1], dims_n[1:])]
+    shapes_ = layer_shapes(n_v, n_f, cfg, head=True)
     Xs = [torch.randn(n, a, device=device) for n, a, _ in shapes_]
     Ws = [torch.randn(a, b, device=device, requires_grad=True) for _, a, b in shapes_]
     Gs = [torch.randn(n, b, device=device) for n, _, b in shapes_]
@@ -74,6 +81,43 @@ def floor_time(n_v, n_f, cfg, device, repeats):
         step()
     times = [_timed(step, device)[1] for _ in range(repeats)]
     return statistics.median(times)
+
+
+def traffic_floor(n_v, n_f, cfg, device, repeats):
+    """Median time of the least memory traffic that the non-dense work of one iteration needs.
+
+    The dense floor leaves out everything between the matrix products. Those operations are
+    elementwise or row-gathers, so their cost is set by how often they sweep the activations. Even
+    fused into one kernel per block, with ``h [n, C]`` a GCN layer's output:
+
+    * BatchNorm + LeakyReLU: forward reads ``h`` for the statistics, then reads it again and writes
+      the output; backward reads the incoming gradient and ``h`` for the two channel reductions,
+      then both again and writes ``dL/dh``: 2 copies (read + write) and 4 read-only sweeps of ``h``.
+    * ``Â X`` on the narrower side ``[n, c]``: reads ``X`` and writes the product, forward and
+      backward: 2 copies of ``[n, c]`` (row gathers counted as if every neighbour row were cached).
+
+    Both are timed here as real ``copy_`` and ``sum`` sweeps over tensors of those shapes; losses,
+    the head and the allocator are left out, so this is a lower bound on what the non-dense part
+    costs without fusing it into the matrix products themselves.
+    """
+    import torch
+    bufs = []
+    for n, a, b in layer_shapes(n_v, n_f, cfg, head=False):
+        h = torch.randn(n, b, device=device)
+        x = torch.randn(n, min(a, b), device=device)
+        bufs.append((h, torch.empty_like(h), x, torch.empty_like(x)))
+
+    def sweep():
+        for h, h2, x, x2 in bufs:
+            for _ in range(2):
+                h2.copy_(h)
+                x2.copy_(x)
+            for _ in range(4):
+                h.sum()
+
+    for _ in range(2):
+        sweep()
+    return statistics.median(_timed(sweep, device)[1] for _ in range(repeats))
 
 
 def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fast: bool = True,
@@ -148,6 +192,9 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     rec["iterations_timed"] = iters
     rec["floor_s"] = round(floor_time(mesh.n_vertices, mesh.n_faces, cfg, device, max(5, iters // 2)), 4)
     rec["ratio_to_floor"] = round(rec["iteration_s"]["iteration"] / rec["floor_s"], 3)
+    # what no rewrite short of fusing into the matrix products can go below (see traffic_floor)
+    rec["traffic_floor_s"] = round(traffic_floor(mesh.n_vertices, mesh.n_faces, cfg, device, max(5, iters // 2)), 4)
+    rec["ratio_bound_unfused"] = round((rec["floor_s"] + rec["traffic_floor_s"]) / rec["floor_s"], 3)
     rec["baselines_s"] = {}
     from ddmp import baselines
     for name in baselines.NAMES:
@@ -159,14 +206,15 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
 
 def table(rows) -> str:
     head = ("faces", "build s", "it s", "posnet", "normnet", "losses", "backward", "step", "floor s", "x floor",
-            "RSS MB", "thr", "bnf/gnf s", "load before/after")
+            "traffic s", "bound x", "RSS MB", "thr", "bnf/gnf s", "load before/after")
     lines = [" | ".join(head), " | ".join("---" for _ in head)]
     for r in rows:
         it = r["iteration_s"]
         build = r["stages_s"]["prepare_total"]
         lines.append(" | ".join(str(x) for x in (
             r["faces"], build, it["iteration"], it["posnet_forward"], it["normnet_forward"], it["losses"],
-            it["backward"], it["optimizer_step"], r["floor_s"], r["ratio_to_floor"], r["peak_rss_mb"], r["threads"],
+            it["backward"], it["optimizer_step"], r["floor_s"], r["ratio_to_floor"],
+            r.get("traffic_floor_s", ""), r.get("ratio_bound_unfused", ""), r["peak_rss_mb"], r["threads"],
             f"{r['baselines_s']['bnf']}/{r['baselines_s']['gnf']}",
             f"{r['load_before'][0]:.2f}/{r['load_after'][0]:.2f}")))
     return "\n".join("| " + ln + " |" for ln in lines)
