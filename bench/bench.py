@@ -3,6 +3,8 @@
     python -m bench.bench [--faces 5000 20000 50000] [--iters 20] [--threads 2] [--device cpu]
                           [--out bench/results.json]
 
+It writes the JSON to ``--out`` and the table, with the command and the machine, beside it (``.md``).
+
 Each mesh size runs in a fresh subprocess so that peak RSS is that size's own. The *floor* is the
 time of the networks' dense matrix products alone (the same shapes as the 12 GCN layers and 2
 linear layers of both networks, forward and backward) plus the Adam steps, measured in the same
@@ -204,6 +206,17 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     return rec
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux), since the shared machines of one kind are not all the same chip."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
+
+
 def table(rows) -> str:
     head = ("faces", "build s", "it s", "posnet", "normnet", "losses", "backward", "step", "floor s", "x floor",
             "traffic s", "bound x", "RSS MB", "thr", "bnf/gnf s", "load before/after")
@@ -251,11 +264,18 @@ def main(argv=None):
         print(f"{rows[-1]['faces']} faces: {rows[-1]['iteration_s']['iteration']} s/iteration "
               f"({rows[-1]['ratio_to_floor']} x floor)", file=sys.stderr)
     import ddmp
-    result = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
+    result = {"machine": {"platform": platform.platform(), "processor": platform.processor(), "cpu": cpu_model(),
                           "cpus": os.cpu_count(), "torch": torch.__version__, "ddmp": ddmp.__version__},
               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    m = result["machine"]
+    # the table beside its JSON, saying where and how it was measured
+    out.with_suffix(".md").write_text(
+        f"`python -m bench.bench {' '.join(argv if argv is not None else sys.argv[1:])}`, {result['date']}, "
+        f"{m['cpu'] or m['processor']} ({m['cpus']} CPUs, {m['platform']}), torch {m['torch']}, device {args.device}\n\n"
+        + table(rows) + "\n")
     print(table(rows))
     return 0
 
