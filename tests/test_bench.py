@@ -1,0 +1,37 @@
+"""bench.bench runs end to end on a tiny mesh and writes what it says (no timing is asserted)."""
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from bench import bench
+from ddmp.config import load_config
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_layer_shapes_are_both_networks_layers():
+    cfg = load_config("cad")
+    shapes = bench.layer_shapes(10, 20, cfg, head=True)
+    assert len(shapes) == 2 * (len(cfg.widths) + 2)
+    assert shapes[0] == (10, cfg.code_dim, 32) and shapes[13] == (10, 16, 3)       # PosNet: code in, 3 out
+    assert shapes[14] == (20, 7, 32) and shapes[-1] == (20, 16, 3)                 # NormNet: 7 features in
+    assert len(bench.layer_shapes(10, 20, cfg, head=False)) == 2 * len(cfg.widths)
+
+
+def test_bench_writes_json_and_table_with_its_command(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)                          # the per-size subprocess runs `-m bench.bench`
+    out = tmp_path / "r.json"
+    args = ["--faces", "300", "--iters", "1", "--threads", "1", "--out", str(out)]
+    assert bench.main(args) == 0
+    result = json.loads(out.read_text())
+    (row,) = result["rows"]
+    assert row["faces"] >= 300 and row["threads"] == 1
+    assert row["ratio_to_floor"] == pytest.approx(row["iteration_s"]["iteration"] / row["floor_s"], rel=1e-2)
+    assert row["traffic_floor_s"] > 0
+    assert row["ratio_bound_unfused"] == pytest.approx((row["floor_s"] + row["traffic_floor_s"]) / row["floor_s"],
+                                                       rel=1e-2)
+    table = out.with_suffix(".md").read_text()
+    assert f"python -m bench.bench {' '.join(args)}" in table and f"({os.cpu_count()} CPUs" in table
+    assert f"| {row['faces']} |" in table
