@@ -2,6 +2,7 @@
 
     python -m experiments.seeds --table 3 --mesh twelve --variant posnet-nolap
                                 [--seeds 1 2] [--noise-seeds 1] [--iters 1000] [--threads 1]
+                                [--preset cad-fast]
 
 Refits one row of a table with other network seeds (``seed``: PosNet's code, the weights) on
 the row's own input, and, for synthesized inputs, with other noise draws (``noise_seed``) at the
@@ -9,6 +10,9 @@ row's seed. Appends one line per fit to
 ``experiments/results/investigations/<slug>_<mesh>_seeds.jsonl``:
 ``{"seed", "noise_seed", "input_aad_deg", "output_aad_deg", "output_ahd", "iterations", "wall_time_s"}``,
 so the spread of a row that misses its tolerance can be read beside the paper's value.
+``--preset`` fits with another preset (e.g. a fast one) instead of the row's; its lines go to
+``<slug>_<mesh>_<preset>_seeds.jsonl``, so that a fast run and the reference can be compared seed
+by seed.
 """
 from __future__ import annotations
 
@@ -16,13 +20,17 @@ import argparse
 import json
 import sys
 
+from ddmp.config import PRESETS
+
 from . import run
 
 
-def fit(cfg: dict, seed: int, noise_seed: int, iters) -> dict:
+def fit(cfg: dict, seed: int, noise_seed: int, iters, preset=None) -> dict:
     row = {**cfg, "noise_seed": noise_seed} if cfg["input"] == "synthesized" else cfg
-    m = run.fit_row(row, iterations=iters, seed=seed).metrics
+    overrides = {"iterations": iters} if iters else {}
+    m = run.fit_row(row, preset=preset, seed=seed, **overrides).metrics
     return {"seed": seed, "noise_seed": noise_seed if cfg["input"] == "synthesized" else None,
+            "preset": m["preset"],
             **{k: m[k] for k in ("input_aad_deg", "output_aad_deg", "output_ahd", "iterations", "wall_time_s")}}
 
 
@@ -35,6 +43,7 @@ def main(argv=None) -> int:
     ap.add_argument("--noise-seeds", type=int, nargs="*", default=[])
     ap.add_argument("--iters", type=int)
     ap.add_argument("--threads", type=int)
+    ap.add_argument("--preset", choices=PRESETS, help="fit with this preset instead of the row's")
     args = ap.parse_args(argv)
     found = run.configs(args.table, args.mesh, args.variant)
     if len(found) != 1 or found[0]["method"] != "ddmp":
@@ -49,10 +58,11 @@ def main(argv=None) -> int:
         torch.set_num_threads(args.threads)
     base_seed = cfg.get("config", {}).get("seed", 0)
     todo = [(s, cfg.get("noise_seed", 0)) for s in args.seeds] + [(base_seed, n) for n in args.noise_seeds]
-    path = run.RESULTS / "investigations" / f"{cfg['slug']}_{cfg['mesh']}_seeds.jsonl"
+    tag = f"_{args.preset}" if args.preset else ""
+    path = run.RESULTS / "investigations" / f"{cfg['slug']}_{cfg['mesh']}{tag}_seeds.jsonl"
     path.parent.mkdir(parents=True, exist_ok=True)
     for seed, noise_seed in todo:
-        line = fit(cfg, seed, noise_seed, args.iters)
+        line = fit(cfg, seed, noise_seed, args.iters, args.preset)
         with open(path, "a") as fh:                 # one complete line per finished fit
             fh.write(json.dumps(line) + "\n")
         print(f"seed {seed}, noise seed {noise_seed}: input {line['input_aad_deg']:.2f} -> "

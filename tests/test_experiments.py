@@ -117,4 +117,9 @@ def test_seeds_refits_a_row_with_other_seeds_and_noise_draws(results):
     assert lines[0]["input_aad_deg"] == lines[1]["input_aad_deg"] != lines[2]["input_aad_deg"]
     assert lines[0]["output_aad_deg"] != lines[1]["output_aad_deg"]
     assert all(x["iterations"] == 2 for x in lines)
+    # another preset (a fast one) goes to its own file, and the line says which preset ran
+    assert seeds.main(["--table", "3", "--mesh", "twelve", "--variant", "posnet-nolap", "--seeds", "1",
+                       "--iters", "2", "--preset", "non-cad-fast"]) == 0
+    (fast,) = [json.loads(x) for x in (results / "investigations" / "posnet-nolap_twelve_non-cad-fast_seeds.jsonl").open()]
+    assert fast["preset"] == "non-cad-fast" and lines[1]["preset"] != "non-cad-fast" and fast["iterations"] == 2
     assert seeds.main(["--table", "3", "--mesh", "sharp-sphere", "--variant", "ddmp", "--noise-seeds", "1"]) == 2
