@@ -11,7 +11,8 @@ linear layers of both networks, forward and backward) plus the Adam steps, measu
 process: what an iteration would cost if graph propagation, BatchNorm, activations and losses
 were free. The *traffic floor* (``traffic_floor``) is the least memory traffic those need, even
 fused into one kernel per block; ``bound x`` = (floor + traffic floor) / floor is the ratio that
-no change short of fusing them into the matrix products can beat. Load averages are recorded around each measurement because the machine is shared.
+no change short of fusing them into the matrix products can beat. Load averages are recorded
+around each measurement because the machine is shared.
 """
 from __future__ import annotations
 
@@ -269,10 +270,11 @@ def main(argv=None):
               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    from ddmp.mesh import write_text_atomic        # a killed run leaves the last result whole
+    write_text_atomic(out, json.dumps(result, indent=2) + "\n")
     m = result["machine"]
     # the table beside its JSON, saying where and how it was measured
-    out.with_suffix(".md").write_text(
+    write_text_atomic(out.with_suffix(".md"),
         f"`python -m bench.bench {' '.join(argv if argv is not None else sys.argv[1:])}`, {result['date']}, "
         f"{m['cpu'] or m['processor']} ({m['cpus']} CPUs, {m['platform']}), torch {m['torch']}, device {args.device}\n\n"
         + table(rows) + "\n")
