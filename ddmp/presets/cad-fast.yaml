@@ -7,6 +7,6 @@ k_nrm: 3.0
 k_bnf: 4.0
 k_con: 2.0
 bnf_iterations: 5
-iterations: 400
+iterations: 450
 lr_schedule: cosine
 lr_final: 0.1
