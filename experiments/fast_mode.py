@@ -5,7 +5,7 @@
 
 For every Table 1 mesh that has data, fits the same input as the Table 1 DDMP row (the paper's
 noisy file, or the same synthesized one) with ``cad-fast`` or ``non-cad-fast`` (the row's weights,
-400 iterations, cosine learning-rate decay), writes ``bench/fast_mode/<mesh>_<preset>.json``, and
+450 iterations, cosine learning-rate decay), writes ``bench/fast_mode/<mesh>_<preset>.json``, and
 puts each beside the reference run (``experiments/results/runs/<mesh>/ddmp``) in
 ``bench/fast_mode/fast_mode.md``. The target (issue 4): AAD within 0.2 deg of the reference in at
 most half its wall time. The reference AAD at the fast run's iteration count is listed too, so that one can tell

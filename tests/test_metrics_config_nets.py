@@ -50,7 +50,7 @@ def test_presets_have_the_paper_values():
     assert (non.lr_pos, non.lr_nrm, non.grad_clip_nrm, non.bnf_warmup, non.iterations) == (0.01, 0.01, 0.8, 100, 1000)
     assert Config() == load_config(None).replace(preset="non-cad")
     # the fast modes keep their base's weights; only the schedule and the length change
-    for fast, base, iterations in (("cad-fast", cad, 400), ("non-cad-fast", non, 450)):
+    for fast, base, iterations in (("cad-fast", cad, 450), ("non-cad-fast", non, 450)):
         f = load_config(fast)
         assert f.replace(iterations=1000, lr_schedule="constant", lr_final=base.lr_final, preset=base.preset) == base
         assert (f.iterations, f.lr_schedule) == (iterations, "cosine")

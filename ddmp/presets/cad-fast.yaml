@@ -1,6 +1,7 @@
-# Opt-in fast mode for CAD models: the CAD weights, two fifths of the iterations (so that set-up and a
-# busier machine still leave the run under half the reference's wall time), and a cosine decay of
-# the learning rate to a tenth, which settles the fit that the constant-lr run keeps shaking.
+# Opt-in fast mode for CAD models: the CAD weights, 450 iterations, and a cosine decay of the
+# learning rate to a tenth, which settles the fit that the constant-lr run keeps shaking.
+# 500 iterations left no room under half the reference's wall time; at 400, block's AAD was within
+# 0.2 deg of its reference for seed 0 but not seed 1 (bench/fast_mode/400it, bench/NOTES.md).
 k_pos: 3.0
 k_lap: 0.0
 k_nrm: 3.0

@@ -1,5 +1,5 @@
 # Opt-in fast mode for non-CAD models: the non-CAD weights, 450 iterations, and a cosine decay of
-# the learning rate to a tenth (as cad-fast does for the CAD weights). 400 iterations (cad-fast's)
+# the learning rate to a tenth (as cad-fast does for the CAD weights). 400 iterations
 # left ankylosaurus 0.25 deg above its reference (bench/fast_mode/400it); 450 still leaves room
 # under half the reference's wall time for set-up and a busier machine.
 k_pos: 3.0
