@@ -193,10 +193,11 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     rec["stages_s"] = {k: round(v, 4) for k, v in stage.items()}
     rec["iteration_s"] = {k: round(statistics.median(v), 4) for k, v in parts.items()}
     rec["iterations_timed"] = iters
-    rec["floor_s"] = round(floor_time(mesh.n_vertices, mesh.n_faces, cfg, device, max(5, iters // 2)), 4)
+    repeats = max(5, iters // 2)
+    rec["floor_s"] = round(floor_time(mesh.n_vertices, mesh.n_faces, cfg, device, repeats), 4)
     rec["ratio_to_floor"] = round(rec["iteration_s"]["iteration"] / rec["floor_s"], 3)
     # what no rewrite short of fusing into the matrix products can go below (see traffic_floor)
-    rec["traffic_floor_s"] = round(traffic_floor(mesh.n_vertices, mesh.n_faces, cfg, device, max(5, iters // 2)), 4)
+    rec["traffic_floor_s"] = round(traffic_floor(mesh.n_vertices, mesh.n_faces, cfg, device, repeats), 4)
     rec["ratio_bound_unfused"] = round((rec["floor_s"] + rec["traffic_floor_s"]) / rec["floor_s"], 3)
     rec["baselines_s"] = {}
     from ddmp import baselines
@@ -269,8 +270,7 @@ def main(argv=None):
                           "cpus": os.cpu_count(), "torch": torch.__version__, "ddmp": ddmp.__version__},
               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows}
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    from ddmp.mesh import write_text_atomic        # a killed run leaves the last result whole
+    from ddmp.mesh import write_text_atomic        # a killed run leaves the last result whole; makes the folder
     write_text_atomic(out, json.dumps(result, indent=2) + "\n")
     m = result["machine"]
     # the table beside its JSON, saying where and how it was measured

@@ -70,11 +70,9 @@ def table(cfgs: list) -> str:
         fast = json.loads(fast_path.read_text()) if fast_path.exists() else None
         cells = [cfg["mesh"], cfg["fast_preset"]]
         n_fast = fast.get("iterations") if fast else None
-        if ref:
-            at = _aad_at(ref["history"], n_fast) if n_fast else None
-            cells += [f"{ref['output_aad_deg']:.2f}", str(n_fast or ""), f"{at:.2f}" if at is not None else ""]
-        else:
-            cells += ["not run", str(n_fast or ""), ""]
+        at = _aad_at(ref["history"], n_fast) if ref and n_fast else None
+        cells += [f"{ref['output_aad_deg']:.2f}" if ref else "not run", str(n_fast or ""),
+                  f"{at:.2f}" if at is not None else ""]
         cells += [f"{fast['output_aad_deg']:.2f}" if fast else "not run"]
         if ref and fast and ref.get("device", "cpu") != fast.get("device", "cpu"):
             cells += ["", "", "", "", "", f"not comparable: reference on {ref.get('device')}, fast on {fast.get('device')}"]

@@ -8,7 +8,7 @@ Refits one row of a table with other network seeds (``seed``: PosNet's code, the
 the row's own input, and, for synthesized inputs, with other noise draws (``noise_seed``) at the
 row's seed. Appends one line per fit to
 ``experiments/results/investigations/<slug>_<mesh>_seeds.jsonl``:
-``{"seed", "noise_seed", "input_aad_deg", "output_aad_deg", "output_ahd", "iterations", "wall_time_s"}``,
+``{"seed", "noise_seed", "preset", "input_aad_deg", "output_aad_deg", "output_ahd", "iterations", "wall_time_s"}``,
 so the spread of a row that misses its tolerance can be read beside the paper's value.
 ``--preset`` fits with another preset (e.g. a fast one) instead of the row's; its lines go to
 ``<slug>_<mesh>_<preset>_seeds.jsonl``, so that a fast run and the reference can be compared seed
@@ -27,8 +27,7 @@ from . import run
 
 def fit(cfg: dict, seed: int, noise_seed: int, iters, preset=None) -> dict:
     row = {**cfg, "noise_seed": noise_seed} if cfg["input"] == "synthesized" else cfg
-    overrides = {"iterations": iters} if iters else {}
-    m = run.fit_row(row, preset=preset, seed=seed, **overrides).metrics
+    m = run.fit_row(row, preset=preset, iterations=iters, seed=seed).metrics   # None: the preset's
     return {"seed": seed, "noise_seed": noise_seed if cfg["input"] == "synthesized" else None,
             "preset": m["preset"],
             **{k: m[k] for k in ("input_aad_deg", "output_aad_deg", "output_ahd", "iterations", "wall_time_s")}}
