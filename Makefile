@@ -32,6 +32,7 @@ $(EXTRAS_STAMP): $(STAMP)
 install-extras: $(EXTRAS_STAMP)
 
 test: install $(EXTRAS_STAMP)
+	$(BIN)/ruff check .
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
 
 # Reproduce the paper's tables (CPU: hours at 1000 iterations; pass ARGS="--iters 50" for a quick pass,

@@ -126,17 +126,19 @@ def traffic_floor(n_v, n_f, cfg, device, repeats):
 def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fast: bool = True,
             checkpoint: bool = False, prompt_release: bool = False) -> dict:
     import torch
+
     from ddmp.config import load_config
-    from ddmp.fit import loss_terms, prepare, release_freed_memory_promptly, weights
+    from ddmp.fit import loss_terms, prepare, weights
     from ddmp.mesh import Transform, load, save
     from ddmp.nets import NormNet, PosNet
+    from ddmp.runtime import release_freed_memory_promptly
 
     device = torch.device(device_name)
     cfg = load_config("cad")
     V, F = ring_for(target_faces)
     rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "threads": torch.get_num_threads(),
-           "device": str(device), "fast_path": fast, "checkpoint": checkpoint, "load_before": os.getloadavg()}
-    # the low-memory mode of a fit (checkpoint: true) also returns freed memory at once; so does the bench
+           "device": str(device), "fast_path": fast, "low_memory": checkpoint, "load_before": os.getloadavg()}
+    # the low-memory mode of a fit (low_memory: true) also returns freed memory at once; so does the bench
     rec["prompt_release"] = (checkpoint or prompt_release) and release_freed_memory_promptly()
     stage = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -222,17 +224,18 @@ def cpu_model() -> str:
 def table(rows) -> str:
     head = ("faces", "build s", "it s", "posnet", "normnet", "losses", "backward", "step", "floor s", "x floor",
             "traffic s", "bound x", "RSS MB", "thr", "bnf/gnf s", "load before/after")
-    lines = [" | ".join(head), " | ".join("---" for _ in head)]
+    from ddmp.files import markdown_table
+    cells = []
     for r in rows:
         it = r["iteration_s"]
         build = r["stages_s"]["prepare_total"]
-        lines.append(" | ".join(str(x) for x in (
+        cells.append([
             r["faces"], build, it["iteration"], it["posnet_forward"], it["normnet_forward"], it["losses"],
             it["backward"], it["optimizer_step"], r["floor_s"], r["ratio_to_floor"],
             r.get("traffic_floor_s", ""), r.get("ratio_bound_unfused", ""), r["peak_rss_mb"], r["threads"],
             f"{r['baselines_s']['bnf']}/{r['baselines_s']['gnf']}",
-            f"{r['load_before'][0]:.2f}/{r['load_after'][0]:.2f}")))
-    return "\n".join("| " + ln + " |" for ln in lines)
+            f"{r['load_before'][0]:.2f}/{r['load_after'][0]:.2f}"])
+    return markdown_table(head, cells).rstrip("\n")
 
 
 def main(argv=None):
@@ -243,7 +246,7 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", default="bench/results.json")
     ap.add_argument("--reference-path", action="store_true", help="GCNConv.forward instead of the fast path")
-    ap.add_argument("--checkpoint", action="store_true",
+    ap.add_argument("--low-memory", action="store_true", dest="checkpoint",
                     help="the low-memory mode: activation checkpointing, freed memory returned at once")
     ap.add_argument("--prompt-release", action="store_true",
                     help="only return freed memory at once (glibc's mmap threshold fixed), no checkpointing")
@@ -259,7 +262,7 @@ def main(argv=None):
     for faces in args.faces:
         cmd = [sys.executable, "-m", "bench.bench", "--one", str(faces), "--iters", str(args.iters),
                "--threads", str(args.threads), "--device", args.device] + \
-              (["--reference-path"] if args.reference_path else []) + (["--checkpoint"] if args.checkpoint else []) + \
+              (["--reference-path"] if args.reference_path else []) + (["--low-memory"] if args.checkpoint else []) + \
               (["--prompt-release"] if args.prompt_release else [])
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
@@ -270,7 +273,7 @@ def main(argv=None):
                           "cpus": os.cpu_count(), "torch": torch.__version__, "ddmp": ddmp.__version__},
               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows}
     out = Path(args.out)
-    from ddmp.mesh import write_text_atomic        # a killed run leaves the last result whole; makes the folder
+    from ddmp.files import write_text_atomic  # a killed run leaves the last result whole; makes the folder
     write_text_atomic(out, json.dumps(result, indent=2) + "\n")
     m = result["machine"]
     # the table beside its JSON, saying where and how it was measured

@@ -37,6 +37,7 @@ def _propagate_class(MessagePassing):
 def paths(adj_t):
     import torch
     from torch_geometric.nn import MessagePassing
+
     from ddmp.nets import SymmetricSpMM
 
     crow, col, val = adj_t.crow_indices(), adj_t.col_indices(), adj_t.values()

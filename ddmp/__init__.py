@@ -1,12 +1,29 @@
-"""ddmp: Dual Deep Mesh Prior (Hattori et al., ECCV 2022) in PyTorch Geometric."""
+"""ddmp: Dual Deep Mesh Prior (Hattori et al., ECCV 2022) in PyTorch Geometric.
+
+The names below are imported on first use, so that ``import ddmp`` (and ``ddmp --help``) does
+not load torch and PyG until something needs them.
+"""
 __version__ = "0.1.0"
 
-from .config import Config, load_config  # noqa: E402
-from .errors import DDMPError, FitError, InputError  # noqa: E402
-from .fit import DenoiseResult, denoise  # noqa: E402
-from .mesh import Mesh, load, save  # noqa: E402
-from .metrics import aad, ahd, evaluate  # noqa: E402
-from .nets import NormNet, PosNet  # noqa: E402
+_EXPORTS = {
+    "Config": "config", "load_config": "config",
+    "DDMPError": "errors", "FitError": "errors", "InputError": "errors",
+    "DenoiseResult": "result", "denoise": "fit", "run_baseline": "baselines",
+    "Mesh": "mesh", "load": "mesh", "save": "mesh",
+    "aad": "metrics", "ahd": "metrics", "evaluate": "metrics",
+    "PosNet": "nets", "NormNet": "nets",
+}
+__all__ = list(_EXPORTS)
 
-__all__ = ["Config", "load_config", "DDMPError", "FitError", "InputError", "DenoiseResult", "denoise",
-           "Mesh", "load", "save", "aad", "ahd", "evaluate", "PosNet", "NormNet"]
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        import importlib
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'ddmp' has no attribute '{name}'")
+
+
+def __dir__():
+    return sorted(list(globals()) + __all__)

@@ -1,109 +1,33 @@
 """Classical denoisers, run on the same meshes and scored with the same metrics as DDMP.
 
 Each is ``(mesh, **params) -> Mesh`` and works in the mesh's own frame (all of them are
-scale-invariant). The two normal filters finish with :func:`vertex_update` (Sun et al. 2007,
-Eq. 8 of the DDMP paper), which the fit's ablation variants use too.
+scale-invariant); :data:`BASELINES` names them for the command line and :func:`run_baseline`.
+The two normal filters finish with :func:`ddmp.filters.vertex_update` (Sun et al. 2007, Eq. 8 of
+the DDMP paper). A new baseline is a function here and one entry in :data:`BASELINES`.
 """
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import scipy.sparse as sp
 
+from .errors import InputError
+from .filters import (
+    face_geometry,
+    filter_normals_bnf,
+    fixed_pattern,
+    mean_adjacent_centroid_distance,
+    vertex_ring_pairs,
+    vertex_update,
+)
 from .graphs import face_edge_index
-from .mesh import Mesh
+from .mesh import Mesh, compact
+from .result import DenoiseResult, as_mesh, load_ground_truth, score
+from .runtime import versions
 from .smoothing import cotangent_smooth, laplacian_smooth, uniform_operator
 
-NAMES = ("bnf", "gnf", "laplacian", "taubin")
-
-
-# --------------------------------------------------------------------------- geometry (numpy)
-
-
-def _face_geometry(V: np.ndarray, F: np.ndarray):
-    tri = V[F]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    dbl = np.linalg.norm(cross, axis=1)
-    return tri.mean(axis=1), cross / np.maximum(dbl, 1e-300)[:, None], 0.5 * dbl
-
-
-def _incidence(F: np.ndarray, n_vertices: int) -> sp.csr_matrix:
-    """Face-vertex incidence ``[N_f, N_v]``."""
-    rows = np.repeat(np.arange(F.shape[0]), 3)
-    return sp.csr_matrix((np.ones(rows.size), (rows, F.ravel())), shape=(F.shape[0], n_vertices))
-
-
-def vertex_ring_pairs(F: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """All ordered pairs ``(i, j)``, ``i != j``, of faces sharing at least one vertex, sorted by
-    ``(i, j)`` (CSR order, so :func:`_pattern` can reuse them without sorting)."""
-    M = _incidence(F, n_vertices)
-    A = (M @ M.T).tocsr()
-    A.sort_indices()
-    A = A.tocoo()
-    keep = A.row != A.col
-    return A.row[keep], A.col[keep]
-
-
-def _pattern(i: np.ndarray, j: np.ndarray, n: int):
-    """``values -> sparse [n, n]`` with the fixed pattern of the row-sorted pairs ``(i, j)``."""
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(i, minlength=n))])
-    return lambda values: sp.csr_matrix((values, j, indptr), shape=(n, n))
-
-
-def mean_adjacent_centroid_distance(V: np.ndarray, F: np.ndarray) -> float:
-    """Mean distance between centroids of edge-adjacent faces (BNF's default sigma_c)."""
-    c = V[F].mean(axis=1)
-    src, dst = face_edge_index(F)
-    return float(np.linalg.norm(c[src] - c[dst], axis=1).mean())
-
-
-# --------------------------------------------------------------------------- vertex update
-
-
-def vertex_update(V: np.ndarray, F: np.ndarray, normals: np.ndarray, iterations: int = 10) -> np.ndarray:
-    """Move vertices to agree with target face normals (Sun et al. 2007; Eq. 8):
-
-        x_i <- x_i + 1/|F_v(i)| sum_{j in F_v(i)} n_j (n_j . (c_j - x_i)),
-
-    with the centroids ``c_j`` recomputed after every step. Shapes: ``V [N_v, 3]``,
-    ``normals [N_f, 3]`` -> ``[N_v, 3]``.
-    """
-    M = _incidence(F, V.shape[0]).T.tocsr()            # [N_v, N_f]
-    count = np.maximum(np.asarray(M.sum(axis=1)).ravel(), 1.0)
-    nnT = normals[:, :, None] * normals[:, None, :]    # [N_f, 3, 3]
-    X = V.copy()
-    for _ in range(iterations):
-        c = X[F].mean(axis=1)
-        # sum_j n_j n_j^T (c_j - x_i) = sum_j n_j (n_j . c_j) - (sum_j n_j n_j^T) x_i
-        a = M @ (normals * np.einsum("ij,ij->i", normals, c)[:, None])
-        B = (M @ nnT.reshape(-1, 9)).reshape(-1, 3, 3)
-        X = X + (a - np.einsum("ijk,ik->ij", B, X)) / count[:, None]
-    return X
-
-
 # --------------------------------------------------------------------------- BNF
-
-
-def filter_normals_bnf(V: np.ndarray, F: np.ndarray, sigma_s: float = 0.35, sigma_c: float = None,
-                       iterations: int = 20) -> np.ndarray:
-    """Bilateral normal filtering (Zheng et al. 2011) over the faces sharing a vertex.
-
-        n_i <- normalize( sum_{j ~ i} A_j exp(-|c_i - c_j|^2 / 2 sigma_c^2) exp(-|n_i - n_j|^2 / 2 sigma_s^2) n_j )
-
-    ``sigma_c`` defaults to :func:`mean_adjacent_centroid_distance`.
-    """
-    c, n, area = _face_geometry(V, F)
-    if sigma_c is None:
-        sigma_c = mean_adjacent_centroid_distance(V, F)
-    i, j = vertex_ring_pairs(F, V.shape[0])
-    matrix = _pattern(i, j, F.shape[0])
-    w_spatial = area[j] * np.exp(-np.sum((c[i] - c[j]) ** 2, axis=1) / (2 * sigma_c ** 2))
-    for _ in range(iterations):
-        # np.take: a row gather about twice as fast as fancy indexing
-        w = w_spatial * np.exp(-np.sum((np.take(n, i, axis=0) - np.take(n, j, axis=0)) ** 2, axis=1) / (2 * sigma_s ** 2))
-        acc = matrix(w) @ n
-        length = np.linalg.norm(acc, axis=1, keepdims=True)
-        n = np.where(length > 1e-300, acc / np.maximum(length, 1e-300), n)
-    return n
 
 
 def bnf(mesh: Mesh, sigma_s: float = 0.35, sigma_c: float = None, normal_iterations: int = 20,
@@ -139,12 +63,12 @@ def filter_normals_gnf(V: np.ndarray, F: np.ndarray, sigma_r: float = 0.35, sigm
 
     ``sigma_s`` defaults to the mean distance between centroids of edge-adjacent faces.
     """
-    c, n, area = _face_geometry(V, F)
+    c, n, area = face_geometry(V, F)
     nf = F.shape[0]
     if sigma_s is None:
         sigma_s = mean_adjacent_centroid_distance(V, F)
     i, j = vertex_ring_pairs(F, V.shape[0])
-    matrix = _pattern(i, j, nf)
+    matrix = fixed_pattern(i, j, nf)
     P = sp.csr_matrix((np.ones(i.size + nf), (np.r_[i, np.arange(nf)], np.r_[j, np.arange(nf)])), shape=(nf, nf))
     P.sort_indices()
     rows = _padded_rows(P)                                       # [N_f, K] members of each patch
@@ -214,8 +138,34 @@ def taubin(mesh: Mesh, lam: float = 0.5, mu: float = -0.53, iterations: int = 10
     return Mesh(X, mesh.F.copy(), f"{mesh.name} (taubin)")
 
 
+#: name -> function; the command line's choices and :func:`run_baseline` read this.
+BASELINES = {"bnf": bnf, "gnf": gnf, "laplacian": laplacian, "taubin": taubin}
+NAMES = tuple(BASELINES)
+
+
 def get(name: str):
-    """The baseline function called ``name`` (one of :data:`NAMES`)."""
-    if name not in NAMES:
-        raise ValueError(f"unknown baseline '{name}' (choose from {', '.join(NAMES)})")
-    return globals()[name]
+    """The baseline function called ``name`` (a key of :data:`BASELINES`)."""
+    if name not in BASELINES:
+        raise ValueError(f"unknown baseline '{name}' (choose from {', '.join(BASELINES)})")
+    return BASELINES[name]
+
+
+def run_baseline(name: str, mesh, gt=None, **params) -> DenoiseResult:
+    """Run baseline ``name`` with the same inputs and outputs as :func:`ddmp.denoise`."""
+    mesh = as_mesh(mesh)
+    gt_mesh = load_ground_truth(gt, mesh)
+    fn = get(name)
+    work, keep = compact(mesh)
+    start = time.perf_counter()
+    try:
+        V = fn(work, **params).V
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"baseline {name}: {exc}") from None
+    wall = time.perf_counter() - start
+    out_V = mesh.V.copy()
+    out_V[keep] = V
+    out = Mesh(out_V, mesh.F.copy(), f"{mesh.name} ({name})")
+    metrics = {"input": mesh.name, "method": name, "params": params, "wall_time_s": round(wall, 3),
+               "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
+    metrics.update(score(mesh, out, gt_mesh))
+    return DenoiseResult(out, {"method": name, **params}, metrics)

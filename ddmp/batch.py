@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 from .errors import InputError
-from .mesh import write_text_atomic
+from .files import write_text_atomic
 
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
 COLUMNS = ["name", "status", "error", "input", "input_aad_deg", "output_aad_deg", "input_ahd", "output_ahd",

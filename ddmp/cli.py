@@ -1,17 +1,37 @@
-"""The ``ddmp`` command. The only module that prints or exits: errors become one line and exit code 2."""
+"""The ``ddmp`` command. The only module that prints or exits: errors become one line and exit code 2.
+
+Everything heavy (torch, PyG, libigl, scipy) is imported inside the command that needs it, so that
+``ddmp --help`` and a mistyped argument answer at once.
+"""
 from __future__ import annotations
 
 import argparse
 import json
-import time
 import sys
+import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from .errors import DDMPError, InputError
 from .config import PRESETS
+from .errors import DDMPError, InputError
 
 EXIT_USAGE = 2
+
+
+class _BaselineNames:
+    """The choices of ``ddmp baseline``: :data:`ddmp.baselines.BASELINES`, read only when a
+    baseline command is parsed (argparse tests membership and lists them in its help)."""
+
+    @staticmethod
+    def _names() -> tuple:
+        from .baselines import NAMES
+        return NAMES
+
+    def __contains__(self, name) -> bool:
+        return name in self._names()
+
+    def __iter__(self):
+        return iter(self._names())
 
 
 def _add_fit_args(p: argparse.ArgumentParser) -> None:
@@ -58,10 +78,11 @@ def _parser() -> argparse.ArgumentParser:
     n.add_argument("--seed", type=int, default=0)
     n.add_argument("-o", "--out", required=True, metavar="NOISY", help="output mesh file")
 
-    b = sub.add_parser("baseline", help="run a classical denoiser (bnf, gnf, laplacian, taubin)",
+    b = sub.add_parser("baseline", help="run a classical denoiser (bnf, gnf, ...: see ddmp baseline -h)",
                        description="Extra options --NAME VALUE set the baseline's parameters, e.g. "
                                    "--sigma-s 0.35 --normal-iterations 20 (see ddmp.baselines).")
-    b.add_argument("method", choices=["bnf", "gnf", "laplacian", "taubin"])
+    b.add_argument("method", choices=_BaselineNames(), metavar="METHOD",
+                   help="one of the registered baselines (ddmp.baselines.BASELINES)")
     b.add_argument("noisy")
     b.add_argument("--gt")
     b.add_argument("-o", "--out", metavar="DIR", help="output folder (default: ddmp_out/<name>_<method>)")
@@ -87,12 +108,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("run", metavar="RUN_DIR", help="output folder of `ddmp denoise` (or its log.jsonl / metrics.json)")
     c.add_argument("-o", "--out", required=True, metavar="PNG")
 
-    bt = sub.add_parser("batch", help="denoise many meshes as Ray tasks (needs ddmp[ray])")
-    bt.add_argument("source", metavar="CONFIG_OR_FOLDER",
-                    help="a folder of *_noise meshes (ground truth *_gt beside them), or a table's experiment "
-                         "configs (experiments/configs/table1)")
-    bt.add_argument("-o", "--out", metavar="DIR",
-                    help="output folder (default: ddmp_out/batch; for table configs experiments/results)")
+    bt = sub.add_parser("batch", help="denoise many meshes as Ray tasks (needs ddmp[ray])",
+                        description="For the paper's tables as Ray tasks use `make table1 RAY=1`.")
+    bt.add_argument("source", metavar="FOLDER", help="a folder of *_noise meshes (ground truth *_gt beside them)")
+    bt.add_argument("-o", "--out", metavar="DIR", help="output folder (default: ddmp_out/batch)")
     bt.add_argument("--force", action="store_true", help="rerun meshes whose results are complete")
     _add_ray_args(bt, "run")
     _add_fit_args(bt)
@@ -120,9 +139,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _fit_kwargs(args) -> dict:
-    if args.threads:
-        import torch
-        torch.set_num_threads(args.threads)
+    from .runtime import set_threads
+    set_threads(args.threads)
     if args.iters is not None and args.iters < 1:
         raise InputError(f"--iters must be at least 1, got {args.iters}")
     return dict(preset=args.preset, config=args.config, device=args.device, progress=not args.quiet,
@@ -142,23 +160,28 @@ def _summary(metrics: dict) -> str:
 
 
 def cmd_denoise(args) -> int:
-    from . import denoise
+    from .files import check_writable
+    from .fit import denoise
+    from .hooks import OnMesh, SaveEvery
     from .mesh import load
+    from .result import load_ground_truth
     noisy = Path(args.noisy)
     out = Path(args.out) if args.out else Path("ddmp_out") / noisy.stem
     kwargs = _fit_kwargs(args)
-    mesh, gt, viewer = noisy, args.gt, None
+    if args.save_every < 0:
+        raise InputError(f"--save-every must be at least 1 (or 0: never), got {args.save_every}")
+    mesh = load(noisy)
+    gt = load_ground_truth(args.gt, mesh)
+    check_writable(out)                         # before the fit, not after it
+    hooks = [SaveEvery(out / "iterations", args.save_every, noisy.suffix.lower())] if args.save_every else []
+    viewer = None
     if args.viewer:
-        from .fit import load_ground_truth
         from .viewer import Viewer
-        mesh = load(noisy)                      # loaded once, for the viewer and the fit
-        gt = load_ground_truth(args.gt, mesh)
         viewer = Viewer(mesh, gt, host=args.host, port=args.port)
         print(f"viewer: {viewer.url}", file=sys.stderr)
-        kwargs["on_mesh"] = viewer.update
+        hooks.append(OnMesh(viewer.update))
     try:
-        result = denoise(mesh, gt=gt, save_every=args.save_every, log_path=out / "log.jsonl",
-                         save_dir=out / "iterations" if args.save_every else None, **kwargs)
+        result = denoise(mesh, gt=gt, hooks=hooks, log_path=out / "log.jsonl", **kwargs)
         paths = result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
         print(_summary(result.metrics))
         print(f"wrote {paths['mesh']}, {paths['metrics']}, {paths['config']}, {out / 'log.jsonl'}")
@@ -177,6 +200,7 @@ def cmd_denoise(args) -> int:
 
 def cmd_render(args) -> int:
     import numpy as np
+
     from .mesh import load
     from .metrics import check_same_connectivity, face_angle_errors
     from .viz import VIEWS, front_view, render
@@ -199,21 +223,6 @@ def cmd_render(args) -> int:
 
 def cmd_batch(args) -> int:
     source = Path(args.source)
-    if source.is_dir() and any(source.glob("*.yaml")):       # a table's experiment list
-        import yaml
-        tables = {yaml.safe_load(p.read_text()).get("table") for p in source.glob("*.yaml")}
-        if len(tables) != 1 or None in tables:
-            raise InputError(f"{source}: not the experiment configs of one table")
-        try:
-            from experiments.run import main as run_table
-        except ImportError:
-            raise InputError("experiment configs need the experiments/ folder: run from the repository root") from None
-        argv = ["--table", str(tables.pop()), "--configs", str(source), "--ray",
-                "--cpus-per-run", str(args.cpus), "--gpus-per-run", str(args.gpus)]
-        argv += [a for flag, v in (("--address", args.address), ("--iters", args.iters), ("--device", args.device),
-                                   ("--results", args.out)) if v is not None for a in (flag, str(v))]
-        argv += ["--force"] * args.force + ["--quiet"] * args.quiet
-        return run_table(argv)
     if not source.is_dir():
         raise InputError(f"{source}: not a folder")
     from .batch import batch_folder
@@ -249,9 +258,10 @@ def cmd_tune(args) -> int:
 
 
 def read_log(run) -> list:
-    """The per-iteration records of a denoise run: ``log.jsonl``, else ``metrics.json``'s history."""
+    """The records of a denoise run: ``log.jsonl`` (every iteration), else ``curve.jsonl`` (every
+    10th, as saved with a result), else an older ``metrics.json``'s history."""
     run = Path(run)
-    candidates = [run] if run.is_file() else [run / "log.jsonl", run / "metrics.json"]
+    candidates = [run] if run.is_file() else [run / "log.jsonl", run / "curve.jsonl", run / "metrics.json"]
     for path in candidates:
         if not path.is_file():
             continue
@@ -273,7 +283,7 @@ def read_log(run) -> list:
         if records and all(isinstance(r, dict) and "iteration" in r for r in records):
             return records
         raise InputError(f"{path}: no iteration records in it")
-    raise InputError(f"{run}: no log.jsonl or metrics.json (is it the output folder of `ddmp denoise`?)")
+    raise InputError(f"{run}: no log.jsonl, curve.jsonl or metrics.json (is it the output folder of `ddmp denoise`?)")
 
 
 def cmd_curves(args) -> int:
@@ -287,6 +297,7 @@ def cmd_curves(args) -> int:
 def _baseline_params(method: str, extra: Sequence[str]) -> dict:
     """``--sigma-s 0.4 --weights cotangent`` -> ``{"sigma_s": 0.4, "weights": "cotangent"}``, typed by the defaults."""
     import inspect
+
     from . import baselines
     sig = inspect.signature(baselines.get(method)).parameters
     known = [p for p in sig if p != "mesh"]
@@ -307,10 +318,12 @@ def _baseline_params(method: str, extra: Sequence[str]) -> dict:
 
 
 def cmd_baseline(args, extra) -> int:
-    from .fit import run_baseline
+    from .baselines import run_baseline
+    from .files import check_writable
     noisy = Path(args.noisy)
-    result = run_baseline(args.method, noisy, gt=args.gt, **_baseline_params(args.method, extra))
-    out = Path(args.out) if args.out else Path("ddmp_out") / f"{noisy.stem}_{args.method}"
+    params = _baseline_params(args.method, extra)
+    out = check_writable(Path(args.out) if args.out else Path("ddmp_out") / f"{noisy.stem}_{args.method}")
+    result = run_baseline(args.method, noisy, gt=args.gt, **params)
     paths = result.save(out, stem=f"{noisy.stem}_{args.method}", suffix=noisy.suffix.lower())
     print(f"{args.method}: {_summary(result.metrics)}")
     print(f"wrote {paths['mesh']}, {paths['metrics']}, {paths['config']}")
@@ -340,11 +353,12 @@ def cmd_eval(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from . import denoise
+    from .files import check_writable
+    from .fit import denoise
     from .mesh import save
     from .noise import gaussian_noise
     from .shapes import flanged_ring
-    out = Path(args.out)
+    out = check_writable(args.out)
     V, F = flanged_ring(args.segments)
     save(out / "part_gt.obj", V, F)
     save(out / "part_noise.obj", gaussian_noise(V, F, args.level, seed=0), F)
@@ -370,6 +384,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return cmd_baseline(args, extra) if args.command == "baseline" else handlers[args.command](args)
     except DDMPError as exc:
         print(f"ddmp: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:                      # e.g. the disk filled up while writing a result
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"ddmp: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("ddmp: interrupted; no mesh was written", file=sys.stderr)

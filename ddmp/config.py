@@ -1,7 +1,13 @@
-"""One config object with the paper's defaults; presets are YAML files that override it."""
+"""One config object with the paper's defaults; presets are YAML files that override it.
+
+Light on purpose (yaml only): the command line reads the presets and choices from here
+without loading torch.
+"""
 from __future__ import annotations
 
 import dataclasses
+import math
+import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -10,8 +16,13 @@ from typing import Any, Mapping, Optional, Union
 import yaml
 
 from .errors import InputError
-from .nets import WIDTHS
-from .smoothing import METHODS as SMOOTHING_METHODS
+
+#: GCNConv output widths of the official code's 12 blocks (both networks)
+WIDTHS = (32, 64, 128, 256, 256, 512, 512, 256, 256, 128, 64, 32)
+#: initial smoothing methods of PosNet's base shape (Table 4)
+SMOOTHING_METHODS = ("uniform", "cotangent", "bnf", "none")
+#: old field name -> new one; the old name is still read, with a warning
+RENAMED = {"checkpoint": "low_memory"}
 
 
 @dataclass
@@ -46,7 +57,7 @@ class Config:
     output: str = "posnet"         # posnet: PosNet's positions | vertex_update: NormNet's normals applied by Eq. (8)
     vertex_update_iterations: int = 10
     # speed and memory (off in the reference presets)
-    checkpoint: bool = False       # low-memory mode: activation checkpointing, freed memory returned at once
+    low_memory: bool = False       # activation checkpointing, freed memory returned at once
     precision: str = "fp32"        # fp32 | tf32 (CUDA matmuls) | bf16 (autocast)
     # networks
     code_dim: int = 16
@@ -55,8 +66,21 @@ class Config:
     preset: str = "non-cad"        # informational: which preset this came from
 
     def __post_init__(self):
-        self.betas = tuple(self.betas)
+        self._check_types()
+        self.betas = tuple(float(b) for b in self.betas)
         self.widths = tuple(int(w) for w in self.widths)
+        for name in ("k_pos", "k_lap", "k_nrm", "k_bnf", "k_con", "bnf_sigma_s", "lr_final", "negative_slope"):
+            if getattr(self, name) < 0:
+                raise InputError(f"config: {name} must not be negative, got {getattr(self, name)!r}")
+        for name in ("lr_pos", "lr_nrm", "grad_clip_nrm", "bnf_sigma_s"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"config: {name} must be positive, got {getattr(self, name)!r}")
+        if len(self.betas) != 2 or not all(0 <= b < 1 for b in self.betas):
+            raise InputError(f"config: betas must be two numbers in [0, 1), got {list(self.betas)!r}")
+        if any(w < 1 for w in self.widths):
+            raise InputError(f"config: widths must be positive integers, got {list(self.widths)!r}")
+        if self.bnf_source not in ("normnet", "posnet"):
+            raise InputError(f"config: bnf_source must be normnet or posnet, got '{self.bnf_source}'")
         if self.smoothing not in SMOOTHING_METHODS:
             raise InputError(f"config: smoothing must be one of {', '.join(SMOOTHING_METHODS)}, got '{self.smoothing}'")
         for name in ("iterations", "bnf_iterations", "bnf_warmup", "smoothing_iterations", "code_dim",
@@ -78,6 +102,29 @@ class Config:
         if not self.widths:
             raise InputError("config: widths must not be empty")
 
+    def _check_types(self) -> None:
+        """Each field's value against its annotation, so a bad value is named before the fit starts."""
+        for f in dataclasses.fields(self):
+            value, kind = getattr(self, f.name), f.type
+            if kind == "bool":
+                ok = isinstance(value, bool)
+                want = "true or false"
+            elif kind == "int":
+                ok = isinstance(value, int) and not isinstance(value, bool)
+                want = "an integer"
+            elif kind == "float":
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                want = "a finite number"
+            elif kind == "str":
+                ok = isinstance(value, str)
+                want = "a string"
+            else:                                   # tuple: a list of numbers
+                ok = isinstance(value, (list, tuple)) and all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+                want = "a list of numbers"
+            if not ok:
+                raise InputError(f"config: {f.name} must be {want}, got {value!r}")
+
     def replace(self, **changes: Any) -> "Config":
         return from_dict({**self.to_dict(), **changes}, source="overrides")
 
@@ -95,6 +142,15 @@ PRESETS = ("non-cad", "cad", "real-scan", "cad-fast", "non-cad-fast")
 
 
 def from_dict(d: Mapping[str, Any], source: str = "config") -> Config:
+    d = dict(d)
+    for old, new in RENAMED.items():
+        if old in d:
+            warnings.warn(f"{source}: config field '{old}' is now called '{new}'; the old name will go",
+                          FutureWarning, stacklevel=3)
+            value = d.pop(old)
+            if new in d and d[new] != value:
+                raise InputError(f"{source}: both '{old}' (old name) and '{new}' are set, to different values")
+            d.setdefault(new, value)
     unknown = sorted(set(d) - FIELDS)
     if unknown:
         raise InputError(f"{source}: unknown config field(s) {', '.join(unknown)} (known: {', '.join(sorted(FIELDS))})")

@@ -41,3 +41,19 @@ def find_mesh(name: str, role: str = "gt", roots: Optional[list] = None) -> Path
             return p
     raise InputError(f"{Path(name).name}_{role}.obj: not found in the data search path "
                      f"({', '.join(str(r) for r in roots)}); run `make data` or set DDMP_DATA")
+
+
+def relative_to_data(path, also=None) -> str:
+    """``path`` relative to the data root (or to the folder ``also``) that holds it, so that a
+    recorded result names ``fandisk/fandisk_gt.obj``, not this machine's absolute path."""
+    p = Path(path)
+    try:
+        p = p.resolve()
+    except OSError:
+        return str(path)
+    for root in [*search_path(), *([Path(also)] if also is not None else [])]:
+        try:
+            return p.relative_to(Path(root).resolve()).as_posix()
+        except (ValueError, OSError):
+            continue
+    return str(path)

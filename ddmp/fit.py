@@ -1,39 +1,40 @@
 """The fitting loop: one noisy mesh in, PosNet's positions out (Sec. 3, Fig. 2).
 
-Read top to bottom: :func:`prepare` computes everything that is fixed for a mesh (normalized
-positions, the smoothed base shape, both dual graphs, NormNet's face features) once, on the
-device; :func:`denoise` fits both networks jointly with Adam and maps the result back to the
-input's own coordinate frame.
+Read top to bottom:
+
+* :func:`prepare` computes what is fixed for a mesh (the smoothed base shape, both dual graphs,
+  NormNet's face features) once, on the device;
+* :func:`init_state` builds the two networks, PosNet's fixed code ``z`` and the optimizers;
+* :func:`step` is one iteration: forward, the loss of Eq. (10), backward, Adam;
+* :func:`fit` calls :func:`step` ``iterations`` times and hands each record to the hooks
+  (:mod:`ddmp.hooks`: score, log, progress bar, snapshots, the viewer, or your own);
+* :func:`denoise` does all of it for a file, in the input's own coordinate frame.
 """
 from __future__ import annotations
 
 import contextlib
-import json
 import math
-import platform
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Callable, Optional, Union
+from typing import Optional, Sequence, Union
 
 import numpy as np
 import torch
-import yaml
 from torch_geometric.data import Data
-from tqdm.auto import tqdm
 
-from . import __version__
 from .config import Config, load_config
-from .errors import FitError, InputError
+from .errors import FitError
+from .filters import vertex_update
 from .graphs import face_graph, vertex_graph
+from .hooks import JsonlLog, ProgressBar, Score
 from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
-from .mesh import Mesh, Transform, compact, face_areas, face_centroids, face_normals, load, save, write_text_atomic
-from .metrics import aad, check_same_connectivity, evaluate
-from .baselines import vertex_update
+from .mesh import Mesh, Transform, compact, face_areas, face_centroids, face_normals
 from .nets import NormNet, PosNet
+from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
+from .runtime import release_freed_memory_promptly, resolve_device, set_precision, versions
 from .smoothing import smooth
 
-MeshLike = Union[str, Path, Mesh]
+# --------------------------------------------------------------------------- what is fixed for a mesh
 
 
 @dataclass
@@ -59,6 +60,8 @@ def prepare(V: np.ndarray, F: np.ndarray, config: Config, device: torch.device) 
     features = torch.cat([face_centroids(x_in, faces), n_in, face_areas(x_in, faces)[:, None]], dim=1)
     return Problem(x_in, x_smooth, faces, n_in, features,
                    vertex_graph(F, V.shape[0]).to(device), face_graph(F).to(device))
+
+# --------------------------------------------------------------------------- the loss of Eq. (10)
 
 
 def active_terms(config: Config) -> tuple:
@@ -87,294 +90,231 @@ def loss_terms(x_out: torch.Tensor, n_out: Optional[torch.Tensor], p: Problem, c
 
 
 def weights(config: Config, iteration: int) -> dict:
-    """The weights K of Eq. (10) at ``iteration``; E_bnf is off during the warm-up."""
+    """The weights K of Eq. (10) at ``iteration`` (0-based); E_bnf is off during the warm-up."""
     return {"pos": config.k_pos, "lap": config.k_lap, "nrm": config.k_nrm,
             "bnf": config.k_bnf if iteration >= config.bnf_warmup else 0.0, "con": config.k_con}
 
+# --------------------------------------------------------------------------- what changes during a fit
+
 
 @dataclass
-class DenoiseResult:
-    """A denoised mesh in the input's own frame, with what it took to get it.
+class InputFrame:
+    """Maps the fit's normalized positions of the compacted mesh back onto the input mesh."""
 
-    ``config`` is a :class:`Config` for DDMP, a plain dict of parameters for a baseline.
+    mesh: Mesh                # the input, unreferenced vertices included
+    keep: np.ndarray          # the input's indices of the fitted vertices
+    transform: Transform
+
+    def to_input(self, x: torch.Tensor) -> np.ndarray:
+        V = self.mesh.V.copy()          # unreferenced vertices are written back unchanged
+        V[self.keep] = self.transform.invert(x.detach().cpu().double().numpy())
+        return V
+
+
+@dataclass
+class FitState:
+    """The networks, PosNet's fixed code ``z``, the optimizers, and the last forward pass."""
+
+    config: Config
+    problem: Problem
+    frame: InputFrame
+    posnet: Optional[PosNet]
+    normnet: Optional[NormNet]
+    z: torch.Tensor                                   # [N_v, code_dim]
+    optimizers: list
+    schedulers: list
+    x_out: torch.Tensor = None                        # [N_v, 3] PosNet's positions (detached)
+    n_out: Optional[torch.Tensor] = None              # [N_f, 3] NormNet's normals (detached)
+    _cache: dict = field(default_factory=dict)
+
+    def output(self) -> torch.Tensor:
+        """The output positions ``[N_v, 3]`` of the last forward pass, in the fit's frame: PosNet's,
+        or NormNet's normals applied by Eq. (8). Computed once per iteration (Eq. (8) is not free)."""
+        if "x" not in self._cache:
+            if self.config.output == "posnet":
+                self._cache["x"] = self.x_out
+            else:
+                V = vertex_update(self.x_out.cpu().double().numpy(), self.problem.faces.cpu().numpy(),
+                                  self.n_out.cpu().double().numpy(), self.config.vertex_update_iterations)
+                self._cache["x"] = torch.as_tensor(V, device=self.x_out.device)
+        return self._cache["x"]
+
+    def output_in_input_frame(self) -> np.ndarray:
+        """:meth:`output` as ``[N, 3]`` float64 positions of the input mesh, in its own frame."""
+        if "V" not in self._cache:
+            self._cache["V"] = self.frame.to_input(self.output())
+        return self._cache["V"]
+
+
+def init_state(p: Problem, cfg: Config, frame: InputFrame) -> FitState:
+    """Both networks (or the one a variant fits), the code ``z ~ N(0, 1)`` and one Adam each.
+
+    ``torch.manual_seed(cfg.seed)`` must have been called before :func:`prepare` for a run to be
+    reproducible: the networks' initial weights come from the global generator.
     """
-
-    mesh: Mesh
-    config: Union[Config, dict]
-    metrics: dict
-    history: list = field(default_factory=list)
-
-    def save(self, out_dir: Union[str, Path], stem: str = "denoised", suffix: str = ".obj") -> dict:
-        """Write ``<stem><suffix>``, ``metrics.json`` and ``config.yaml`` (each atomically)."""
-        out_dir = Path(out_dir)
-        paths = {"mesh": save(out_dir / f"{stem}{suffix}", self.mesh.V, self.mesh.F)}
-        record = {**self.metrics, "history": self.history}
-        paths["metrics"] = write_text_atomic(out_dir / "metrics.json", json.dumps(record, indent=2) + "\n")
-        text = self.config.to_yaml() if isinstance(self.config, Config) else yaml.safe_dump(self.config, sort_keys=False)
-        paths["config"] = write_text_atomic(out_dir / "config.yaml", text)
-        return paths
-
-
-def score(noisy: Mesh, out: Mesh, gt: Optional[Mesh]) -> dict:
-    """Input and output AAD/AHD against ``gt`` (empty without one)."""
-    if gt is None:
-        return {}
-    before = evaluate(noisy.V, noisy.F, gt.V, gt.F)
-    after = evaluate(out.V, out.F, gt.V, gt.F)
-    return {"ground_truth": gt.name, "input_aad_deg": before["aad_deg"], "output_aad_deg": after["aad_deg"],
-            "input_ahd": before["ahd"], "output_ahd": after["ahd"]}
-
-
-class _Log:
-    """The per-iteration JSON-lines log of one run. Opened (truncated) at the first record, so a
-    run that fails before its first iteration leaves no file; each line is flushed at once."""
-
-    def __init__(self, path):
-        self.path, self.file = (None if path is None else Path(path)), None
-
-    def write(self, record: dict) -> None:
-        if self.path is None:
-            return
-        if self.file is None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.file = self.path.open("w")
-        self.file.write(json.dumps(record) + "\n")
-        self.file.flush()
-
-    def close(self) -> None:
-        if self.file is not None:
-            self.file.close()
+    device = p.x_in.device
+    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope, checkpoint=cfg.low_memory).to(device) \
+        if cfg.networks != "normnet" else None
+    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope, checkpoint=cfg.low_memory).to(device) \
+        if cfg.networks != "posnet" else None
+    gen = torch.Generator().manual_seed(cfg.seed)
+    z = torch.randn(p.x_in.shape[0], cfg.code_dim, generator=gen).to(device)
+    optimizers = []
+    if posnet is not None:
+        optimizers.append(torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos, betas=cfg.betas))
+    if normnet is not None:
+        optimizers.append(torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm, betas=cfg.betas))
+    return FitState(cfg, p, frame, posnet, normnet, z, optimizers, [lr_scheduler(o, cfg) for o in optimizers],
+                    x_out=p.x_in)
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
     """Constant learning rate (the paper), or a cosine decay to ``lr * lr_final`` at the last iteration."""
     if config.lr_schedule == "constant":
         return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: 1.0)
+    # torch's closed form of CosineAnnealingLR; it stays at eta_min after T_max steps
     n = max(config.iterations - 1, 1)
-    f = config.lr_final
-    return torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda it: f + (1 - f) * 0.5 * (1 + math.cos(math.pi * min(it, n) / n)))
+    return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=n, eta_min=optimizer.defaults["lr"] * config.lr_final)
 
 
 def precision_context(precision: str, device: torch.device):
-    """Autocast for ``bf16``; ``tf32`` lets CUDA matmuls use TF32; ``fp32`` changes nothing.
+    """Autocast for ``bf16``; nothing for ``fp32`` and ``tf32`` (set once by :func:`ddmp.runtime.set_precision`).
     The losses always run in float32, outside this context."""
-    if device.type == "cuda":
-        torch.backends.cuda.matmul.allow_tf32 = precision == "tf32"
     if precision == "bf16":
         return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
     return contextlib.nullcontext()
 
+# --------------------------------------------------------------------------- one iteration
 
-def release_freed_memory_promptly() -> bool:
-    """Make glibc hand every freed block of 1 MiB or more back to the OS at once (Linux only).
 
-    By default glibc raises its mmap threshold each time a large block is freed, after which blocks
-    of that size come from the heap, whose free space is kept by the process; over a fit, whose
-    activations come in many sizes, that held about 0.7-1 GB more at 50k faces (bench/NOTES.md).
-    A fixed threshold turns the adjustment off: each activation gets its own mapping, unmapped when
-    freed. The price is a page fault on every first touch (10-20 % per iteration here), so this is
-    part of the opt-in low-memory mode (``checkpoint: true``). Process-wide, and not undone.
+def step(state: FitState, iteration: int) -> torch.Tensor:
+    """One iteration (0-based ``iteration``): forward both networks, the loss of Eq. (10),
+    backward, gradient clipping (NormNet), one Adam step each, the learning-rate schedule.
+
+    Returns the detached ``[1 + T]`` tensor ``(E, E_1, ..., E_T)`` on the device, in the order of
+    :func:`active_terms`; reading it is the step's only host synchronization.
     """
-    import ctypes
+    cfg, p = state.config, state.problem
+    state._cache.clear()
+    # forward
+    with precision_context(cfg.precision, p.x_in.device):
+        x_out = p.x_smooth + state.posnet(state.z, p.vertex_graph.adj_t).float() if state.posnet is not None else p.x_in
+        n_out = state.normnet(p.features, p.face_graph.adj_t).float() if state.normnet is not None else None
+    # loss
+    terms = loss_terms(x_out, n_out, p, cfg)
+    k = weights(cfg, iteration)
+    loss = sum(k[name] * value for name, value in terms.items())
+    # backward and update
+    for opt in state.optimizers:
+        opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if state.normnet is not None:
+        torch.nn.utils.clip_grad_norm_(state.normnet.parameters(), cfg.grad_clip_nrm)
+    for opt, sched in zip(state.optimizers, state.schedulers):
+        opt.step()
+        sched.step()
+    state.x_out = x_out.detach()
+    state.n_out = None if n_out is None else n_out.detach()
+    return torch.stack([loss.detach(), *(v.detach() for v in terms.values())])
+
+# --------------------------------------------------------------------------- the loop
+
+
+def fit(state: FitState, hooks: Sequence = ()) -> list:
+    """Run ``state.config.iterations`` steps; after each, call every hook with
+    ``(iteration, record, state)``. Returns the records (the history).
+
+    Raises :class:`FitError` when the loss becomes non-finite; each hook's ``close(error)`` is
+    called in any case.
+    """
+    names = [f"E_{n}" for n in active_terms(state.config)]
+    history, error = [], None
     try:
-        libc = ctypes.CDLL(None)
-        return bool(libc.mallopt(-3, 1 << 20))     # M_MMAP_THRESHOLD
-    except (OSError, AttributeError):
-        return False
+        for it in range(state.config.iterations):
+            values = step(state, it).tolist()
+            record = {"iteration": it + 1, "loss": values[0], **dict(zip(names, values[1:]))}
+            if not math.isfinite(values[0]):
+                raise FitError(_nonfinite_message(it, record, state))
+            for hook in hooks:
+                hook(it + 1, record, state)
+            history.append(record)
+    except BaseException as exc:
+        error = exc
+        raise
+    finally:
+        for hook in hooks:
+            close = getattr(hook, "close", None)
+            if close is not None:
+                close(error)
+    return history
 
 
-def resolve_device(device: Optional[Union[str, torch.device]]) -> torch.device:
-    if device is None or str(device) == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(device)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise InputError("device 'cuda' requested but CUDA is not available (use --device cpu)")
-    return device
+def _nonfinite_message(it: int, record: dict, state: FitState) -> str:
+    terms = ", ".join(f"{k[2:]}={v:.4g}" for k, v in record.items() if k.startswith("E_"))
+    problem = f"loss became {record['loss']} at iteration {it} ({terms})"
+    scale = state.frame.transform.scale
+    if not math.isfinite(scale) or scale > 1e150 or scale < 1e-150:
+        return (f"{problem}; no mesh was written. The cause is the input: its coordinates span "
+                f"{scale:.3g} per mean edge, beyond what float32 can fit; rescale the mesh")
+    return f"{problem}; no mesh was written. Try a lower learning rate, another seed, or check the input mesh"
+
+# --------------------------------------------------------------------------- a file in, a file out
 
 
-def as_mesh(mesh: Union[MeshLike, tuple]) -> Mesh:
-    if isinstance(mesh, Mesh):
-        return mesh
-    if isinstance(mesh, tuple):
-        from .mesh import validate
-        m = Mesh(np.asarray(mesh[0], dtype=np.float64), np.asarray(mesh[1], dtype=np.int64), "<array mesh>")
-        validate(m)
-        return m
-    return load(mesh)
-
-
-def load_ground_truth(gt, mesh: Mesh) -> Optional[Mesh]:
-    """``gt`` as a :class:`Mesh` with ``mesh``'s faces (checked), or ``None``."""
-    if gt is None:
-        return None
-    gt_mesh = as_mesh(gt)
-    check_same_connectivity(mesh.F, gt_mesh.F, gt_mesh.name)
-    return gt_mesh
-
-
-def run_baseline(name: str, mesh, gt=None, **params) -> DenoiseResult:
-    """Run a classical baseline of :mod:`ddmp.baselines` with the same inputs and outputs as :func:`denoise`."""
-    from . import baselines
-    mesh = as_mesh(mesh)
-    gt_mesh = load_ground_truth(gt, mesh)
-    fn = baselines.get(name)
-    work, keep = compact(mesh)
-    start = time.perf_counter()
-    try:
-        V = fn(work, **params).V
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"baseline {name}: {exc}") from None
-    wall = time.perf_counter() - start
-    out_V = mesh.V.copy()
-    out_V[keep] = V
-    out = Mesh(out_V, mesh.F.copy(), f"{mesh.name} ({name})")
-    metrics = {"input": mesh.name, "method": name, "params": params, "wall_time_s": round(wall, 3),
-               "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
-    metrics.update(score(mesh, out, gt_mesh))
-    return DenoiseResult(out, {"method": name, **params}, metrics)
-
-
-def versions() -> dict:
-    import igl
-    import torch_geometric
-    return {"ddmp": __version__, "torch": torch.__version__, "torch_geometric": torch_geometric.__version__,
-            "libigl": getattr(igl, "__version__", "unknown"), "numpy": np.__version__,
-            "python": platform.python_version()}
-
-
-def denoise(mesh: Union[MeshLike, tuple], gt: Optional[Union[MeshLike, tuple]] = None, preset: Optional[str] = None,
-            config: Optional[Union[Config, str, Path]] = None, *, device=None, progress: bool = False,
-            eval_every: int = 10, save_every: int = 0, save_dir: Optional[Union[str, Path]] = None,
-            callback: Optional[Callable[[int, dict], None]] = None, log_path: Optional[Union[str, Path]] = None,
-            on_mesh: Optional[Callable[[int, np.ndarray, dict], None]] = None, mesh_every: int = 10,
-            **overrides) -> DenoiseResult:
+def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str] = None,
+            config: Optional[Union[Config, str]] = None, *, device=None, hooks: Sequence = (),
+            progress: bool = False, log_path=None, eval_every: int = 10, **overrides) -> DenoiseResult:
     """Denoise one mesh with DDMP.
 
     Args:
         mesh: a path, a :class:`Mesh`, or a ``(V, F)`` tuple.
-        gt: optional ground truth with the same faces, used only to score (never to fit).
-        preset: ``non-cad`` (default), ``cad`` or ``real-scan``.
+        gt: optional ground truth with the same faces, used only to score (never to fit): the
+            history gets ``aad_deg`` every ``eval_every`` iterations, the metrics AAD and AHD.
+        preset: ``non-cad`` (default), ``cad``, ``real-scan``, ``cad-fast`` or ``non-cad-fast``.
         config: a :class:`Config`, or a YAML file overriding the preset.
         device: ``cpu``, ``cuda`` or ``None`` (auto).
-        progress: show a tqdm bar with the loss (and AAD when ``gt`` is given).
-        eval_every: with ``gt``, record AAD every this many iterations.
-        save_every, save_dir: write the intermediate mesh every ``save_every`` iterations.
-        callback: called as ``callback(iteration, record)`` after each iteration.
-        log_path: append one JSON line per iteration (the record: loss, each E_ term, AAD when
-            scored) to this file while fitting, for ``ddmp curves`` and for watching a long run.
-            It is a log: a run that fails mid-fit leaves the lines it got to and a last line
-            with the error.
-        on_mesh: called as ``on_mesh(iteration, V, record)`` every ``mesh_every`` iterations (and
-            at the last) with the current output positions ``V [N_v, 3]`` in the input's frame
-            (the live viewer).
-        overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1``.
+        hooks: callables ``hook(iteration, record, state)`` run after each step (:mod:`ddmp.hooks`),
+            e.g. ``SaveEvery(folder, 100)`` or ``OnMesh(viewer.update)``.
+        progress: add a :class:`~ddmp.hooks.ProgressBar`.
+        log_path: add a :class:`~ddmp.hooks.JsonlLog` writing one JSON line per iteration there.
+        overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1`` (``None`` ignored).
     """
     mesh = as_mesh(mesh)
-    if isinstance(config, Config):
-        cfg = config.replace(**{k: v for k, v in overrides.items() if v is not None}) if overrides else config
-    else:
-        cfg = load_config(preset, config, **overrides)
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    cfg = (config.replace(**overrides) if overrides else config) if isinstance(config, Config) \
+        else load_config(preset, config, **overrides)
     gt_mesh = load_ground_truth(gt, mesh)
-    if save_every and save_dir is None:
-        raise InputError("save_every needs save_dir")
-    if on_mesh is not None and mesh_every < 1:
-        raise InputError(f"mesh_every must be at least 1, got {mesh_every}")
     device = resolve_device(device)
-    if cfg.checkpoint:
+    set_precision(cfg.precision, device)
+    if cfg.low_memory:
         release_freed_memory_promptly()
 
-    # Unreferenced vertices take no part in the fit and are written back unchanged.
+    # set-up: unreferenced vertices take no part in the fit
+    setup_start = time.perf_counter()
     work, keep = compact(mesh)
     transform = Transform.fit(work.V, work.F)
     torch.manual_seed(cfg.seed)
     p = prepare(transform.apply(work.V), work.F, cfg, device)
-    x_gt = None if gt_mesh is None else torch.as_tensor(transform.apply(gt_mesh.V[keep]), device=device)
+    state = init_state(p, cfg, InputFrame(mesh, keep, transform))
+    setup = time.perf_counter() - setup_start
 
-    net_kw = dict(checkpoint=cfg.checkpoint)
-    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope, **net_kw).to(device) \
-        if cfg.networks != "normnet" else None
-    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope, **net_kw).to(device) \
-        if cfg.networks != "posnet" else None
-    gen = torch.Generator().manual_seed(cfg.seed)
-    z = torch.randn(work.n_vertices, cfg.code_dim, generator=gen).to(device)   # fixed code of PosNet
-    optimizers = []
-    if posnet is not None:
-        optimizers.append(torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos, betas=cfg.betas))
-    if normnet is not None:
-        optimizers.append(torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm, betas=cfg.betas))
-    schedulers = [lr_scheduler(opt, cfg) for opt in optimizers]
-
-    def output_positions(x_out: torch.Tensor, n_out: Optional[torch.Tensor]) -> torch.Tensor:
-        """PosNet's positions, or NormNet's normals applied to them (or to the input) by Eq. (8)."""
-        if cfg.output == "posnet":
-            return x_out.detach()
-        V = vertex_update(x_out.detach().cpu().double().numpy(), work.F,
-                          n_out.detach().cpu().double().numpy(), cfg.vertex_update_iterations)
-        return torch.as_tensor(V, device=device)
-
-    def to_input_frame(x: torch.Tensor) -> np.ndarray:
-        V = mesh.V.copy()
-        V[keep] = transform.invert(x.detach().cpu().double().numpy())
-        return V
-
-    history = []
-    log = _Log(log_path)
+    # the fit
+    own = [] if gt_mesh is None else [Score(torch.as_tensor(transform.apply(gt_mesh.V[keep]), device=device),
+                                            eval_every)]
+    own += [JsonlLog(log_path)] if log_path is not None else []
+    own += [ProgressBar(cfg.iterations)] if progress else []
     start = time.perf_counter()
-    bar = tqdm(range(cfg.iterations), disable=not progress, desc="ddmp", unit="it", dynamic_ncols=True)
-    x_out, n_out, x_now, shown = p.x_in, None, None, {}
-    for it in bar:
-        with precision_context(cfg.precision, device):
-            x_out = p.x_smooth + posnet(z, p.vertex_graph.adj_t).float() if posnet is not None else p.x_in
-            n_out = normnet(p.features, p.face_graph.adj_t).float() if normnet is not None else None
-        terms = loss_terms(x_out, n_out, p, cfg)
-        k = weights(cfg, it)
-        loss = sum(k[name] * value for name, value in terms.items())
-        if not torch.isfinite(loss):
-            problem = (f"loss became {loss.item()} at iteration {it} "
-                       f"({', '.join(f'{n}={v.item():.4g}' for n, v in terms.items())})")
-            log.write({"iteration": it + 1, "error": problem})
-            log.close()
-            raise FitError(f"{problem}; no mesh was written. "
-                           "Try a lower learning rate, another seed, or check the input mesh")
-        for opt in optimizers:
-            opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if normnet is not None:
-            torch.nn.utils.clip_grad_norm_(normnet.parameters(), cfg.grad_clip_nrm)
-        for opt, sched in zip(optimizers, schedulers):
-            opt.step()
-            sched.step()
-
-        record = {"iteration": it + 1, "loss": loss.item(), **{f"E_{n}": v.item() for n, v in terms.items()}}
-        last = it + 1 == cfg.iterations
-        score_now = x_gt is not None and ((it + 1) % eval_every == 0 or last)
-        save_now = bool(save_every) and ((it + 1) % save_every == 0 or last)
-        show_now = on_mesh is not None and ((it + 1) % mesh_every == 0 or last)
-        # the output once per iteration at most: with output=vertex_update it runs Eq. (8)
-        x_now = output_positions(x_out, n_out) if score_now or save_now or show_now else None
-        V_now = to_input_frame(x_now) if save_now or show_now else None
-        if score_now:
-            record["aad_deg"] = aad(x_now, x_gt, p.faces)
-        history.append(record)
-        log.write(record)
-        if progress:
-            shown.update({k: round(v, 3) for k, v in record.items() if k in ("loss", "aad_deg")})
-            bar.set_postfix(shown, refresh=False)
-        if save_now:
-            save(Path(save_dir) / f"iter_{it + 1:05d}{Path(mesh.name).suffix or '.obj'}", V_now, mesh.F)
-        if show_now:
-            on_mesh(it + 1, V_now, record)
-        if callback is not None:
-            callback(it + 1, record)
+    history = fit(state, [*own, *hooks])
     wall = time.perf_counter() - start
-    log.close()
 
-    final = x_now if x_now is not None else output_positions(x_out, n_out)
-    out = Mesh(to_input_frame(final), mesh.F.copy(), name=f"{mesh.name} (denoised)")
+    # the result, in the input's frame
+    out = Mesh(state.output_in_input_frame(), mesh.F.copy(), name=f"{mesh.name} (denoised)")
+    normals = None if state.n_out is None else state.n_out.cpu().double().numpy()
+    positions = None if state.posnet is None else state.frame.to_input(state.x_out)
     metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,
+               "precision": cfg.precision, "setup_time_s": round(setup, 3),
                "wall_time_s": round(wall, 3), "s_per_iteration": round(wall / max(cfg.iterations, 1), 4),
                "device": str(device), "threads": torch.get_num_threads(),
                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
     metrics.update(score(mesh, out, gt_mesh))
-    return DenoiseResult(out, cfg, metrics, history)
+    return DenoiseResult(out, cfg, metrics, history, normals, positions)

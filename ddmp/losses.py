@@ -6,10 +6,9 @@ Notation: ``x [N_v, 3]`` vertex positions, ``n [N_f, 3]`` unit face normals,
 """
 from __future__ import annotations
 
-from typing import Optional
-
 import torch
 
+from .filters import bilateral_filter
 from .mesh import face_areas, face_centroids, face_normals
 
 
@@ -29,29 +28,6 @@ def laplacian_loss(x_out: torch.Tensor, mean_t: torch.Tensor) -> torch.Tensor:
 def normal_loss(n_out: torch.Tensor, n_in: torch.Tensor) -> torch.Tensor:
     """E_nrm (Eq. 6): ``1/N_f sum_i |n_out_i - n_in_i|_1``. Shapes ``[N_f, 3]`` -> scalar."""
     return (n_out - n_in).abs().sum(dim=1).mean()
-
-
-def bilateral_filter(n: torch.Tensor, centroids: torch.Tensor, areas: torch.Tensor, edge_index: torch.Tensor,
-                     sigma_s: float = 0.3, sigma_c: Optional[float] = None, iterations: int = 1) -> torch.Tensor:
-    """``S_bnf^(t)``: ``t`` passes of the bilateral normal filter over edge-adjacent faces.
-
-        n_i <- normalize( sum_{j in N(i)} A_j W_c(|c_i - c_j|) W_s(|n_i - n_j|) n_j ),
-        W_c(d) = exp(-d^2 / 2 sigma_c^2),  W_s(d) = exp(-d^2 / 2 sigma_s^2),
-
-    ``sigma_c`` defaults to the mean centroid distance over ``edge_index``. A face with no
-    neighbour keeps its normal. Shapes: ``n, centroids [N_f, 3]``, ``areas [N_f]`` -> ``[N_f, 3]``.
-    """
-    src, dst = edge_index
-    d2c = (centroids[src] - centroids[dst]).pow(2).sum(dim=1)
-    if sigma_c is None:
-        sigma_c = d2c.sqrt().mean()
-    w_spatial = areas[src] * torch.exp(-d2c / (2 * sigma_c ** 2))
-    for _ in range(iterations):
-        w = w_spatial * torch.exp(-(n[src] - n[dst]).pow(2).sum(dim=1) / (2 * sigma_s ** 2))
-        acc = torch.zeros_like(n).index_add_(0, dst, w[:, None] * n[src])
-        length = acc.norm(dim=1, keepdim=True)
-        n = torch.where(length > 1e-12, acc / length.clamp(min=1e-12), n)
-    return n
 
 
 def bilateral_loss(n_out: torch.Tensor, x: torch.Tensor, faces: torch.Tensor, edge_index: torch.Tensor,

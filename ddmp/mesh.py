@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from .errors import InputError
+from .files import atomic_path
 
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
 PathLike = Union[str, os.PathLike]
@@ -78,45 +79,12 @@ def _fd2_captured(said: list):
 
 
 def save(path: PathLike, V: np.ndarray, F: np.ndarray) -> Path:
-    """Write a mesh atomically: a temporary file in the same folder, then a rename.
-
-    A crash or an error never leaves a half-written file at ``path``.
-    """
+    """Write a mesh atomically (:func:`ddmp.files.atomic_path`): never a half-written file at ``path``."""
     path = Path(path)
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"{path}: unsupported output format '{path.suffix}' (use one of {', '.join(MESH_SUFFIXES)})")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         igl.write_triangle_mesh(tmp, np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64))
-        _publish(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
-
-def _publish(tmp: str, path: Path) -> None:
-    """Rename the finished temporary file into place with the permissions a plain ``open`` would
-    give (mkstemp makes it owner-only, which hides results from the rest of a shared group)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    os.replace(tmp, path)
-
-
-def write_text_atomic(path: PathLike, text: str) -> Path:
-    """Write a text file atomically (same rule as :func:`save`)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        _publish(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path
 
 # --------------------------------------------------------------------------- validation

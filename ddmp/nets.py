@@ -28,7 +28,7 @@ import torch.utils.checkpoint
 from torch import nn
 from torch_geometric.nn import GCNConv
 
-WIDTHS = (32, 64, 128, 256, 256, 512, 512, 256, 256, 128, 64, 32)
+from .config import WIDTHS
 
 
 class SymmetricSpMM(torch.autograd.Function):

@@ -5,9 +5,9 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
+from .config import SMOOTHING_METHODS as METHODS
+from .filters import filter_normals_bnf, vertex_update
 from .mesh import edge_face_counts
-
-METHODS = ("uniform", "cotangent", "bnf", "none")
 
 
 def _row_normalize(W: sp.spmatrix) -> sp.csr_matrix:
@@ -69,10 +69,8 @@ def smooth(V: np.ndarray, F: np.ndarray, method: str = "uniform", iterations: in
     if method == "cotangent":
         return cotangent_smooth(V, F, iterations)
     if method == "bnf":
-        # Table 4's "BNF" base shape: the bilateral-normal-filtering baseline with its defaults
-        from .baselines import bnf
-        from .mesh import Mesh
-        return bnf(Mesh(V, F)).V
+        # Table 4's "BNF" base shape: bilateral normal filtering with the BNF baseline's defaults
+        return vertex_update(V, F, filter_normals_bnf(V, F, sigma_s=0.35, iterations=20), 10)
     if method == "none":
         return V.copy()
     raise ValueError(f"unknown smoothing '{method}' (choose from {', '.join(METHODS)})")

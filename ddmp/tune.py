@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from .errors import InputError
-from .mesh import write_text_atomic
+from .files import write_text_atomic
 
 WEIGHTS = ("k_pos", "k_lap", "k_nrm", "k_bnf", "k_con")
 

@@ -2,7 +2,6 @@
 AAD curves. Needs matplotlib (``pip install ddmp[viz]``); nothing here is on the fitting path."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -33,18 +32,35 @@ def error_colors(errors, cmap: str = "jet", bytes: bool = False) -> np.ndarray:
 
 
 def _savefig(fig, path, dpi: int) -> Path:
-    """Write the PNG atomically (a temporary file beside it, then a rename) and close the figure."""
+    """Write the figure atomically (:func:`ddmp.files.atomic_path`) and close it; a PNG as a
+    128-colour palette image (a third of the size of RGBA, and flat-shaded faces need no more)."""
+    import io
+
     import matplotlib.pyplot as plt
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.part")
+
+    from .files import atomic_path
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
     try:
-        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            if fmt != "png":
+                fig.savefig(tmp, dpi=dpi, format=fmt)
+            else:
+                buf = io.BytesIO()
+                fig.savefig(buf, dpi=dpi, format="png")
+                buf.seek(0)
+                palette_png(buf, tmp)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
-    return path
+    return Path(path)
+
+
+def palette_png(source, target) -> None:
+    """Re-encode a PNG (a path or file object) as an optimized 128-colour palette PNG, undithered."""
+    from PIL import Image
+    with Image.open(source) as im:
+        rgb = im.convert("RGB")
+    rgb.quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(target, format="PNG",
+                                                                                          optimize=True)
 
 
 def _rotation(azimuth: float, elevation: float, roll: float = 0.0) -> np.ndarray:

@@ -22,9 +22,10 @@ import os
 import sys
 from pathlib import Path
 
-from ddmp.mesh import write_text_atomic
+from ddmp.files import markdown_table, write_text_atomic
 
 from . import run
+from .common import RESULTS, add_run_args, apply_run_args
 
 OUT = Path(__file__).resolve().parent.parent / "bench" / "fast_mode"
 AAD_MARGIN = 0.2
@@ -40,18 +41,15 @@ def rows(mesh=None) -> list:
     return out
 
 
-def result_path(cfg: dict) -> Path:
-    return OUT / f"{cfg['mesh']}_{cfg['fast_preset']}.json"
+def result_path(cfg: dict, out: Path = OUT) -> Path:
+    return out / f"{cfg['mesh']}_{cfg['fast_preset']}.json"
 
 
-def fit(cfg: dict, threads, progress: bool, device=None) -> dict:
-    import torch
-    if threads:
-        torch.set_num_threads(threads)
+def fit(cfg: dict, progress: bool, device=None, results: Path = RESULTS, out: Path = OUT) -> dict:
     load = os.getloadavg()                          # the machine is shared: say how busy it was
-    result = run.fit_row(cfg, preset=cfg["fast_preset"], device=device, progress=progress)
+    result = run.fit_row(cfg, preset=cfg["fast_preset"], device=device, progress=progress, results=results)
     m = {**result.metrics, "load_before": load, "load_after": os.getloadavg()}
-    write_text_atomic(result_path(cfg), json.dumps(m, indent=2))
+    write_text_atomic(result_path(cfg, out), json.dumps(m, indent=1))
     return m
 
 
@@ -60,17 +58,18 @@ def _aad_at(history: list, iteration: int):
     return hits[0] if hits else None
 
 
-def table(cfgs: list) -> str:
+def table(cfgs: list, results: Path = RESULTS, out: Path = OUT) -> str:
+    from ddmp.result import read_curve
     head = ["mesh", "preset", "reference AAD (1000 it)", "fast iterations", "reference AAD there", "fast AAD", "diff",
             "reference wall s", "fast wall s", "wall fraction", "s/it reference / fast", "target"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     for cfg in cfgs:
-        ref_path, fast_path = run.RESULTS / "runs" / cfg["mesh"] / "ddmp" / "metrics.json", result_path(cfg)
-        ref = json.loads(ref_path.read_text()) if ref_path.exists() else None
+        ref_dir, fast_path = results / "runs" / cfg["mesh"] / "ddmp", result_path(cfg, out)
+        ref = json.loads((ref_dir / "metrics.json").read_text()) if (ref_dir / "metrics.json").exists() else None
         fast = json.loads(fast_path.read_text()) if fast_path.exists() else None
         cells = [cfg["mesh"], cfg["fast_preset"]]
         n_fast = fast.get("iterations") if fast else None
-        at = _aad_at(ref["history"], n_fast) if ref and n_fast else None
+        at = _aad_at(read_curve(ref_dir), n_fast) if ref and n_fast else None
         cells += [f"{ref['output_aad_deg']:.2f}" if ref else "not run", str(n_fast or ""),
                   f"{at:.2f}" if at is not None else ""]
         cells += [f"{fast['output_aad_deg']:.2f}" if fast else "not run"]
@@ -85,41 +84,33 @@ def table(cfgs: list) -> str:
         else:
             cells += ["", f"{ref['wall_time_s']:.0f}" if ref else "", f"{fast['wall_time_s']:.0f}" if fast else "",
                       "", "", ""]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        rows.append(cells)
+    return markdown_table(head, rows)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mesh")
-    ap.add_argument("--threads", type=int)
-    ap.add_argument("--device")
-    ap.add_argument("--results", type=Path, help="where the reference runs are (default: experiments/results)")
-    ap.add_argument("--out", type=Path, help="where the fast runs and fast_mode.md go (default: bench/fast_mode)")
+    ap.add_argument("--out", type=Path, default=OUT, help=f"where the fast runs and fast_mode.md go (default: {OUT})")
     ap.add_argument("--force", action="store_true", help="refit meshes that have a result")
     ap.add_argument("--collect-only", action="store_true", help="only rebuild fast_mode.md")
-    ap.add_argument("--quiet", action="store_true")
-    args = ap.parse_args(argv)
-    global OUT
-    if args.results:
-        run.RESULTS = args.results.resolve()
-    if args.out:
-        OUT = args.out.resolve()
+    args = apply_run_args(add_run_args(ap, iters=False).parse_args(argv))   # --results: the reference runs
+    out = args.out.resolve()
     cfgs = rows(args.mesh)
     if not cfgs:
         print(f"no Table 1 mesh with data matches {args.mesh!r}", file=sys.stderr)
         return 2
     if not args.collect_only:
         for cfg in cfgs:
-            if result_path(cfg).exists() and not args.force:
+            if result_path(cfg, out).exists() and not args.force:
                 continue
-            m = fit(cfg, args.threads, not args.quiet, args.device)
+            m = fit(cfg, not args.quiet, args.device, args.results, out)
             print(f"{cfg['mesh']} {cfg['fast_preset']}: AAD {m['output_aad_deg']:.2f} deg, {m['wall_time_s']:.0f} s")
-    write_text_atomic(OUT / "fast_mode.md", "# Fast mode against the reference (Table 1 meshes with data)\n\n"
+    write_text_atomic(out / "fast_mode.md", "# Fast mode against the reference (Table 1 meshes with data)\n\n"
                       "Generated by `python -m experiments.fast_mode`; target: AAD at most reference + "
                       f"{AAD_MARGIN} deg in at most {WALL_FRACTION:.0%} of the reference wall time.\n\n"
-                      + table(rows()))
-    print(OUT / "fast_mode.md")
+                      + table(rows(), args.results, out))
+    print(out / "fast_mode.md")
     return 0
 
 

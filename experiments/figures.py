@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ddmp.mesh import load
 from ddmp.metrics import face_angle_errors
+from ddmp.result import read_curve
 from ddmp.viz import plot_curves, render
 
 HERE = Path(__file__).parent
@@ -22,7 +23,7 @@ def figures_for(cfg: dict, noisy, gt, run: Path, results: Path = HERE / "results
                    title=f"{cfg['variant']}  {metrics['output_aad_deg']:.2f} deg"),
               dict(V=gt.V, F=gt.F, errors=None, title="ground truth")]
     paths = [render(panels, FIGURES / f"{cfg['mesh']}_{cfg['slug']}.png", views=[(35, 25), (215, 25)])]
-    curve = [(h["iteration"], h["aad_deg"]) for h in metrics.get("history", []) if "aad_deg" in h]
+    curve = [(h["iteration"], h["aad_deg"]) for h in read_curve(run) if "aad_deg" in h]
     if curve:
         reference = {}
         official = json.loads((HERE / "paper" / "official_curves.json").read_text())

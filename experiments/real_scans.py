@@ -16,20 +16,20 @@ from ddmp.cli import main as ddmp
 from ddmp.data import find_mesh
 from ddmp.errors import InputError
 
-HERE = Path(__file__).parent
-RESULTS = HERE / "results"
+from .common import RESULTS, add_run_args, apply_run_args
+
 # the axis each scan has pointing up (seen from the scanner's side with `ddmp render --front`)
 SCANS = {"angel": "-y", "rabbit": "y"}
 
 
-def run(name: str, threads: int = 0, quiet: bool = False, force: bool = False) -> int:
+def run(name: str, quiet: bool = False, force: bool = False, results: Path = RESULTS, device=None) -> int:
     noisy = find_mesh(f"real/{name}", "noise")
-    out = RESULTS / "real" / name
-    fig = RESULTS / "figures"
+    out = results / "real" / name
+    fig = results / "figures"
     output = out / f"{noisy.stem}_ddmp.obj"
     if force or not (out / "metrics.json").is_file() or not output.is_file():
         args = ["denoise", str(noisy), "--preset", "real-scan", "-o", str(out)]
-        code = ddmp(args + ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet)
+        code = ddmp(args + ["--device", str(device)] * bool(device) + ["--quiet"] * quiet)
         if code:
             return code
     view = ["--front", f"--up={SCANS[name]}", "--size", "700", "520"]
@@ -43,13 +43,11 @@ def run(name: str, threads: int = 0, quiet: bool = False, force: bool = False) -
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mesh", choices=SCANS, action="append", help="default: both")
-    ap.add_argument("--threads", type=int, default=0)
-    ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--force", action="store_true", help="denoise again even where a result exists")
-    args = ap.parse_args(argv)
+    args = apply_run_args(add_run_args(ap, iters=False).parse_args(argv))
     for name in args.mesh or SCANS:
         try:
-            code = run(name, args.threads, args.quiet, args.force)
+            code = run(name, args.quiet, args.force, args.results, args.device)
         except InputError as exc:
             print(f"{name}: skipped: {exc}", file=sys.stderr)
             continue

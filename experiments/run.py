@@ -14,7 +14,6 @@ tolerance: AAD <= paper + 0.3 deg on the paper's own inputs, + 0.6 deg on synthe
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import subprocess
 import sys
@@ -23,20 +22,21 @@ from pathlib import Path
 
 import yaml
 
-from ddmp import denoise
+from ddmp.baselines import run_baseline
 from ddmp.config import load_config
-from ddmp.data import find_mesh
+from ddmp.data import find_mesh, relative_to_data
 from ddmp.errors import DDMPError, InputError
-from ddmp.fit import run_baseline
+from ddmp.files import markdown_table, write_csv_atomic, write_text_atomic
+from ddmp.fit import denoise
 from ddmp.mesh import Mesh, load, save
 from ddmp.metrics import evaluate
 from ddmp.noise import add_noise
 
+from .common import RESULTS, add_run_args, apply_run_args
 from .make_configs import meshes, paper_rows, variant_of
 from .variants import NOT_IMPLEMENTED, TABLES
 
 HERE = Path(__file__).parent
-RESULTS = HERE / "results"
 TOLERANCE = {"exact": 0.3, "synthesized": 0.6}
 AHD_FLAG = 1.2
 
@@ -62,15 +62,16 @@ def configs(table: int, mesh=None, variant=None, folder=None) -> list:
     return out
 
 
-def inputs(cfg: dict) -> tuple:
-    """(noisy, gt) meshes of a row; synthesized inputs are made with a fixed seed and kept for inspection."""
+def inputs(cfg: dict, results: Path = RESULTS) -> tuple:
+    """(noisy, gt) meshes of a row; synthesized inputs are made with a fixed seed and kept for
+    inspection under ``results/inputs``."""
     if cfg["input"] == "no data":
         raise InputError(f"{cfg['mesh']}: mesh not available here (the official datasets.zip has it: make data)")
     gt = load(find_mesh(cfg["mesh"], "gt"))
     if cfg["input"] == "exact":
         return load(find_mesh(cfg["mesh"], "noise")), gt
     level, seed = cfg["noise_level"], cfg["noise_seed"]
-    path = RESULTS / "inputs" / f"{cfg['mesh']}_noise_{level}_seed{seed}.obj"
+    path = results / "inputs" / f"{cfg['mesh']}_noise_{level}_seed{seed}.obj"
     V = add_noise(gt.V, gt.F, level, "gaussian", seed)
     if not path.exists():
         save(path, V, gt.F)
@@ -81,16 +82,16 @@ def full_iterations(cfg: dict):
     return load_config(cfg["preset"]).iterations if cfg["method"] == "ddmp" else None
 
 
-def run_dir(cfg: dict, iters=None) -> Path:
+def run_dir(cfg: dict, iters=None, results: Path = RESULTS) -> Path:
     """``runs/<mesh>/<slug>`` for a full-length run, ``runs/<mesh>/<slug>-it<N>`` for a shorter one,
     so that a quick pass never overwrites a full-length result."""
     short = iters is not None and cfg["method"] == "ddmp" and iters != full_iterations(cfg)
-    return RESULTS / "runs" / cfg["mesh"] / (f"{cfg['slug']}-it{iters}" if short else cfg["slug"])
+    return results / "runs" / cfg["mesh"] / (f"{cfg['slug']}-it{iters}" if short else cfg["slug"])
 
 
-def finished_run(cfg: dict):
+def finished_run(cfg: dict, results: Path = RESULTS):
     """The run directory to report for a row: the full-length run, else the longest quick run."""
-    full = run_dir(cfg)
+    full = run_dir(cfg, results=results)
     if (full / "metrics.json").exists():
         return full
     quick = sorted(full.parent.glob(f"{cfg['slug']}-it*/metrics.json"),
@@ -98,36 +99,38 @@ def finished_run(cfg: dict):
     return quick[-1].parent if quick else None
 
 
-def run_one(cfg: dict, iters, device, force: bool, progress: bool = True) -> dict:
-    out = run_dir(cfg, iters)
+def run_one(cfg: dict, iters, device, force: bool, results: Path = RESULTS, progress: bool = True) -> dict:
+    out = run_dir(cfg, iters, results)
     done = out / "metrics.json"
     want = iters or full_iterations(cfg)
     if done.exists() and not force:
         return json.loads(done.read_text())
     if cfg["method"] == "ddmp":
-        result = fit_row(cfg, device=device, progress=progress, iterations=want)
+        result = fit_row(cfg, device=device, progress=progress, iterations=want, results=results)
     else:
         code = commit()
-        result = run_baseline(cfg["method"], *inputs(cfg))
-        result.metrics.update(_provenance(cfg, code))
+        result = run_baseline(cfg["method"], *inputs(cfg, results))
+        result.metrics.update(_provenance(cfg, code, results, result.metrics))
     result.metrics["variant_config"] = cfg.get("config", {})
     result.save(out, stem=f"{cfg['mesh']}_{cfg['slug']}")
     return result.metrics
 
 
-def _provenance(cfg: dict, code: str) -> dict:
-    return {"commit": code, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "input_kind": cfg["input"]}
+def _provenance(cfg: dict, code: str, results: Path, metrics: dict) -> dict:
+    """Commit, date and input kind; the mesh paths relative to the data folder (or the results)."""
+    paths = {k: relative_to_data(metrics[k], also=results) for k in ("input", "ground_truth") if k in metrics}
+    return {**paths, "commit": code, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "input_kind": cfg["input"]}
 
 
-def fit_row(cfg: dict, *, preset=None, device=None, progress: bool = False, **overrides):
+def fit_row(cfg: dict, *, preset=None, device=None, progress: bool = False, results: Path = RESULTS, **overrides):
     """DDMP on a row's own input with the row's preset and config; ``preset`` and ``overrides``
     (config fields, e.g. ``seed``, ``iterations``) replace the row's. Used by the runner, the
     fast mode and the seed study, so that all three fit a row the same way."""
-    noisy, gt = inputs(cfg)
+    noisy, gt = inputs(cfg, results)
     code = commit()                     # the code that runs, not what HEAD is when it ends
     result = denoise(noisy, gt=gt, preset=preset or cfg["preset"], device=device, progress=progress,
                      **{**cfg.get("config", {}), **overrides})
-    result.metrics.update(_provenance(cfg, code))
+    result.metrics.update(_provenance(cfg, code, results, result.metrics))
     return result
 
 
@@ -137,16 +140,15 @@ def _ran(label: str, m: dict) -> str:
 
 def ray_row(item: tuple, threads: int) -> dict:
     """One row as a Ray task (``--ray``): ``item = (cfg, iters, device, force, results)``."""
-    global RESULTS
-    cfg, iters, device, force, RESULTS = item
-    m = run_one(cfg, iters, device, force, progress=False)
+    cfg, iters, device, force, results = item
+    m = run_one(cfg, iters, device, force, results, progress=False)
     return {"status": "ok", **{k: m.get(k) for k in ("output_aad_deg", "output_ahd", "iterations", "wall_time_s")}}
 
 
 def run_on_ray(todo: list, args) -> None:
     """All rows of ``todo`` as Ray tasks (``make table1 RAY=1``); errors are printed per row."""
     from ddmp.batch import run_many
-    items = [(cfg, args.iters, args.device, args.force, RESULTS) for cfg in todo]
+    items = [(cfg, args.iters, args.device, args.force, args.results) for cfg in todo]
     names = [f"table {args.table} {cfg['mesh']} / {cfg['variant']}" for cfg in todo]
     for row in run_many(ray_row, items, names, cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run,
                         address=args.address, progress=not args.quiet):
@@ -160,10 +162,11 @@ def _paper(table: int) -> dict:
     return {(r["model"], variant_of(table, r)): r for r in paper_rows(table)}
 
 
-def collect(table: int) -> list:
-    """One row per paper row: ours beside the paper's, or why there is none."""
+def collect(table: int, results: Path = RESULTS, folder=None) -> list:
+    """One row per paper row: ours (from ``results``, for the row configs in ``folder``) beside
+    the paper's, or why there is none."""
     info, paper, rows = meshes(), _paper(table), []
-    ours = {(c["mesh"], c["variant"]): c for c in configs(table)}
+    ours = {(c["mesh"], c["variant"]): c for c in configs(table, folder=folder)}
     input_scores = {}
     for (mesh, variant), p in paper.items():
         m = info[mesh]
@@ -171,14 +174,14 @@ def collect(table: int) -> list:
                "paper_input_aad_deg": m["paper_input_aad_deg"], "paper_aad_deg": float(p["aad_deg"]),
                "paper_ahd_1e-3": float(p["ahd_1e-3"])}
         cfg = ours.get((mesh, variant))
-        metrics, found = None, finished_run(cfg) if cfg is not None else None
+        metrics, found = None, finished_run(cfg, results) if cfg is not None else None
         if found is not None:
             metrics = json.loads((found / "metrics.json").read_text())
         if variant == "Input":
             if mesh not in input_scores and m["input"] != "no data":
                 try:
                     noisy, gt = inputs({"mesh": mesh, "input": m["input"], "noise_level": float(m["noise_level"] or 0),
-                                        "noise_seed": 0})
+                                        "noise_seed": 0}, results)
                     input_scores[mesh] = evaluate(noisy.V, noisy.F, gt.V, gt.F)
                 except InputError:
                     pass
@@ -221,31 +224,27 @@ def _fmt(v, digits=2):
     return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
 
 
-def write(table: int, rows: list) -> tuple:
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    csv_path, md_path = RESULTS / f"table{table}.csv", RESULTS / f"table{table}.md"
-    with open(csv_path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: _fmt(r.get(k), 4) for k in COLUMNS})
+def write(table: int, rows: list, results: Path = RESULTS) -> tuple:
+    csv_path, md_path = results / f"table{table}.csv", results / f"table{table}.md"
+    write_csv_atomic(csv_path, [{k: _fmt(r.get(k), 4) for k in COLUMNS} for r in rows], COLUMNS)
     head = ["mesh", "variant", "input (ours / paper AAD)", "AAD ours", "AAD paper", "diff", "AHD ours",
             "AHD paper", "status", "iterations", "wall s", "device", "commit"]
-    lines = [f"# Table {table}: this implementation beside the paper",
-             "", "AAD in degrees, AHD in 1e-3 of the ground-truth bounding-box diagonal. "
-             "Input: `exact` = the paper's own noisy file, `synthesized` = Gaussian noise made here "
-             "(level and seed in the config). Generated by `python -m experiments.run --table "
-             f"{table}`.", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    cells = []
     for r in rows:
         inp = f"{r['input']} ({_fmt(r.get('input_aad_deg'))} / {r['paper_input_aad_deg']})" \
             if r.get("input_aad_deg") is not None else r["input"]
         status = r["status"] + (f", {r['ahd_flag']}" if r.get("ahd_flag") else "")
-        lines.append("| " + " | ".join([
+        cells.append([
             r["mesh"], r["variant"], inp, _fmt(r.get("aad_deg")), _fmt(r["paper_aad_deg"]),
             _fmt(r.get("diff_deg")) if r.get("diff_deg") is None else f"{r['diff_deg']:+.2f}",
             _fmt(r.get("ahd_1e-3")), _fmt(r["paper_ahd_1e-3"]), status, _fmt(r.get("iterations")),
-            _fmt(r.get("wall_s"), 0), _fmt(r.get("device")), _fmt(r.get("commit"))]) + " |")
-    md_path.write_text("\n".join(lines) + "\n")
+            _fmt(r.get("wall_s"), 0), _fmt(r.get("device")), _fmt(r.get("commit"))])
+    intro = (f"# Table {table}: this implementation beside the paper\n\n"
+             "AAD in degrees, AHD in 1e-3 of the ground-truth bounding-box diagonal. "
+             "Input: `exact` = the paper's own noisy file, `synthesized` = Gaussian noise made here "
+             "(level and seed in the config). Generated by `python -m experiments.run --table "
+             f"{table}`.\n\n")
+    write_text_atomic(md_path, intro + markdown_table(head, cells))
     return csv_path, md_path
 
 
@@ -254,27 +253,16 @@ def main(argv=None) -> int:
     ap.add_argument("--table", type=int, required=True, choices=sorted(TABLES))
     ap.add_argument("--mesh")
     ap.add_argument("--variant", help="a variant name as in the paper (\"DDMP w/o E_con\") or its slug (ddmp-nocon)")
-    ap.add_argument("--iters", type=int, help="iterations for DDMP rows (default: the preset's 1000)")
-    ap.add_argument("--device", default=None)
-    ap.add_argument("--threads", type=int)
     ap.add_argument("--force", action="store_true", help="rerun rows that have results")
     ap.add_argument("--collect-only", action="store_true", help="only rebuild the tables from existing runs")
     ap.add_argument("--check", action="store_true", help="exit 1 if a full-length DDMP row misses its tolerance")
     ap.add_argument("--figures", action="store_true", help="also draw the figures of each run")
-    ap.add_argument("--quiet", action="store_true")
-    ap.add_argument("--results", type=Path, help="results folder (default: experiments/results)")
     ap.add_argument("--configs", type=Path, help="run these row configs (default: experiments/configs/table<N>)")
     ap.add_argument("--ray", action="store_true", help="run the rows as Ray tasks (needs ddmp[ray])")
     ap.add_argument("--address", help="with --ray: join this Ray cluster (default: start a local instance)")
     ap.add_argument("--cpus-per-run", type=float, default=2)
     ap.add_argument("--gpus-per-run", type=float, default=0)
-    args = ap.parse_args(argv)
-    if args.results:
-        global RESULTS
-        RESULTS = args.results
-    if args.threads:
-        import torch
-        torch.set_num_threads(args.threads)
+    args = apply_run_args(add_run_args(ap).parse_args(argv))
     todo = configs(args.table, args.mesh, args.variant, args.configs)
     if not todo:
         print(f"no config matches table {args.table} mesh={args.mesh} variant={args.variant}", file=sys.stderr)
@@ -285,15 +273,16 @@ def main(argv=None) -> int:
         label = f"table {args.table} {cfg['mesh']} / {cfg['variant']}"
         if not args.collect_only and not args.ray:
             try:
-                print(_ran(label, run_one(cfg, args.iters, args.device, args.force, progress=not args.quiet)))
+                m = run_one(cfg, args.iters, args.device, args.force, args.results, progress=not args.quiet)
+                print(_ran(label, m))
             except DDMPError as exc:
                 print(f"{label}: skipped: {exc}")
-        found = finished_run(cfg)
+        found = finished_run(cfg, args.results)
         if args.figures and found is not None:
             from .figures import figures_for
-            figures_for(cfg, *inputs(cfg), run=found, results=RESULTS)
-    rows = collect(args.table)
-    paths = write(args.table, rows)
+            figures_for(cfg, *inputs(cfg, args.results), run=found, results=args.results)
+    rows = collect(args.table, args.results, args.configs)
+    paths = write(args.table, rows, args.results)
     print(f"wrote {paths[0]} and {paths[1]}")
     if args.check:
         misses = [r for r in rows if r["status"] == "miss"]

@@ -23,11 +23,12 @@ import sys
 from ddmp.config import PRESETS
 
 from . import run
+from .common import RESULTS, add_run_args, apply_run_args
 
 
-def fit(cfg: dict, seed: int, noise_seed: int, iters, preset=None) -> dict:
+def fit(cfg: dict, seed: int, noise_seed: int, iters, preset=None, results=RESULTS, device=None) -> dict:
     row = {**cfg, "noise_seed": noise_seed} if cfg["input"] == "synthesized" else cfg
-    m = run.fit_row(row, preset=preset, iterations=iters, seed=seed).metrics   # None: the preset's
+    m = run.fit_row(row, preset=preset, iterations=iters, seed=seed, results=results, device=device).metrics
     return {"seed": seed, "noise_seed": noise_seed if cfg["input"] == "synthesized" else None,
             "preset": m["preset"],
             **{k: m[k] for k in ("input_aad_deg", "output_aad_deg", "output_ahd", "iterations", "wall_time_s")}}
@@ -40,10 +41,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variant", required=True)
     ap.add_argument("--seeds", type=int, nargs="*", default=[1, 2])
     ap.add_argument("--noise-seeds", type=int, nargs="*", default=[])
-    ap.add_argument("--iters", type=int)
-    ap.add_argument("--threads", type=int)
     ap.add_argument("--preset", choices=PRESETS, help="fit with this preset instead of the row's")
-    args = ap.parse_args(argv)
+    args = apply_run_args(add_run_args(ap).parse_args(argv))
     found = run.configs(args.table, args.mesh, args.variant)
     if len(found) != 1 or found[0]["method"] != "ddmp":
         print(f"no DDMP row '{args.variant}' for {args.mesh} in Table {args.table}", file=sys.stderr)
@@ -52,16 +51,13 @@ def main(argv=None) -> int:
     if args.noise_seeds and cfg["input"] != "synthesized":
         print(f"{args.mesh}: the input is the paper's own file; there is no noise draw to vary", file=sys.stderr)
         return 2
-    if args.threads:
-        import torch
-        torch.set_num_threads(args.threads)
     base_seed = cfg.get("config", {}).get("seed", 0)
     todo = [(s, cfg.get("noise_seed", 0)) for s in args.seeds] + [(base_seed, n) for n in args.noise_seeds]
     tag = f"_{args.preset}" if args.preset else ""
-    path = run.RESULTS / "investigations" / f"{cfg['slug']}_{cfg['mesh']}{tag}_seeds.jsonl"
+    path = args.results / "investigations" / f"{cfg['slug']}_{cfg['mesh']}{tag}_seeds.jsonl"
     path.parent.mkdir(parents=True, exist_ok=True)
     for seed, noise_seed in todo:
-        line = fit(cfg, seed, noise_seed, args.iters, args.preset)
+        line = fit(cfg, seed, noise_seed, args.iters, args.preset, args.results, args.device)
         with open(path, "a") as fh:                 # one complete line per finished fit
             fh.write(json.dumps(line) + "\n")
         print(f"seed {seed}, noise seed {noise_seed}: input {line['input_aad_deg']:.2f} -> "

@@ -12,45 +12,34 @@ from __future__ import annotations
 import argparse
 import json
 
-import ddmp.fit as fit
-from ddmp.baselines import vertex_update
+from ddmp.filters import vertex_update
+from ddmp.fit import denoise
 from ddmp.metrics import evaluate
-from ddmp.mesh import Transform
 
-from .run import RESULTS, configs, inputs
+from .common import add_run_args, apply_run_args
+from .run import configs, inputs
 
 COUNTS = (10, 20, 50, 100, 200)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--iters", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
+    args = apply_run_args(add_run_args(ap).parse_args(argv))
     cfg = configs(3, "twelve", "ddmp-nocon")[0]
-    noisy, gt = inputs(cfg)
-    seen = {}
-    original = fit.vertex_update
-
-    def spy(V, F, normals, iterations):         # keep what the fit hands to the vertex update
-        seen.update(V=V.copy(), F=F.copy(), normals=normals.copy())
-        return original(V, F, normals, iterations)
-
-    fit.vertex_update = spy
-    try:
-        r = fit.denoise(noisy, gt=gt, preset=cfg["preset"], iterations=args.iters, seed=args.seed, **cfg["config"])
-    finally:
-        fit.vertex_update = original
+    noisy, gt = inputs(cfg, args.results)
+    r = denoise(noisy, gt=gt, preset=cfg["preset"], iterations=args.iters or 1000, seed=args.seed,
+                device=args.device, progress=not args.quiet, **cfg["config"])
     print(f"fit: AAD {r.metrics['output_aad_deg']:.2f} deg with {r.config.vertex_update_iterations} vertex-update iterations")
-    T = Transform.fit(noisy.V, noisy.F)         # the fit's own frame (AAD and AHD do not depend on it)
-    gt_V = T.apply(gt.V)
+    # Eq. (8) is translation- and scale-equivariant, so the input frame gives what the fit's frame gives
+    F = noisy.F
     out = {}
-    for start, V0 in (("posnet", seen["V"]), ("noisy", T.apply(noisy.V))):
+    for start, V0 in (("posnet", r.positions), ("noisy", noisy.V)):
         for k in COUNTS:
-            e = evaluate(vertex_update(V0, seen["F"], seen["normals"], k), seen["F"], gt_V, gt.F)
+            e = evaluate(vertex_update(V0, F, r.normals, k), F, gt.V, gt.F)
             out[f"{start}-{k}"] = [e["aad_deg"], e["ahd"]]
             print(f"from {start}, {k} iterations: AAD {e['aad_deg']:.2f} deg, AHD {1e3 * e['ahd']:.2f} e-3")
-    path = RESULTS / "investigations" / f"ddmp-nocon_twelve_seed{args.seed}.json"
+    path = args.results / "investigations" / f"ddmp-nocon_twelve_seed{args.seed}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {path}")

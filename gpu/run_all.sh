@@ -46,7 +46,7 @@ for faces in map(int, sys.argv[2:]):
     try:
         V, F = ring_for(faces)
         t = time.perf_counter()
-        r = denoise(Mesh(V, F, "ring"), preset="cad", iterations=3, device=device, checkpoint=True)
+        r = denoise(Mesh(V, F, "ring"), preset="cad", iterations=3, device=device, low_memory=True)
         peak = torch.cuda.max_memory_allocated() / 2**30 if device.startswith("cuda") else None
         found.append({"faces": int(F.shape[0]), "s_per_it": r.metrics["s_per_iteration"], "peak_gib": peak})
         print(found[-1], flush=True)

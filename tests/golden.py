@@ -24,7 +24,7 @@ CASES = {
     "posnet-only": ("cad", {"networks": "posnet"}),
     "normnet-vertex-update": ("cad", {"networks": "normnet", "output": "vertex_update"}),
     "ddmp-vertex-update": ("cad", {"output": "vertex_update", "k_con": 0.0}),
-    "low-memory": ("cad", {"checkpoint": True}),
+    "low-memory": ("cad", {"low_memory": True}),
 }
 
 
@@ -38,6 +38,7 @@ def part():
 def fit_case(name: str):
     """``(V_out [N, 3] float64, losses [ITERATIONS] float64)`` of one case."""
     import torch
+
     from ddmp import denoise
     torch.set_num_threads(1)
     preset, overrides = CASES[name]

@@ -5,8 +5,7 @@ import pytest
 import torch
 
 from ddmp import shapes
-from ddmp.baselines import (bnf, filter_normals_bnf, get, gnf, laplacian, taubin, vertex_ring_pairs,
-                            vertex_update)
+from ddmp.baselines import bnf, filter_normals_bnf, get, gnf, laplacian, taubin, vertex_ring_pairs, vertex_update
 from ddmp.cli import main
 from ddmp.mesh import Mesh, face_areas, face_normals, save
 from ddmp.metrics import aad

@@ -8,10 +8,8 @@ import torch
 
 import ddmp.fit
 from ddmp import shapes
-from ddmp.cli import main
+from ddmp.cli import main, read_log
 from ddmp.mesh import load, save
-
-
 
 
 def test_denoise_writes_outputs(pair, tmp_path, cli):
@@ -20,7 +18,7 @@ def test_denoise_writes_outputs(pair, tmp_path, cli):
     assert code == 0
     assert out.startswith("AAD ") and " -> " in out.splitlines()[0]
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert metrics["iterations"] == 3 and metrics["preset"] == "non-cad" and len(metrics["history"]) == 3
+    assert metrics["iterations"] == 3 and metrics["preset"] == "non-cad" and len(read_log(tmp_path / "o")) == 3
     assert {"input_aad_deg", "output_aad_deg", "input_ahd", "output_ahd", "wall_time_s", "versions"} <= set(metrics)
     assert load(tmp_path / "o" / "part_noise_ddmp.obj").n_faces == load(noisy).n_faces
 

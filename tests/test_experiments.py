@@ -8,8 +8,7 @@ from experiments.variants import NOT_IMPLEMENTED, TABLES
 
 
 @pytest.fixture
-def results(tmp_path, monkeypatch):
-    monkeypatch.setattr(runner, "RESULTS", tmp_path / "results")
+def results(tmp_path):
     return tmp_path / "results"
 
 
@@ -22,7 +21,7 @@ def test_every_paper_row_has_a_config_or_a_reason(table):
 
 
 def test_collect_without_runs(results):
-    rows = runner.collect(1)
+    rows = runner.collect(1, results)
     status = {(r["mesh"], r["variant"]): r["status"] for r in rows}
     assert status[("nut", "DDMP")] == "no data"
     assert status[("fandisk", "DNF")] == "not implemented"
@@ -42,12 +41,12 @@ def test_check_tolerances(results, capsys):
     fake_run(results, "block", "ddmp", 2.90 + 0.31)               # misses
     fake_run(results, "trim-star", "ddmp", 4.71 + 0.55, ahd=2e-3)  # synthesized: +0.6 allowed; AHD flagged
     fake_run(results, "part-lp", "ddmp", 9.0, iterations=50)      # quick run: reported, not checked
-    rows = {(r["mesh"], r["variant"]): r for r in runner.collect(1)}
+    rows = {(r["mesh"], r["variant"]): r for r in runner.collect(1, results)}
     assert rows[("fandisk", "DDMP")]["status"] == "ok"
     assert rows[("block", "DDMP")]["status"] == "miss"
     assert rows[("trim-star", "DDMP")]["status"] == "ok" and rows[("trim-star", "DDMP")]["ahd_flag"] == "AHD high"
     assert rows[("part-lp", "DDMP")]["status"] == "quick run"
-    assert runner.main(["--table", "1", "--collect-only", "--check"]) == 1
+    assert runner.main(["--table", "1", "--collect-only", "--check", "--results", str(results)]) == 1
     err = capsys.readouterr().err
     assert "MISS table 1 block / DDMP" in err and "fandisk" not in err
     md = (results / "table1.md").read_text()
@@ -56,10 +55,11 @@ def test_check_tolerances(results, capsys):
 
 def test_quick_run_end_to_end(results):
     try:
-        runner.inputs({"mesh": "twelve", "input": "synthesized", "noise_level": 0.2, "noise_seed": 0})
+        runner.inputs({"mesh": "twelve", "input": "synthesized", "noise_level": 0.2, "noise_seed": 0}, results)
     except runner.InputError as exc:
         pytest.skip(f"paper data not present ({exc})")
-    assert runner.main(["--table", "3", "--mesh", "twelve", "--variant", "NormNet", "--iters", "2", "--quiet"]) == 0
+    assert runner.main(["--table", "3", "--mesh", "twelve", "--variant", "NormNet", "--iters", "2", "--quiet",
+                        "--results", str(results)]) == 0
     m = json.loads((results / "runs" / "twelve" / "normnet-it2" / "metrics.json").read_text())
     assert m["iterations"] == 2 and m["input_kind"] == "synthesized" and m["variant_config"]["networks"] == "normnet"
     assert "| twelve | NormNet |" in (results / "table3.md").read_text()
@@ -68,15 +68,15 @@ def test_quick_run_end_to_end(results):
 def test_quick_pass_does_not_overwrite_a_full_run(results):
     fake_run(results, "twelve", "normnet", 1.5)
     cfg = [c for c in runner.configs(3, "twelve", "NormNet")][0]
-    assert runner.run_dir(cfg, 2).name == "normnet-it2" and runner.run_dir(cfg, 1000).name == "normnet"
-    assert runner.finished_run(cfg).name == "normnet"
+    assert runner.run_dir(cfg, 2, results).name == "normnet-it2" and runner.run_dir(cfg, 1000, results).name == "normnet"
+    assert runner.finished_run(cfg, results).name == "normnet"
 
 
-def test_fast_mode_table_judges_the_target(results, tmp_path, monkeypatch):
+def test_fast_mode_table_judges_the_target(results, tmp_path):
     """experiments.fast_mode puts each fast run beside the reference and says met only where the
     AAD is within 0.2 deg and the wall time at most half."""
     import experiments.fast_mode as fast_mode
-    monkeypatch.setattr(fast_mode, "OUT", tmp_path / "fast")
+    out = tmp_path / "fast"
     rows = {c["mesh"]: c for c in fast_mode.rows()}
     assert rows["fandisk"]["fast_preset"] == "cad-fast" and rows["ankylosaurus"]["fast_preset"] == "non-cad-fast"
     assert "nut" not in rows                                  # no data here
@@ -88,18 +88,19 @@ def test_fast_mode_table_judges_the_target(results, tmp_path, monkeypatch):
         d.mkdir(parents=True)
         (d / "metrics.json").write_text(json.dumps({"output_aad_deg": ref_aad, "wall_time_s": ref_wall,
                                                      "s_per_iteration": ref_wall / 1000, "history": history}))
-        fast_mode.OUT.mkdir(exist_ok=True)
-        fast_mode.result_path(rows[mesh]).write_text(json.dumps({"output_aad_deg": aad, "wall_time_s": wall,
+        out.mkdir(exist_ok=True)
+        fast_mode.result_path(rows[mesh], out).write_text(json.dumps({"output_aad_deg": aad, "wall_time_s": wall,
                                                                  "iterations": 400, "s_per_iteration": wall / 400}))
-    lines = {line.split(" | ")[0].strip("| "): line for line in fast_mode.table(list(rows.values())).splitlines()}
+    lines = {line.split(" | ")[0].strip("| "): line
+             for line in fast_mode.table(list(rows.values()), results, out).splitlines()}
     # the reference's AAD is read at the fast run's own iteration count (400 here)
     assert lines["fandisk"].endswith("| 400 | 2.60 | 2.15 | +0.15 | 1000 | 450 | 0.45 | 1.00 / 1.12 | met |")
     assert lines["block"].endswith("| missed |") and lines["part-lp"].endswith("| missed |")
     assert "not run" in lines["trim-star"]
     # a reference from another device is no yardstick for wall time
-    fast_mode.result_path(rows["fandisk"]).write_text(json.dumps({"output_aad_deg": 2.15, "wall_time_s": 45,
-                                                                  "s_per_iteration": 0.09, "device": "cuda"}))
-    assert "not comparable" in fast_mode.table([rows["fandisk"]]).splitlines()[-1]
+    fast_mode.result_path(rows["fandisk"], out).write_text(json.dumps({"output_aad_deg": 2.15, "wall_time_s": 45,
+                                                                       "s_per_iteration": 0.09, "device": "cuda"}))
+    assert "not comparable" in fast_mode.table([rows["fandisk"]], results, out).splitlines()[-1]
 
 
 def test_seeds_refits_a_row_with_other_seeds_and_noise_draws(results):
@@ -107,11 +108,11 @@ def test_seeds_refits_a_row_with_other_seeds_and_noise_draws(results):
     seed the same input with another fit."""
     import experiments.seeds as seeds
     try:
-        runner.inputs({"mesh": "twelve", "input": "synthesized", "noise_level": 0.2, "noise_seed": 0})
+        runner.inputs({"mesh": "twelve", "input": "synthesized", "noise_level": 0.2, "noise_seed": 0}, results)
     except runner.InputError as exc:
         pytest.skip(f"paper data not present ({exc})")
     assert seeds.main(["--table", "3", "--mesh", "twelve", "--variant", "posnet-nolap", "--seeds", "0", "1",
-                       "--noise-seeds", "1", "--iters", "2"]) == 0
+                       "--noise-seeds", "1", "--iters", "2", "--results", str(results)]) == 0
     lines = [json.loads(x) for x in (results / "investigations" / "posnet-nolap_twelve_seeds.jsonl").open()]
     assert [(x["seed"], x["noise_seed"]) for x in lines] == [(0, 0), (1, 0), (0, 1)]
     assert lines[0]["input_aad_deg"] == lines[1]["input_aad_deg"] != lines[2]["input_aad_deg"]
@@ -119,7 +120,7 @@ def test_seeds_refits_a_row_with_other_seeds_and_noise_draws(results):
     assert all(x["iterations"] == 2 for x in lines)
     # another preset (a fast one) goes to its own file, and the line says which preset ran
     assert seeds.main(["--table", "3", "--mesh", "twelve", "--variant", "posnet-nolap", "--seeds", "1",
-                       "--iters", "2", "--preset", "non-cad-fast"]) == 0
+                       "--iters", "2", "--preset", "non-cad-fast", "--results", str(results)]) == 0
     (fast,) = [json.loads(x) for x in (results / "investigations" / "posnet-nolap_twelve_non-cad-fast_seeds.jsonl").open()]
     assert fast["preset"] == "non-cad-fast" and lines[1]["preset"] != "non-cad-fast" and fast["iterations"] == 2
     assert seeds.main(["--table", "3", "--mesh", "sharp-sphere", "--variant", "ddmp", "--noise-seeds", "1"]) == 2

@@ -10,6 +10,7 @@ import ddmp.fit
 from ddmp import Config, denoise, shapes
 from ddmp.errors import FitError, InputError
 from ddmp.fit import weights
+from ddmp.hooks import SaveEvery
 from ddmp.mesh import Mesh, load, mean_edge_length
 from ddmp.noise import gaussian_noise
 
@@ -63,8 +64,10 @@ def test_nan_loss_stops_with_message(noisy_ring, monkeypatch, tmp_path):
     noisy, _ = noisy_ring
     monkeypatch.setattr(ddmp.fit, "position_loss", lambda x, y: torch.tensor(float("nan")))
     with pytest.raises(FitError, match="loss became nan at iteration 0"):
-        denoise(noisy, iterations=3, save_every=1, save_dir=tmp_path / "it")
+        denoise(noisy, iterations=3, hooks=[SaveEvery(tmp_path / "it", 1)], log_path=tmp_path / "log.jsonl")
     assert not (tmp_path / "it").exists()
+    # the log says why the run ended
+    assert "loss became nan" in (tmp_path / "log.jsonl").read_text().splitlines()[-1]
 
 
 def test_unreferenced_vertices_are_kept_unchanged(noisy_ring):
@@ -85,12 +88,13 @@ def test_ground_truth_must_share_faces(noisy_ring):
 
 def test_save_writes_mesh_metrics_config_and_iterations(noisy_ring, tmp_path):
     noisy, gt = noisy_ring
-    r = denoise(noisy, gt=gt, iterations=4, save_every=2, save_dir=tmp_path / "iters")
+    r = denoise(noisy, gt=gt, iterations=4, hooks=[SaveEvery(tmp_path / "iters", 2)])
     paths = r.save(tmp_path / "out", stem="ring_ddmp")
     assert sorted(p.name for p in (tmp_path / "iters").iterdir()) == ["iter_00002.obj", "iter_00004.obj"]
     np.testing.assert_allclose(load(tmp_path / "iters" / "iter_00004.obj").V, r.mesh.V, atol=1e-5)
-    assert {p.name for p in paths.values()} == {"ring_ddmp.obj", "metrics.json", "config.yaml"}
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["config.yaml", "metrics.json", "ring_ddmp.obj"]
+    names = ["config.yaml", "curve.jsonl", "metrics.json", "ring_ddmp.obj"]
+    assert sorted(p.name for p in paths.values()) == names
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == names
 
 
 def test_open_mesh_with_two_components_fits():
@@ -121,17 +125,32 @@ def test_invalid_variant_combinations():
         Config(networks="posnet", output="vertex_update")
 
 
-def test_checkpointing_gives_the_same_fit(noisy_ring):
+def test_low_memory_mode_gives_the_same_fit(noisy_ring):
     noisy, _ = noisy_ring
     a = denoise(noisy, iterations=3, seed=2).mesh.V
-    b = denoise(noisy, iterations=3, seed=2, checkpoint=True).mesh.V
+    b = denoise(noisy, iterations=3, seed=2, low_memory=True).mesh.V
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-4)
 
 
-def test_bf16_autocast_runs(noisy_ring):
+def test_old_checkpoint_key_still_works_with_a_warning(noisy_ring):
+    with pytest.warns(FutureWarning, match="'checkpoint' is now called 'low_memory'"):
+        cfg = ddmp.load_config("cad", checkpoint=True)
+    assert cfg.low_memory is True and "checkpoint" not in cfg.to_dict()
+    with pytest.raises(InputError, match="both 'checkpoint'"):
+        with pytest.warns(FutureWarning):
+            ddmp.config.from_dict({"checkpoint": True, "low_memory": False})
+
+
+def test_bf16_stays_close_to_fp32(noisy_ring):
+    """bf16 autocast gives about the fp32 result: AAD within 1 deg after 60 iterations on a
+    3,000-face part whose input AAD is about 28 deg (measured here: about 0.1 deg apart)."""
     noisy, gt = noisy_ring
-    r = denoise(noisy, gt=gt, iterations=3, precision="bf16")
-    assert np.isfinite(r.mesh.V).all() and r.history[-1]["loss"] < r.history[0]["loss"] * 2
+    fp32 = denoise(noisy, gt=gt, preset="cad", iterations=60, seed=0)
+    bf16 = denoise(noisy, gt=gt, preset="cad", iterations=60, seed=0, precision="bf16")
+    assert np.isfinite(bf16.mesh.V).all()
+    assert bf16.metrics["output_aad_deg"] < 0.5 * bf16.metrics["input_aad_deg"]
+    assert abs(bf16.metrics["output_aad_deg"] - fp32.metrics["output_aad_deg"]) < 1.0
+    assert not np.array_equal(bf16.mesh.V, fp32.mesh.V)          # it did run in another precision
 
 
 def test_cosine_schedule_ends_at_lr_final():
@@ -148,12 +167,12 @@ def test_cosine_schedule_ends_at_lr_final():
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_low_memory_mode_returns_freed_memory():
-    """checkpoint: true also fixes glibc's mmap threshold: a freed 16 MiB activation leaves the
+    """low_memory: true also fixes glibc's mmap threshold: a freed 16 MiB activation leaves the
     process at once; by default the second one of that size stays resident (in a subprocess,
     since the setting is process-wide)."""
     script = textwrap.dedent("""
         import sys, torch
-        from ddmp.fit import release_freed_memory_promptly
+        from ddmp.runtime import release_freed_memory_promptly
         def rss():
             return int(open("/proc/self/statm").read().split()[1]) * 4096 / 2 ** 20
         if sys.argv[1] == "on":

@@ -85,6 +85,7 @@ def test_gcn_stack_equals_the_plain_formula(ring):
     with biases far from zero the outputs must still agree, and the formula's bias gradients must
     be zero."""
     import torch.nn.functional as fn
+
     from ddmp.nets import NormNet
     V, F = ring
     g = face_graph(F)

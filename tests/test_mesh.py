@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
+import torch
 
 from ddmp import shapes
 from ddmp.errors import InputError
-from ddmp.mesh import (Mesh, Transform, compact, face_areas, face_normals, load, mean_edge_length, save,
-                       validate)
-import torch
+from ddmp.mesh import Mesh, Transform, compact, face_areas, face_normals, load, mean_edge_length, save, validate
 
 
 def test_roundtrip_all_formats(tmp_path, ring):
@@ -100,7 +99,8 @@ def test_boundaries_and_components_are_accepted():
 
 def test_atomic_writes_get_ordinary_permissions(tmp_path, octa):
     import os
-    from ddmp.mesh import write_text_atomic
+
+    from ddmp.files import write_text_atomic
     umask = os.umask(0o022)
     try:
         a = save(tmp_path / "m.obj", *octa)

@@ -10,7 +10,6 @@ from ddmp.errors import InputError
 from ddmp.metrics import aad, ahd, evaluate
 from ddmp.nets import WIDTHS, NormNet, PosNet
 
-
 # --------------------------------------------------------------- metrics
 
 

@@ -97,8 +97,9 @@ def test_tune_needs_a_ground_truth(tmp_path, cli):
     assert code == 2 and "tuning needs a ground truth" in err
 
 
-def test_batch_runs_table_configs_through_the_runner(tmp_path, cli):
-    """`ddmp batch <folder of row configs>` = `python -m experiments.run --ray` on those rows."""
+def test_table_rows_run_as_ray_tasks(tmp_path, capsys):
+    """`python -m experiments.run --ray --configs FOLDER` runs those rows as Ray tasks and builds
+    the table from them (`make table1 RAY=1`)."""
     import shutil
     from pathlib import Path
 
@@ -112,8 +113,11 @@ def test_batch_runs_table_configs_through_the_runner(tmp_path, cli):
     rows.mkdir()
     shutil.copy(Path(__file__).parents[1] / "experiments" / "configs" / "table1" / "part-lp__ddmp.yaml", rows)
     results = tmp_path / "results"
-    code, out, err = cli("batch", rows, "--iters", 2, "--cpus-per-run", 1, "--quiet", "-o", results)
-    assert code == 0, err
+    from experiments.run import main as run_table
+    code = run_table(["--table", "1", "--configs", str(rows), "--ray", "--iters", "2", "--cpus-per-run", "1",
+                      "--quiet", "--results", str(results)])
+    out = capsys.readouterr().out
+    assert code == 0, out
     assert "table 1 part-lp / DDMP: AAD" in out
     metrics = results / "runs" / "part-lp" / "ddmp-it2" / "metrics.json"
     assert metrics.is_file()

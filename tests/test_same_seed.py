@@ -5,10 +5,9 @@ was split into prepare / step / hooks. On a CPU with the same vector instruction
 outputs must be identical to the bit. On another chip, torch's kernels may sum in another order,
 so there they must agree to float32 round-off accumulated over 12 iterations (rtol 1e-4).
 """
+import golden
 import numpy as np
 import pytest
-
-import golden
 
 RECORDED = np.load(golden.PATH)
 

@@ -62,6 +62,7 @@ def test_viewer_on_a_busy_port_moves_and_says_where(pair):
     """viser moves to the next free port; the URL the viewer reports is the one it serves."""
     pytest.importorskip("viser", reason="the viewer needs viser (ddmp[viewer])")
     import socket
+
     from ddmp.mesh import load
     from ddmp.viewer import Viewer
     with socket.socket() as s:
@@ -76,11 +77,12 @@ def test_viewer_on_a_busy_port_moves_and_says_where(pair):
 
 def test_denoise_hands_meshes_to_on_mesh_in_the_input_frame(pair):
     from ddmp import denoise
+    from ddmp.hooks import OnMesh
     from ddmp.mesh import load
     noisy = load(pair[0])
     shifted = Mesh(noisy.V * 7.0 + np.array([100.0, -5.0, 3.0]), noisy.F, name="shifted")
     seen = []
-    denoise(shifted, preset="cad", iterations=12, on_mesh=lambda it, V, rec: seen.append((it, V, rec)))
+    denoise(shifted, preset="cad", iterations=12, hooks=[OnMesh(lambda it, V, rec: seen.append((it, V, rec)))])
     assert [it for it, _, _ in seen] == [10, 12]                 # every 10, and the last
     V = seen[-1][1]
     assert V.shape == noisy.V.shape
@@ -153,12 +155,13 @@ def test_curves_tolerates_a_log_being_written(tmp_path, cli):
 
 def test_curves_without_a_log_is_a_clear_error(tmp_path, cli):
     code, _, err = cli("curves", tmp_path, "-o", tmp_path / "c.png")
-    assert code == 2 and "no log.jsonl or metrics.json" in err
+    assert code == 2 and "no log.jsonl, curve.jsonl or metrics.json" in err
 
 
 def test_render_front_looks_at_a_scan_face_on(tmp_path, cli):
     """--front puts the eye where the faces point: a flat patch fills the frame face-on."""
     import matplotlib.image as mpimg
+
     from ddmp.viz import front_view, view_toward
     V, F = shapes.grid(8, 8)
     assert front_view(V, F)[1] == pytest.approx(90.0)           # normals +z: the eye straight above

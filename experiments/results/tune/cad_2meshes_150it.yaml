@@ -24,7 +24,7 @@ smoothing_iterations: 30
 networks: both
 output: posnet
 vertex_update_iterations: 10
-checkpoint: false
+low_memory: false
 precision: fp32
 code_dim: 16
 widths:

@@ -23,7 +23,7 @@ smoothing_iterations: 30
 networks: normnet
 output: vertex_update
 vertex_update_iterations: 10
-checkpoint: false
+low_memory: false
 precision: fp32
 code_dim: 16
 widths:

@@ -1,0 +1,110 @@
+"""What a run returns and writes: the denoised mesh in the input's frame, its scores and its curve.
+
+Shared by :func:`ddmp.denoise` and the baselines (:func:`ddmp.baselines.run_baseline`), so that
+both give the same files and the same metrics.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Union
+
+import numpy as np
+import yaml
+
+from .files import write_text_atomic
+from .mesh import Mesh, load, save, validate
+from .metrics import check_same_connectivity, evaluate
+
+MeshLike = Union[str, Path, Mesh, tuple]
+#: the saved curve keeps every CURVE_EVERY-th record (the AAD is scored every 10) and the last
+CURVE_EVERY = 10
+
+
+def as_mesh(mesh: MeshLike) -> Mesh:
+    """A path (loaded and checked), a :class:`Mesh`, or a ``(V, F)`` tuple (checked)."""
+    if isinstance(mesh, Mesh):
+        return mesh
+    if isinstance(mesh, tuple):
+        m = Mesh(np.asarray(mesh[0], dtype=np.float64), np.asarray(mesh[1], dtype=np.int64), "<array mesh>")
+        validate(m)
+        return m
+    return load(mesh)
+
+
+def load_ground_truth(gt: Optional[MeshLike], mesh: Mesh) -> Optional[Mesh]:
+    """``gt`` as a :class:`Mesh` with ``mesh``'s faces (checked), or ``None``."""
+    if gt is None:
+        return None
+    gt_mesh = as_mesh(gt)
+    check_same_connectivity(mesh.F, gt_mesh.F, gt_mesh.name)
+    return gt_mesh
+
+
+def score(noisy: Mesh, out: Mesh, gt: Optional[Mesh]) -> dict:
+    """Input and output AAD/AHD against ``gt`` (empty without one)."""
+    if gt is None:
+        return {}
+    before = evaluate(noisy.V, noisy.F, gt.V, gt.F)
+    after = evaluate(out.V, out.F, gt.V, gt.F)
+    return {"ground_truth": gt.name, "input_aad_deg": before["aad_deg"], "output_aad_deg": after["aad_deg"],
+            "input_ahd": before["ahd"], "output_ahd": after["ahd"]}
+
+
+def _round(value, digits: int = 4):
+    """Floats to ``digits`` significant digits: enough for a plot (17 digits made files 250 KB)."""
+    if isinstance(value, float) and math.isfinite(value) and value != 0.0:
+        return round(value, digits - 1 - int(math.floor(math.log10(abs(value)))))
+    return value
+
+
+def compact_curve(history: list, every: int = CURVE_EVERY) -> list:
+    """The records of iterations 1, every, 2 every, ... and the last, floats rounded."""
+    last = len(history)
+    keep = [h for h in history if h.get("iteration") in (1, last) or h.get("iteration", 0) % every == 0]
+    return [{k: _round(v) for k, v in h.items()} for h in keep]
+
+
+@dataclass
+class DenoiseResult:
+    """A denoised mesh in the input's own frame, with what it took to get it.
+
+    ``config`` is a :class:`ddmp.Config` for DDMP, a plain dict of parameters for a baseline.
+    ``history`` has one record per iteration (loss, each E_ term, AAD where scored). From the last
+    forward pass: ``normals``, NormNet's unit face normals ``[N_f, 3]``, and ``positions``, PosNet's
+    vertex positions ``[N_v, 3]`` in the input's frame (each ``None`` where that network was not
+    fitted); with ``output: posnet`` the mesh's positions are ``positions``, with
+    ``output: vertex_update`` they are ``normals`` applied to ``positions`` by Eq. (8).
+    """
+
+    mesh: Mesh
+    config: object
+    metrics: dict
+    history: list = field(default_factory=list)
+    normals: Optional[np.ndarray] = None
+    positions: Optional[np.ndarray] = None
+
+    def save(self, out_dir: Union[str, Path], stem: str = "denoised", suffix: str = ".obj") -> dict:
+        """Write ``<stem><suffix>``, ``metrics.json`` (the summary), ``curve.jsonl`` (every
+        :data:`CURVE_EVERY`-th record, for ``ddmp curves``) and ``config.yaml``, each atomically."""
+        out_dir = Path(out_dir)
+        paths = {"mesh": save(out_dir / f"{stem}{suffix}", self.mesh.V, self.mesh.F)}
+        paths["metrics"] = write_text_atomic(out_dir / "metrics.json", json.dumps(self.metrics, indent=1) + "\n")
+        if self.history:
+            lines = "".join(json.dumps(r) + "\n" for r in compact_curve(self.history))
+            paths["curve"] = write_text_atomic(out_dir / "curve.jsonl", lines)
+        text = self.config.to_yaml() if hasattr(self.config, "to_yaml") else yaml.safe_dump(self.config, sort_keys=False)
+        paths["config"] = write_text_atomic(out_dir / "config.yaml", text)
+        return paths
+
+
+def read_curve(run_dir: Union[str, Path]) -> list:
+    """The saved records of a run folder: ``curve.jsonl``, else an older ``metrics.json``'s history."""
+    run_dir = Path(run_dir)
+    curve = run_dir / "curve.jsonl"
+    if curve.is_file():
+        return [json.loads(line) for line in curve.read_text().splitlines() if line.strip()]
+    metrics = run_dir / "metrics.json"
+    return json.loads(metrics.read_text()).get("history", []) if metrics.is_file() else []
