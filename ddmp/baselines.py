@@ -22,7 +22,8 @@ from .filters import (
     vertex_update,
 )
 from .graphs import face_edge_index
-from .mesh import Mesh, compact
+from .cleanup import prepare_input
+from .mesh import Mesh
 from .result import DenoiseResult, as_mesh, load_ground_truth, score
 from .runtime import versions
 from .smoothing import cotangent_smooth, laplacian_smooth, uniform_operator
@@ -155,16 +156,14 @@ def run_baseline(name: str, mesh, gt=None, **params) -> DenoiseResult:
     mesh = as_mesh(mesh)
     gt_mesh = load_ground_truth(gt, mesh)
     fn = get(name)
-    work, keep = compact(mesh)
+    work, input_map = prepare_input(mesh)
     start = time.perf_counter()
     try:
         V = fn(work, **params).V
     except (TypeError, ValueError) as exc:
         raise InputError(f"baseline {name}: {exc}") from None
     wall = time.perf_counter() - start
-    out_V = mesh.V.copy()
-    out_V[keep] = V
-    out = Mesh(out_V, mesh.F.copy(), f"{mesh.name} ({name})")
+    out = Mesh(input_map.positions(V), input_map.output_faces().copy(), f"{mesh.name} ({name})")
     metrics = {"input": mesh.name, "method": name, "params": params, "wall_time_s": round(wall, 3),
                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
     metrics.update(score(mesh, out, gt_mesh))

@@ -28,7 +28,8 @@ from .filters import vertex_update
 from .graphs import face_graph, vertex_graph
 from .hooks import JsonlLog, ProgressBar, Score
 from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
-from .mesh import Mesh, Transform, compact, face_areas, face_centroids, face_normals
+from .cleanup import InputMap, prepare_input
+from .mesh import Mesh, Transform, face_areas, face_centroids, face_normals
 from .nets import NormNet, PosNet
 from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
 from .runtime import release_freed_memory_promptly, resolve_device, set_precision, versions
@@ -99,16 +100,19 @@ def weights(config: Config, iteration: int) -> dict:
 
 @dataclass
 class InputFrame:
-    """Maps the fit's normalized positions of the compacted mesh back onto the input mesh."""
+    """Maps the fit's normalized positions back to the output mesh in the input's frame."""
 
-    mesh: Mesh                # the input, unreferenced vertices included
-    keep: np.ndarray          # the input's indices of the fitted vertices
-    transform: Transform
+    map: InputMap             # fitted vertices <-> input vertices (welding, repair, unreferenced)
+    transform: Transform      # input frame -> the fit's normalized frame
 
     def to_input(self, x: torch.Tensor) -> np.ndarray:
-        V = self.mesh.V.copy()          # unreferenced vertices are written back unchanged
-        V[self.keep] = self.transform.invert(x.detach().cpu().double().numpy())
-        return V
+        """``[K, 3]`` fitted positions -> the output's vertex positions in the input's frame."""
+        return self.map.positions(self.transform.invert(x.detach().cpu().double().numpy()))
+
+    @property
+    def faces(self) -> np.ndarray:
+        """The output's faces: the input's, or the repaired mesh's."""
+        return self.map.output_faces()
 
 
 @dataclass
@@ -263,7 +267,8 @@ def _nonfinite_message(it: int, record: dict, state: FitState) -> str:
 
 def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str] = None,
             config: Optional[Union[Config, str]] = None, *, device=None, hooks: Sequence = (),
-            progress: bool = False, log_path=None, eval_every: int = 10, **overrides) -> DenoiseResult:
+            progress: bool = False, log_path=None, eval_every: int = 10, repair: bool = False,
+            **overrides) -> DenoiseResult:
     """Denoise one mesh with DDMP.
 
     Args:
@@ -277,6 +282,10 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
             e.g. ``SaveEvery(folder, 100)`` or ``OnMesh(viewer.update)``.
         progress: add a :class:`~ddmp.hooks.ProgressBar`.
         log_path: add a :class:`~ddmp.hooks.JsonlLog` writing one JSON line per iteration there.
+        repair: fit a repaired copy (:func:`ddmp.cleanup.repair`) of a mesh with degenerate or
+            repeated faces or non-manifold edges; the result is then the repaired mesh, with
+            ``result.source`` the input vertex of each of its vertices, and ``metrics["repair"]``
+            what was changed.
         overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1`` (``None`` ignored).
     """
     mesh = as_mesh(mesh)
@@ -289,18 +298,18 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     if cfg.low_memory:
         release_freed_memory_promptly()
 
-    # set-up: unreferenced vertices take no part in the fit
+    # set-up: weld duplicate vertices, repair if asked, leave out unreferenced vertices
     setup_start = time.perf_counter()
-    work, keep = compact(mesh)
+    work, input_map = prepare_input(mesh, repair)
     transform = Transform.fit(work.V, work.F)
     torch.manual_seed(cfg.seed)
     p = prepare(transform.apply(work.V), work.F, cfg, device)
-    state = init_state(p, cfg, InputFrame(mesh, keep, transform))
+    state = init_state(p, cfg, InputFrame(input_map, transform))
     setup = time.perf_counter() - setup_start
 
     # the fit
-    own = [] if gt_mesh is None else [Score(torch.as_tensor(transform.apply(gt_mesh.V[keep]), device=device),
-                                            eval_every)]
+    own = [] if gt_mesh is None else [Score(torch.as_tensor(transform.apply(gt_mesh.V[input_map.source]),
+                                                            device=device), eval_every)]
     own += [JsonlLog(log_path)] if log_path is not None else []
     own += [ProgressBar(cfg.iterations)] if progress else []
     start = time.perf_counter()
@@ -308,7 +317,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     wall = time.perf_counter() - start
 
     # the result, in the input's frame
-    out = Mesh(state.output_in_input_frame(), mesh.F.copy(), name=f"{mesh.name} (denoised)")
+    out = Mesh(state.output_in_input_frame(), state.frame.faces.copy(), name=f"{mesh.name} (denoised)")
     normals = None if state.n_out is None else state.n_out.cpu().double().numpy()
     positions = None if state.posnet is None else state.frame.to_input(state.x_out)
     metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,
@@ -316,5 +325,9 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
                "wall_time_s": round(wall, 3), "s_per_iteration": round(wall / max(cfg.iterations, 1), 4),
                "device": str(device), "threads": torch.get_num_threads(),
                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
-    metrics.update(score(mesh, out, gt_mesh))
-    return DenoiseResult(out, cfg, metrics, history, normals, positions)
+    if input_map.report:
+        metrics["repair" if input_map.repaired else "cleanup"] = input_map.report
+    restrict = input_map.restrict
+    metrics.update(score(restrict(mesh), out, None if gt_mesh is None else restrict(gt_mesh)))
+    return DenoiseResult(out, cfg, metrics, history, normals, positions,
+                         input_map.source if input_map.repaired else None)

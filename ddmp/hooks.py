@@ -106,7 +106,7 @@ class SaveEvery(Hook):
 
     def __call__(self, iteration, record, state):
         if _due(iteration, self.every, state):
-            save(self.folder / f"iter_{iteration:05d}{self.suffix}", state.output_in_input_frame(), state.frame.mesh.F)
+            save(self.folder / f"iter_{iteration:05d}{self.suffix}", state.output_in_input_frame(), state.frame.faces)
 
 
 class OnMesh(Hook):

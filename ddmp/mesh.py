@@ -6,10 +6,7 @@ loop and the losses need them differentiable, and the metrics reuse them.
 """
 from __future__ import annotations
 
-import contextlib
 import os
-import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Union
@@ -43,40 +40,27 @@ class Mesh:
 # --------------------------------------------------------------------------- I/O
 
 def load(path: PathLike, validate_mesh: bool = True) -> Mesh:
-    """Read OBJ/PLY/OFF/STL with libigl (polygons are fan-triangulated by libigl) and validate."""
+    """Read an OBJ, PLY, OFF or STL file (:mod:`ddmp.readers`; polygons are fan-triangulated)
+    and check it (:func:`validate`). The vertices and faces are the file's, in its order."""
+    from .readers import ReadError, read
     path = Path(path)
     name = str(path)
     if not path.is_file():
         raise InputError(f"{name}: no such file")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"{name}: unsupported format '{path.suffix}' (use one of {', '.join(MESH_SUFFIXES)})")
-    said: list = []
     try:
-        with _fd2_captured(said):
-            V, F = igl.read_triangle_mesh(str(path))
-    except Exception as exc:  # libigl raises a generic RuntimeError; its reason went to stderr
-        detail = "; ".join(line.removeprefix("Error: ") for line in said[0].splitlines()) if said and said[0] else str(exc)
-        raise InputError(f"{name}: could not be read as a triangle mesh ({detail})") from None
+        V, F = read(path)
+    except ReadError as exc:
+        raise InputError(f"{name}: {exc}") from None
+    except MemoryError:
+        raise InputError(f"{name}: too large to read into memory") from None
+    except OSError as exc:
+        raise InputError(f"{name}: cannot be read ({exc.strerror or exc})") from None
     mesh = Mesh(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64), name)
     if validate_mesh:
         validate(mesh)
     return mesh
-
-@contextlib.contextmanager
-def _fd2_captured(said: list):
-    """Catch what C++ code writes on file descriptor 2, so an error can be reported in one line."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as tmp:
-        os.dup2(tmp.fileno(), 2)
-        try:
-            yield
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            tmp.seek(0)
-            said.append(tmp.read().decode(errors="replace").strip())
-
 
 def save(path: PathLike, V: np.ndarray, F: np.ndarray) -> Path:
     """Write a mesh atomically (:func:`ddmp.files.atomic_path`): never a half-written file at ``path``."""
@@ -96,12 +80,27 @@ def edge_face_counts(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     edges, counts = np.unique(half, axis=0, return_counts=True)
     return edges, counts
 
-def validate(mesh: Mesh) -> None:
-    """Refuse what DDMP cannot fit, each case with a one-line message naming the mesh.
+#: BatchNorm in training mode needs more than one node per channel: at least 2 faces and 2 vertices
+MIN_FACES = 2
+#: coordinates beyond this overflow float32 arithmetic in the fit (and squares overflow float64)
+MAX_COORDINATE = 1e30
 
-    Accepted as they are: boundaries, several connected components, unreferenced
-    vertices (the fit ignores them and writes them back unchanged).
+
+def validate(mesh: Mesh, repair_hint: bool = True) -> None:
+    """Refuse what DDMP cannot fit, each case with a one-line message naming the mesh:
+    :func:`check_arrays`, then :func:`check_topology` of the mesh with duplicate vertices welded.
+
+    Accepted as they are: boundaries, several connected components, unreferenced vertices (the
+    fit ignores them and writes them back unchanged), duplicate vertices (welded).
     """
+    check_arrays(mesh)
+    from .cleanup import weld
+    V, F, _, _ = weld(mesh.V, mesh.F)
+    check_topology(Mesh(V, F, mesh.name), hint=repair_hint)
+
+
+def check_arrays(mesh: Mesh) -> None:
+    """Shapes, index ranges, finite coordinates of a sane magnitude."""
     V, F, name = mesh.V, mesh.F, mesh.name
     if V.ndim != 2 or V.shape[0] == 0 or F.ndim != 2 or F.shape[0] == 0:
         raise InputError(f"{name}: empty mesh (no vertices or no faces)")
@@ -110,22 +109,44 @@ def validate(mesh: Mesh) -> None:
     if F.shape[1] != 3:
         raise InputError(f"{name}: faces must be triangles, got {F.shape[1]} corners")
     if F.min() < 0 or F.max() >= V.shape[0]:
-        raise InputError(f"{name}: face indices out of range [0, {V.shape[0]})")
-    bad = ~np.isfinite(V).all(axis=1)
+        bad = int(np.argmax((F < 0).any(axis=1) | (F >= V.shape[0]).any(axis=1)))
+        raise InputError(f"{name}: face {bad} has a vertex index outside [0, {V.shape[0]}) "
+                         f"({', '.join(str(i) for i in F[bad])})")
+    used = V[np.unique(F)]
+    bad = ~np.isfinite(used).all(axis=1)
     if bad.any():
-        raise InputError(f"{name}: {int(bad.sum())} vertices have NaN or infinite coordinates (first: vertex {int(np.argmax(bad))})")
-    if ((F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])).any():
-        raise InputError(f"{name}: faces with a repeated vertex index (degenerate triangles)")
+        raise InputError(f"{name}: {int(bad.sum())} vertices of its faces have NaN or infinite coordinates")
+    big = float(np.abs(used).max())
+    if big > MAX_COORDINATE:
+        raise InputError(f"{name}: coordinates up to {big:.3g}, beyond what the fit can compute with "
+                         f"(|x| <= {MAX_COORDINATE:g}); rescale the mesh")
+
+
+def check_topology(mesh: Mesh, hint: bool = True) -> None:
+    """What the fit needs of a mesh whose duplicate vertices are welded: proper triangles of
+    non-zero area, every edge shared by at most two faces, and enough faces for BatchNorm.
+    ``hint``: name ``--repair`` where it would fix the problem."""
+    V, F, name = mesh.V, mesh.F, mesh.name
+    fix = "; --repair removes them" if hint else ""
+    degenerate = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
+    if degenerate.any():
+        raise InputError(f"{name}: {int(degenerate.sum())} faces with a repeated vertex (degenerate triangles; "
+                         f"first: face {int(np.argmax(degenerate))}){fix}")
+    used = np.unique(F)
+    scale = float(np.ptp(V[used], axis=0).max())
+    if not scale > 0:
+        raise InputError(f"{name}: all vertices of its faces are at one point")
     dbl = igl.doublearea(V, F)
-    scale = float(np.ptp(V[np.unique(F)], axis=0).max()) or 1.0
     zero = dbl <= 1e-12 * scale * scale
     if zero.any():
-        raise InputError(f"{name}: {int(zero.sum())} zero-area faces (first: face {int(np.argmax(zero))}); "
-                         "remove degenerate triangles first")
+        raise InputError(f"{name}: {int(zero.sum())} zero-area faces (first: face {int(np.argmax(zero))}){fix}")
     _, counts = edge_face_counts(F)
     if (counts > 2).any():
-        raise InputError(f"{name}: {int((counts > 2).sum())} non-manifold edges (shared by more than two faces); "
-                         "repair the mesh first")
+        raise InputError(f"{name}: {int((counts > 2).sum())} non-manifold edges (shared by more than two faces)"
+                         + ("; --repair cuts them apart" if hint else ""))
+    if F.shape[0] < MIN_FACES or used.size < MIN_FACES:
+        raise InputError(f"{name}: {F.shape[0]} face(s): too small to fit; the networks' batch normalization "
+                         f"needs at least {MIN_FACES} faces and {MIN_FACES} vertices")
 
 def referenced(F: np.ndarray, n_vertices: int) -> np.ndarray:
     """Boolean mask ``[N]`` of the vertices that some face uses."""

@@ -85,6 +85,7 @@ class DenoiseResult:
     history: list = field(default_factory=list)
     normals: Optional[np.ndarray] = None
     positions: Optional[np.ndarray] = None
+    source: Optional[np.ndarray] = None       # repaired: the input vertex of each output vertex
 
     def save(self, out_dir: Union[str, Path], stem: str = "denoised", suffix: str = ".obj") -> dict:
         """Write ``<stem><suffix>``, ``metrics.json`` (the summary), ``curve.jsonl`` (every
@@ -95,6 +96,10 @@ class DenoiseResult:
         if self.history:
             lines = "".join(json.dumps(r) + "\n" for r in compact_curve(self.history))
             paths["curve"] = write_text_atomic(out_dir / "curve.jsonl", lines)
+        if self.source is not None:
+            text = "# the input vertex (0-based) of each vertex of the repaired output, one a line\n"
+            paths["source"] = write_text_atomic(out_dir / "input_vertices.txt",
+                                                text + "\n".join(map(str, self.source.tolist())) + "\n")
         text = self.config.to_yaml() if hasattr(self.config, "to_yaml") else yaml.safe_dump(self.config, sort_keys=False)
         paths["config"] = write_text_atomic(out_dir / "config.yaml", text)
         return paths

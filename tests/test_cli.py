@@ -29,7 +29,7 @@ def write_bad(tmp_path, case):
     if case == "empty":
         p.write_text("")
     elif case == "nan":
-        p.write_text("OFF\n3 1 0\nnan 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")   # libigl's OBJ reader refuses 'nan' itself
+        p.write_text("OFF\n3 1 0\nnan 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
     elif case == "zero_area":
         p.write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 4\n")
     elif case == "non_manifold":
@@ -41,7 +41,8 @@ def write_bad(tmp_path, case):
 
 @pytest.mark.parametrize("case,message", [("missing", "no such file"), ("empty", "empty mesh"),
                                           ("nan", "NaN or infinite"), ("zero_area", "zero-area"),
-                                          ("non_manifold", "non-manifold"), ("garbled", "could not be read")])
+                                          ("non_manifold", "non-manifold"),
+                                          ("garbled", "line 1: a vertex with 2 coordinates")])
 def test_bad_input_exit_2_no_output(tmp_path, capfd, case, message):
     bad = write_bad(tmp_path, case)
     out_dir = tmp_path / "out"

@@ -60,7 +60,7 @@ def test_compact_drops_unreferenced(octa):
     ("nan", "NaN or infinite"),
     ("zero_area", "zero-area faces"),
     ("non_manifold", "non-manifold edges"),
-    ("repeated", "repeated vertex index"),
+    ("repeated", "faces with a repeated vertex"),
 ])
 def test_validate_refuses(case, message, octa):
     V, F = octa
@@ -77,6 +77,8 @@ def test_validate_refuses(case, message, octa):
     with pytest.raises(InputError, match=message) as exc:
         validate(Mesh(V, F, "bad.obj"))
     assert str(exc.value).startswith("bad.obj: ")
+    # where --repair would fix it, the message says so
+    assert ("--repair" in str(exc.value)) == (case in ("zero_area", "non_manifold", "repeated"))
 
 
 def test_load_missing_and_garbage(tmp_path):

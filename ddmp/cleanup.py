@@ -1,0 +1,209 @@
+"""From the mesh in a file to the mesh the networks fit, and back.
+
+* :func:`weld` merges vertices closer than a tolerance relative to the bounding box (STL, and
+  meshes exported with unwelded corners, store every corner on its own; the fit needs the
+  connectivity). Always on; a mesh without duplicates is left exactly as it is.
+* :func:`repair` (``ddmp denoise --repair``) removes degenerate, zero-area and duplicate faces,
+  cuts non-manifold edges and vertices apart and drops unreferenced vertices.
+* :class:`InputMap` remembers how the fitted vertices relate to the input's, so that the result
+  is written in the input's vertex order (and the input's faces) wherever the input was fitted
+  as it is, and as the repaired mesh, with the input vertex each of its vertices came from,
+  where it was repaired.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from .mesh import Mesh, check_topology, edge_face_counts
+
+#: vertices closer than this times the bounding-box diagonal (per coordinate) are one vertex
+WELD_TOLERANCE = 1e-9
+
+
+def weld(V: np.ndarray, F: np.ndarray, tolerance: float = WELD_TOLERANCE):
+    """Merge duplicate vertices (libigl's ``remove_duplicate_vertices``), keeping input order.
+
+    Returns ``(V_w [K, 3], F_w [M, 3], index [N], first [K])``: ``index[i]`` is the welded vertex
+    of input vertex ``i``; welded vertex ``k`` is input vertex ``first[k]``, the first of its
+    group, and the groups are in the order of their first vertex, so a mesh without duplicates
+    gives ``index = first = arange(N)``.
+    """
+    n = V.shape[0]
+    diag = float(np.linalg.norm(np.ptp(V, axis=0))) if n else 0.0
+    _, _, group = igl.remove_duplicate_vertices(np.ascontiguousarray(V), tolerance * diag)
+    group = np.asarray(group, dtype=np.int64).ravel()
+    first = np.full(int(group.max()) + 1 if n else 0, n, dtype=np.int64)
+    np.minimum.at(first, group, np.arange(n))
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    index = rank[group]
+    return V[first[order]], index[F], index, first[order]
+
+
+def repair(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Make ``(V, F)`` something DDMP can fit: an edge-manifold mesh of proper triangles.
+
+    In order: faces with a repeated index, zero-area faces and repeated faces (the same three
+    vertices, in any order; the first is kept) are removed; every vertex whose faces form more
+    than one fan across manifold edges gets one copy per fan (this cuts non-manifold edges and
+    non-manifold vertices apart); unreferenced vertices are dropped.
+
+    Returns ``(V_r, F_r, origin [K], report)``: ``origin[k]`` is the vertex of ``V`` that
+    repaired vertex ``k`` came from (in increasing order), ``report`` the counts of each change.
+    """
+    report = {}
+    keep = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])
+    report["faces_with_a_repeated_vertex"] = int((~keep).sum())
+    F = F[keep]
+    scale = float(np.ptp(V[np.unique(F)], axis=0).max()) if F.size else 1.0
+    area = igl.doublearea(V, F) if F.size else np.zeros(0)
+    keep = area > 1e-12 * scale * scale
+    report["zero_area_faces"] = int((~keep).sum())
+    F = F[keep]
+    _, first = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
+    report["repeated_faces"] = int(F.shape[0] - first.size)
+    F = F[np.sort(first)]
+
+    # one vertex per corner, joined across manifold edges: the components are the fans
+    m = F.shape[0]
+    corner = np.arange(3 * m).reshape(m, 3)                      # corner (f, j) of vertex F[f, j]
+    a, b = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]).T
+    ca = np.concatenate([corner[:, 0], corner[:, 1], corner[:, 2]])
+    cb = np.concatenate([corner[:, 1], corner[:, 2], corner[:, 0]])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    edge, inverse, count = np.unique(np.stack([lo, hi], 1), axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    report["non_manifold_edges"] = int((count > 2).sum())
+    manifold = count[inverse] == 2
+    # the two half-edges of each manifold edge, side by side
+    order = np.argsort(inverse[manifold], kind="stable")
+    h = np.flatnonzero(manifold)[order].reshape(-1, 2)
+    h0, h1 = h[:, 0], h[:, 1]
+    # corner of vertex lo on each side, then of vertex hi
+    c_lo0 = np.where(a[h0] == lo[h0], ca[h0], cb[h0])
+    c_lo1 = np.where(a[h1] == lo[h1], ca[h1], cb[h1])
+    c_hi0 = np.where(a[h0] == hi[h0], ca[h0], cb[h0])
+    c_hi1 = np.where(a[h1] == hi[h1], ca[h1], cb[h1])
+    rows, cols = np.r_[c_lo0, c_hi0], np.r_[c_lo1, c_hi1]
+    graph = sp.coo_matrix((np.ones(rows.size), (rows, cols)), shape=(3 * m, 3 * m))
+    n_comp, comp = connected_components(graph, directed=False)
+    vertex_of_comp = np.zeros(n_comp, dtype=np.int64)
+    vertex_of_comp[comp] = F.ravel()
+    # new vertices ordered by the vertex they came from: the input order is kept, copies follow
+    order = np.lexsort((np.arange(n_comp), vertex_of_comp))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(n_comp)
+    F_r = rank[comp].reshape(m, 3)
+    origin = vertex_of_comp[order]
+    used = np.unique(F.ravel()) if F.size else np.zeros(0, dtype=np.int64)
+    report["vertices_split"] = int(n_comp - used.size)
+    report["unreferenced_vertices_dropped"] = int(V.shape[0] - used.size)
+    V_r = V[origin]
+    # a fan joined to itself around a non-manifold edge (rare) leaves that edge: drop its extra faces
+    _, counts = edge_face_counts(F_r)
+    if (counts > 2).any():
+        F_r, extra = _drop_extra_faces(F_r)
+        report["faces_dropped_at_non_manifold_edges"] = extra
+        V_r, F_r, kept = _compact(V_r, F_r)
+        origin = origin[kept]
+    report = {k: v for k, v in report.items() if v}
+    return V_r, F_r, origin, report
+
+
+def _drop_extra_faces(F: np.ndarray) -> tuple[np.ndarray, int]:
+    """Remove the faces beyond the first two on each edge shared by more than two."""
+    half = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    face = np.tile(np.arange(F.shape[0]), 3)
+    _, inverse = np.unique(half, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    order = np.lexsort((face, inverse))
+    rank_in_edge = np.arange(order.size) - np.searchsorted(inverse[order], inverse[order])
+    drop = np.zeros(F.shape[0], dtype=bool)
+    drop[face[order][rank_in_edge >= 2]] = True
+    return F[~drop], int(drop.sum())
+
+
+def _compact(V: np.ndarray, F: np.ndarray):
+    keep = np.unique(F.ravel())
+    remap = np.full(V.shape[0], -1, dtype=np.int64)
+    remap[keep] = np.arange(keep.size)
+    return V[keep], remap[F], keep
+
+
+@dataclass
+class InputMap:
+    """How the fitted mesh relates to the input mesh.
+
+    ``source [K]``: for each fitted vertex, the input vertex it stands for (the first of its
+    welded group). ``index [N]``: for each input vertex, its fitted vertex, ``-1`` if it takes no
+    part (unreferenced). ``faces``: the fitted faces. ``repaired``: the fitted mesh is a repair,
+    so results are written as it, not onto the input's faces. ``report``: what was changed.
+    """
+
+    mesh: Mesh
+    source: np.ndarray
+    index: np.ndarray
+    faces: np.ndarray
+    repaired: bool = False
+    report: dict = field(default_factory=dict)
+
+    def positions(self, V_fit: np.ndarray) -> np.ndarray:
+        """Fitted positions ``[K, 3]`` as the output's vertex positions: every input vertex
+        (unreferenced ones unchanged, welded duplicates at their group's position), or the
+        repaired mesh's vertices."""
+        if self.repaired:
+            return V_fit
+        V = self.mesh.V.copy()
+        used = self.index >= 0
+        V[used] = V_fit[self.index[used]]
+        return V
+
+    def output_faces(self) -> np.ndarray:
+        return self.faces if self.repaired else self.mesh.F
+
+    def restrict(self, other: Mesh) -> Mesh:
+        """``other`` (the input, or a ground truth with the input's faces) on the output's
+        structure, for scoring the output against it."""
+        if not self.repaired:
+            return other
+        return Mesh(other.V[self.source], self.faces, other.name)
+
+
+def prepare_input(mesh: Mesh, repair_mesh: bool = False) -> tuple[Mesh, InputMap]:
+    """Weld, repair (if asked), check and compact ``mesh``: the mesh to fit and its map back.
+
+    Raises :class:`ddmp.InputError` where the mesh cannot be fitted (naming ``--repair`` where
+    that would help).
+    """
+    V_w, F_w, index, first = weld(mesh.V, mesh.F)
+    report = {"duplicate_vertices_welded": int(mesh.n_vertices - V_w.shape[0])} if V_w.shape[0] < mesh.n_vertices else {}
+    if repair_mesh:
+        V_r, F_r, origin, changes = repair(V_w, F_w)
+        if changes:
+            report.update(changes)
+            work = Mesh(V_r, F_r, mesh.name)
+            check_topology(work)
+            return work, InputMap(mesh, first[origin], np.full(mesh.n_vertices, -1), F_r, True, report)
+    check_topology(Mesh(V_w, F_w, mesh.name), hint=True)
+    # unreferenced vertices take no part in the fit and are written back unchanged
+    used = np.zeros(V_w.shape[0], dtype=bool)
+    used[F_w.ravel()] = True
+    kept = np.flatnonzero(used)
+    remap = np.full(V_w.shape[0], -1, dtype=np.int64)
+    remap[kept] = np.arange(kept.size)
+    work = Mesh(V_w[kept], remap[F_w], mesh.name)
+    return work, InputMap(mesh, first[kept], remap[index], work.F, False, report)
+
+
+def describe(report: dict) -> Optional[str]:
+    """One line for the command line: what welding and repair changed."""
+    if not report:
+        return None
+    return ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in report.items())
