@@ -12,6 +12,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
+from .cleanup import prepare_input
 from .errors import InputError
 from .filters import (
     face_geometry,
@@ -22,7 +23,6 @@ from .filters import (
     vertex_update,
 )
 from .graphs import face_edge_index
-from .cleanup import prepare_input
 from .mesh import Mesh
 from .result import DenoiseResult, as_mesh, load_ground_truth, score
 from .runtime import versions

@@ -62,6 +62,10 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--gt", help="ground truth with the same faces, for scoring only")
     d.add_argument("-o", "--out", metavar="DIR", help="output folder (default: ddmp_out/<name>)")
     d.add_argument("--save-every", type=int, default=0, metavar="N", help="also write the mesh every N iterations")
+    d.add_argument("--repair", action="store_true",
+                   help="fit a repaired copy: degenerate, zero-area and repeated faces removed, non-manifold "
+                        "edges and vertices cut apart, unreferenced vertices dropped (the output is that mesh; "
+                        "input_vertices.txt says which input vertex each of its vertices is)")
     d.add_argument("--viewer", action="store_true",
                    help="live 3D view in the browser while fitting (needs ddmp[viewer])")
     d.add_argument("--port", type=int, default=8080, help="viewer port (0: any free port; default 8080)")
@@ -163,28 +167,33 @@ def cmd_denoise(args) -> int:
     from .files import check_writable
     from .fit import denoise
     from .hooks import OnMesh, SaveEvery
-    from .mesh import load
-    from .result import load_ground_truth
+    from .result import as_mesh, load_ground_truth
     noisy = Path(args.noisy)
     out = Path(args.out) if args.out else Path("ddmp_out") / noisy.stem
     kwargs = _fit_kwargs(args)
     if args.save_every < 0:
         raise InputError(f"--save-every must be at least 1 (or 0: never), got {args.save_every}")
-    mesh = load(noisy)
+    mesh = as_mesh(noisy, topology=not args.repair)
     gt = load_ground_truth(args.gt, mesh)
     check_writable(out)                         # before the fit, not after it
     hooks = [SaveEvery(out / "iterations", args.save_every, noisy.suffix.lower())] if args.save_every else []
     viewer = None
+    if args.viewer and args.repair:
+        raise InputError("--viewer shows the input's own faces: it cannot be combined with --repair")
     if args.viewer:
         from .viewer import Viewer
         viewer = Viewer(mesh, gt, host=args.host, port=args.port)
         print(f"viewer: {viewer.url}", file=sys.stderr)
         hooks.append(OnMesh(viewer.update))
     try:
-        result = denoise(mesh, gt=gt, hooks=hooks, log_path=out / "log.jsonl", **kwargs)
+        result = denoise(mesh, gt=gt, hooks=hooks, log_path=out / "log.jsonl", repair=args.repair, **kwargs)
         paths = result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
         print(_summary(result.metrics))
-        print(f"wrote {paths['mesh']}, {paths['metrics']}, {paths['config']}, {out / 'log.jsonl'}")
+        from .cleanup import describe
+        for key in ("cleanup", "repair"):
+            if key in result.metrics:
+                print(f"{key}: {describe(result.metrics[key])}")
+        print(f"wrote {', '.join(str(p) for k, p in paths.items() if k != 'curve')}, {out / 'log.jsonl'}")
         if viewer is not None and args.keep_viewer:
             print(f"viewer: still serving {viewer.url}; Ctrl-C to quit", file=sys.stderr)
             try:
@@ -383,7 +392,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         return cmd_baseline(args, extra) if args.command == "baseline" else handlers[args.command](args)
     except DDMPError as exc:
-        print(f"ddmp: error: {exc}", file=sys.stderr)
+        print(f"ddmp: error: {' '.join(str(exc).splitlines())}", file=sys.stderr)
         return EXIT_USAGE
     except OSError as exc:                      # e.g. the disk filled up while writing a result
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""

@@ -22,13 +22,13 @@ import numpy as np
 import torch
 from torch_geometric.data import Data
 
+from .cleanup import InputMap, prepare_input
 from .config import Config, load_config
 from .errors import FitError
 from .filters import vertex_update
 from .graphs import face_graph, vertex_graph
 from .hooks import JsonlLog, ProgressBar, Score
 from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
-from .cleanup import InputMap, prepare_input
 from .mesh import Mesh, Transform, face_areas, face_centroids, face_normals
 from .nets import NormNet, PosNet
 from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
@@ -254,13 +254,19 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
 
 
 def _nonfinite_message(it: int, record: dict, state: FitState) -> str:
+    """Why the loss became NaN or inf: the input where it can be told, else the optimization."""
     terms = ", ".join(f"{k[2:]}={v:.4g}" for k, v in record.items() if k.startswith("E_"))
-    problem = f"loss became {record['loss']} at iteration {it} ({terms})"
-    scale = state.frame.transform.scale
-    if not math.isfinite(scale) or scale > 1e150 or scale < 1e-150:
-        return (f"{problem}; no mesh was written. The cause is the input: its coordinates span "
-                f"{scale:.3g} per mean edge, beyond what float32 can fit; rescale the mesh")
-    return f"{problem}; no mesh was written. Try a lower learning rate, another seed, or check the input mesh"
+    problem = f"loss became {record['loss']} at iteration {it} ({terms}); no mesh was written"
+    p = state.problem
+    if not torch.isfinite(p.x_in).all() or not torch.isfinite(p.features).all():
+        return f"{problem}. The cause is the input: its coordinates overflow float32 once normalized; rescale the mesh"
+    area = p.features[:, 6].double()
+    smallest = float(area.min() / area.mean()) if area.numel() else 1.0
+    if smallest < 1e-6:
+        return (f"{problem}. The cause is likely the input: its smallest face has {smallest:.2g} of the mean face "
+                "area (a collapsed component or sliver); --repair removes zero-area faces")
+    return f"{problem}. Try a lower learning rate or another seed"
+
 
 # --------------------------------------------------------------------------- a file in, a file out
 
@@ -288,7 +294,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
             what was changed.
         overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1`` (``None`` ignored).
     """
-    mesh = as_mesh(mesh)
+    mesh = as_mesh(mesh, topology=not repair)
     overrides = {k: v for k, v in overrides.items() if v is not None}
     cfg = (config.replace(**overrides) if overrides else config) if isinstance(config, Config) \
         else load_config(preset, config, **overrides)

@@ -99,7 +99,7 @@ def to_float(tokens: np.ndarray, lines: np.ndarray, what: str) -> np.ndarray:
         return tokens.astype(np.float64)
     except ValueError:
         bad = _first_bad(tokens, float)
-        raise ReadError(f"line {lines[bad]}: {what} '{tokens[bad].decode(errors='replace')}' is not a number") from None
+        raise ReadError(f"line {lines[bad]}: {what} '{_show(tokens[bad])}' is not a number") from None
 
 
 def to_index(tokens: np.ndarray, lines: np.ndarray, what: str) -> np.ndarray:
@@ -107,7 +107,12 @@ def to_index(tokens: np.ndarray, lines: np.ndarray, what: str) -> np.ndarray:
         return tokens.astype(np.int64)
     except (ValueError, OverflowError):
         bad = _first_bad(tokens, int)
-        raise ReadError(f"line {lines[bad]}: {what} '{tokens[bad].decode(errors='replace')}' is not an integer") from None
+        raise ReadError(f"line {lines[bad]}: {what} '{_show(tokens[bad])}' is not an integer") from None
+
+
+def _show(token: bytes) -> str:
+    """A token as printable ASCII (control bytes escaped), for an error message of one line."""
+    return repr(bytes(token))[2:-1]
 
 
 def _first_bad(tokens: np.ndarray, kind) -> int:
@@ -138,7 +143,7 @@ def _check_corners(counts: np.ndarray, lines: np.ndarray, what: str = "face") ->
     few = counts < 3
     if few.any():
         i = int(np.argmax(few))
-        raise ReadError(f"line {lines[i]}: a {what} with {counts[i]} corner{'s' * (counts[i] != 1)} "
+        raise ReadError(f"line {lines[i]}: a {what} with {counts[i]} corner{'s' * int(counts[i] != 1)} "
                         "(a face needs at least 3)")
 
 

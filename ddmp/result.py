@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 
 from .files import write_text_atomic
-from .mesh import Mesh, load, save, validate
+from .mesh import Mesh, check_arrays, load, save, validate
 from .metrics import check_same_connectivity, evaluate
 
 MeshLike = Union[str, Path, Mesh, tuple]
@@ -23,15 +23,19 @@ MeshLike = Union[str, Path, Mesh, tuple]
 CURVE_EVERY = 10
 
 
-def as_mesh(mesh: MeshLike) -> Mesh:
-    """A path (loaded and checked), a :class:`Mesh`, or a ``(V, F)`` tuple (checked)."""
+def as_mesh(mesh: MeshLike, topology: bool = True) -> Mesh:
+    """A path (loaded and checked), a :class:`Mesh`, or a ``(V, F)`` tuple (checked).
+
+    ``topology=False`` checks only the arrays (shapes, indices, coordinates), for a mesh that is
+    about to be repaired."""
     if isinstance(mesh, Mesh):
         return mesh
     if isinstance(mesh, tuple):
         m = Mesh(np.asarray(mesh[0], dtype=np.float64), np.asarray(mesh[1], dtype=np.int64), "<array mesh>")
-        validate(m)
-        return m
-    return load(mesh)
+    else:
+        m = load(mesh, validate_mesh=False)
+    validate(m) if topology else check_arrays(m)
+    return m
 
 
 def load_ground_truth(gt: Optional[MeshLike], mesh: Mesh) -> Optional[Mesh]:
