@@ -147,7 +147,8 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     transform = Transform.fit(mesh.V, mesh.F)
     Vn = transform.apply(mesh.V)
     from ddmp.smoothing import smooth
-    _, stage["normalize_and_smooth"] = _timed(lambda: smooth(Vn, mesh.F, cfg.smoothing, cfg.smoothing_iterations), device)
+    _, stage["normalize_and_smooth"] = _timed(
+        lambda: smooth(Vn, mesh.F, cfg.smoothing, cfg.smoothing_iterations), device)
     from ddmp.graphs import face_graph, vertex_graph
     _, stage["graph_build"] = _timed(lambda: (vertex_graph(mesh.F, mesh.n_vertices), face_graph(mesh.F)), device)
     p, stage["prepare_total"] = _timed(lambda: prepare(Vn, mesh.F, cfg, device), device)
@@ -279,7 +280,8 @@ def main(argv=None):
     # the table beside its JSON, saying where and how it was measured
     write_text_atomic(out.with_suffix(".md"),
         f"`python -m bench.bench {' '.join(argv if argv is not None else sys.argv[1:])}`, {result['date']}, "
-        f"{m['cpu'] or m['processor']} ({m['cpus']} CPUs, {m['platform']}), torch {m['torch']}, device {args.device}\n\n"
+        f"{m['cpu'] or m['processor']} ({m['cpus']} CPUs, {m['platform']}), torch {m['torch']}, "
+        f"device {args.device}\n\n"
         + table(rows) + "\n")
     print(table(rows))
     return 0

@@ -1,4 +1,4 @@
-"""Does the live viewer slow a fit down? (Issue 7's target: by at most 10 %.)
+"""Does the live viewer slow a fit down? (The target: by at most 10 %.)
 
     python -m bench.viewer_overhead [--segments 128] [--iters 60] [--repeats 3] [--threads 1]
 

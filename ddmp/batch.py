@@ -153,7 +153,8 @@ def folder_jobs(folder, out, preset=None, config=None, device=None, **overrides)
         gt = p.with_name(f"{name}_gt{p.suffix}")
         # absolute: a worker (or another node) need not share the driver's working directory
         jobs.append(Job(name, str(p.resolve()), str(gt.resolve()) if gt.exists() else None,
-                        str((Path(out) / name).resolve()), preset, None if config is None else str(Path(config).resolve()),
+                        str((Path(out) / name).resolve()), preset,
+                        None if config is None else str(Path(config).resolve()),
                         {k: v for k, v in overrides.items() if v is not None}, device))
     return jobs
 

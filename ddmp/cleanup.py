@@ -111,7 +111,7 @@ def repair(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     if (counts > 2).any():
         F_r, extra = _drop_extra_faces(F_r)
         report["faces_dropped_at_non_manifold_edges"] = extra
-        V_r, F_r, kept = _compact(V_r, F_r)
+        V_r, F_r, kept, _ = drop_unreferenced(V_r, F_r)
         origin = origin[kept]
     report = {k: v for k, v in report.items() if v}
     return V_r, F_r, origin, report
@@ -130,11 +130,11 @@ def _drop_extra_faces(F: np.ndarray) -> tuple[np.ndarray, int]:
     return F[~drop], int(drop.sum())
 
 
-def _compact(V: np.ndarray, F: np.ndarray):
-    keep = np.unique(F.ravel())
-    remap = np.full(V.shape[0], -1, dtype=np.int64)
-    remap[keep] = np.arange(keep.size)
-    return V[keep], remap[F], keep
+def drop_unreferenced(V: np.ndarray, F: np.ndarray):
+    """``(V_c, F_c, kept, remap)`` without the vertices no face uses (libigl's
+    ``remove_unreferenced``; order kept): ``V_c = V[kept]``, ``remap[i]`` the new index or -1."""
+    V_c, F_c, remap, kept = igl.remove_unreferenced(np.ascontiguousarray(V), np.ascontiguousarray(F))
+    return V_c, F_c, kept.ravel(), remap.ravel()
 
 
 @dataclass
@@ -183,7 +183,8 @@ def prepare_input(mesh: Mesh, repair_mesh: bool = False) -> tuple[Mesh, InputMap
     that would help).
     """
     V_w, F_w, index, first = weld(mesh.V, mesh.F)
-    report = {"duplicate_vertices_welded": int(mesh.n_vertices - V_w.shape[0])} if V_w.shape[0] < mesh.n_vertices else {}
+    welded = mesh.n_vertices - V_w.shape[0]
+    report = {"duplicate_vertices_welded": int(welded)} if welded else {}
     if repair_mesh:
         V_r, F_r, origin, changes = repair(V_w, F_w)
         if changes:
@@ -193,12 +194,8 @@ def prepare_input(mesh: Mesh, repair_mesh: bool = False) -> tuple[Mesh, InputMap
             return work, InputMap(mesh, first[origin], np.full(mesh.n_vertices, -1), F_r, True, report)
     check_topology(Mesh(V_w, F_w, mesh.name), hint=True)
     # unreferenced vertices take no part in the fit and are written back unchanged
-    used = np.zeros(V_w.shape[0], dtype=bool)
-    used[F_w.ravel()] = True
-    kept = np.flatnonzero(used)
-    remap = np.full(V_w.shape[0], -1, dtype=np.int64)
-    remap[kept] = np.arange(kept.size)
-    work = Mesh(V_w[kept], remap[F_w], mesh.name)
+    V_c, F_c, kept, remap = drop_unreferenced(V_w, F_w)
+    work = Mesh(V_c, F_c, mesh.name)
     return work, InputMap(mesh, first[kept], remap[index], work.F, False, report)
 
 

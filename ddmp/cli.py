@@ -54,7 +54,8 @@ def _add_ray_args(p: argparse.ArgumentParser, unit: str) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="ddmp", description="Dual Deep Mesh Prior: denoise a triangle mesh from itself alone.")
+    ap = argparse.ArgumentParser(prog="ddmp",
+                                 description="Dual Deep Mesh Prior: denoise a triangle mesh from itself alone.")
     sub = ap.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("denoise", help="denoise one mesh")
@@ -104,7 +105,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="one view from where the faces point (the scanner's side of a scan) instead of --views")
     r.add_argument("--up", default="y", choices=["x", "y", "z", "-x", "-y", "-z"],
                    help="with --front: the world axis shown pointing up (default y)")
-    r.add_argument("--size", type=int, nargs=2, metavar=("W", "H"), help="image size in pixels (default 400 x 400 a view)")
+    r.add_argument("--size", type=int, nargs=2, metavar=("W", "H"),
+                   help="image size in pixels (default 400 x 400 a view)")
     r.add_argument("--title", help="title over the image (default: the file name, and AAD with --gt)")
     r.add_argument("-o", "--out", required=True, metavar="PNG")
 
@@ -244,7 +246,8 @@ def cmd_batch(args) -> int:
         if r["status"] == "error":
             print(f"{r['name']}: error: {r['error']}")
         else:
-            score = f"AAD {r['input_aad_deg']:.2f} -> {r['output_aad_deg']:.2f} deg" if r.get("output_aad_deg") is not None else "no ground truth"
+            score = (f"AAD {r['input_aad_deg']:.2f} -> {r['output_aad_deg']:.2f} deg"
+                     if r.get("output_aad_deg") is not None else "no ground truth")
             print(f"{r['name']}: {score}{' (already complete)' if r['status'] == 'done' else ''}")
     errors = sum(r["status"] == "error" for r in rows)
     print(f"{len(rows) - errors} of {len(rows)} meshes done; wrote {Path(args.out) / 'batch.csv'}")
@@ -259,7 +262,8 @@ def cmd_tune(args) -> int:
              device=args.device, progress=not args.quiet)
     best = ", ".join(f"{k} {v:g}" for k, v in r["best"].items())
     done = sum(t["status"] == "complete" for t in r["trials"])
-    print(f"best of {len(r['trials'])} trials ({done} ran every mesh): mean AAD {r['best_mean_aad']:.3f} deg with {best}")
+    print(f"best of {len(r['trials'])} trials ({done} ran every mesh): "
+          f"mean AAD {r['best_mean_aad']:.3f} deg with {best}")
     if r["preset_mean_aad"] is not None:
         print(f"the {args.preset} preset's own weights (trial 1): mean AAD {r['preset_mean_aad']:.3f} deg")
     print(f"wrote {r['preset_path']} (use: ddmp denoise MESH --config {r['preset_path']})")
@@ -315,12 +319,14 @@ def _baseline_params(method: str, extra: Sequence[str]) -> dict:
         flag = items.pop(0)
         name = flag.lstrip("-").replace("-", "_")
         if not flag.startswith("--") or name not in known:
-            raise InputError(f"baseline {method}: unknown parameter '{flag}' (known: {', '.join('--' + k.replace('_', '-') for k in known)})")
+            options = ", ".join("--" + k.replace("_", "-") for k in known)
+            raise InputError(f"baseline {method}: unknown parameter '{flag}' (known: {options})")
         if not items:
             raise InputError(f"baseline {method}: '{flag}' needs a value")
         value, default = items.pop(0), sig[name].default
         try:
-            params[name] = value if isinstance(default, str) else (int(value) if isinstance(default, int) else float(value))
+            kind = str if isinstance(default, str) else int if isinstance(default, int) else float
+            params[name] = kind(value)
         except ValueError:
             raise InputError(f"baseline {method}: '{flag}' expects a number, got '{value}'") from None
     return params
@@ -376,7 +382,8 @@ def cmd_demo(args) -> int:
     kwargs["iterations"] = kwargs["iterations"] or 300
     result = denoise(out / "part_noise.obj", gt=out / "part_gt.obj", **kwargs)
     paths = result.save(out, stem="part_ddmp")
-    print(f"demo part: {F.shape[0]} faces, Gaussian noise {args.level} x mean edge length, preset {result.config.preset}")
+    print(f"demo part: {F.shape[0]} faces, Gaussian noise {args.level} x mean edge length, "
+          f"preset {result.config.preset}")
     print(_summary(result.metrics))
     print(f"wrote {paths['mesh']} (input and ground truth beside it)")
     return 0

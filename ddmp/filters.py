@@ -102,7 +102,8 @@ def filter_normals_bnf(V: np.ndarray, F: np.ndarray, sigma_s: float = 0.35, sigm
     w_spatial = area[j] * np.exp(-np.sum((c[i] - c[j]) ** 2, axis=1) / (2 * sigma_c ** 2))
     for _ in range(iterations):
         # np.take: a row gather about twice as fast as fancy indexing
-        w = w_spatial * np.exp(-np.sum((np.take(n, i, axis=0) - np.take(n, j, axis=0)) ** 2, axis=1) / (2 * sigma_s ** 2))
+        d2 = np.sum((np.take(n, i, axis=0) - np.take(n, j, axis=0)) ** 2, axis=1)
+        w = w_spatial * np.exp(-d2 / (2 * sigma_s ** 2))
         acc = matrix(w) @ n
         length = np.linalg.norm(acc, axis=1, keepdims=True)
         n = np.where(length > 1e-300, acc / np.maximum(length, 1e-300), n)

@@ -178,7 +178,8 @@ def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
         return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: 1.0)
     # torch's closed form of CosineAnnealingLR; it stays at eta_min after T_max steps
     n = max(config.iterations - 1, 1)
-    return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=n, eta_min=optimizer.defaults["lr"] * config.lr_final)
+    eta_min = optimizer.defaults["lr"] * config.lr_final
+    return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=n, eta_min=eta_min)
 
 
 def precision_context(precision: str, device: torch.device):

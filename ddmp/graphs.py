@@ -30,14 +30,12 @@ def _sparse_csr(row: torch.Tensor, col: torch.Tensor, val: torch.Tensor, n: int)
 def gcn_adjacency(edge_index: torch.Tensor, num_nodes: int) -> torch.Tensor:
     """``D^-1/2 (A + I) D^-1/2`` as sparse CSR ``[n, n]``, with ``D`` the degree of ``A + I``.
 
-    Equal to what ``GCNConv`` (``add_self_loops=True, normalize=True``) builds on every call.
+    PyG's own ``gcn_norm`` (what ``GCNConv(normalize=True)`` computes on every call), converted to
+    CSR once; ``adj_t[i, j]`` is the weight of the message from ``j`` to ``i``.
     """
-    src, dst = edge_index
-    loop = torch.arange(num_nodes)
-    row, col = torch.cat([dst, loop]), torch.cat([src, loop])
-    deg = torch.bincount(row, minlength=num_nodes).to(torch.float32)
-    inv_sqrt = deg.rsqrt()
-    return _sparse_csr(row, col, inv_sqrt[row] * inv_sqrt[col], num_nodes)
+    from torch_geometric.nn.conv.gcn_conv import gcn_norm
+    (src, dst), weight = gcn_norm(edge_index, None, num_nodes, add_self_loops=True)
+    return _sparse_csr(dst, src, weight, num_nodes)
 
 
 def mean_adjacency(edge_index: torch.Tensor, num_nodes: int) -> torch.Tensor:

@@ -40,7 +40,8 @@ def _due(iteration: int, every: int, state) -> bool:
 
 
 class Score(Hook):
-    """Adds ``aad_deg`` against the ground truth ``x_gt [N_v, 3]`` (fit frame) every ``every`` iterations and at the last."""
+    """Adds ``aad_deg`` against the ground truth ``x_gt [N_v, 3]`` (fit frame) every ``every``
+    iterations and at the last."""
 
     def __init__(self, x_gt: torch.Tensor, every: int = 10):
         self.x_gt, self.every = x_gt, every
@@ -96,7 +97,8 @@ class ProgressBar(Hook):
 
 
 class SaveEvery(Hook):
-    """Writes the current mesh (input frame) to ``folder/iter_<NNNNN><suffix>`` every ``every`` iterations and at the last."""
+    """Writes the current mesh (input frame) to ``folder/iter_<NNNNN><suffix>`` every ``every``
+    iterations and at the last."""
 
     def __init__(self, folder, every: int, suffix: str = ".obj"):
         if every < 1:
@@ -110,7 +112,8 @@ class SaveEvery(Hook):
 
 
 class OnMesh(Hook):
-    """Calls ``fn(iteration, V [N_v, 3] in the input frame, record)`` every ``every`` iterations and at the last (the live viewer)."""
+    """Calls ``fn(iteration, V [N_v, 3] in the input frame, record)`` every ``every`` iterations
+    and at the last (the live viewer)."""
 
     def __init__(self, fn: Callable[[int, np.ndarray, dict], None], every: int = 10):
         if every < 1:

@@ -140,28 +140,13 @@ def check_topology(mesh: Mesh, hint: bool = True) -> None:
     zero = dbl <= 1e-12 * scale * scale
     if zero.any():
         raise InputError(f"{name}: {int(zero.sum())} zero-area faces (first: face {int(np.argmax(zero))}){fix}")
-    _, counts = edge_face_counts(F)
-    if (counts > 2).any():
+    if not igl.is_edge_manifold(F)[0]:
+        _, counts = edge_face_counts(F)
         raise InputError(f"{name}: {int((counts > 2).sum())} non-manifold edges (shared by more than two faces)"
                          + ("; --repair cuts them apart" if hint else ""))
     if F.shape[0] < MIN_FACES or used.size < MIN_FACES:
         raise InputError(f"{name}: {F.shape[0]} face(s): too small to fit; the networks' batch normalization "
                          f"needs at least {MIN_FACES} faces and {MIN_FACES} vertices")
-
-def referenced(F: np.ndarray, n_vertices: int) -> np.ndarray:
-    """Boolean mask ``[N]`` of the vertices that some face uses."""
-    mask = np.zeros(n_vertices, dtype=bool)
-    mask[F.ravel()] = True
-    return mask
-
-def compact(mesh: Mesh) -> tuple[Mesh, np.ndarray]:
-    """Drop unreferenced vertices. Returns the compact mesh and the kept indices into ``mesh.V``."""
-    keep = np.flatnonzero(referenced(mesh.F, mesh.n_vertices))
-    if keep.size == mesh.n_vertices:
-        return mesh, keep
-    remap = np.full(mesh.n_vertices, -1, dtype=np.int64)
-    remap[keep] = np.arange(keep.size)
-    return Mesh(mesh.V[keep], remap[mesh.F], mesh.name), keep
 
 # --------------------------------------------------------------------------- geometry (torch)
 
@@ -193,7 +178,7 @@ def mean_edge_length(V: np.ndarray, F: np.ndarray) -> float:
     return float(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).mean())
 
 def bbox_diagonal(V: np.ndarray) -> float:
-    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    return float(igl.bounding_box_diagonal(np.ascontiguousarray(V, dtype=np.float64)))
 
 # --------------------------------------------------------------------------- normalization
 

@@ -13,7 +13,8 @@ def check_same_connectivity(F: np.ndarray, F_gt: np.ndarray, name: str = "ground
     """AAD compares face ``i`` with face ``i``: the two meshes must share their face list."""
     if F.shape != F_gt.shape or not np.array_equal(F, F_gt):
         raise InputError(f"{name}: connectivity differs from the input mesh "
-                         f"({F_gt.shape[0]} vs {F.shape[0]} faces{'' if F.shape != F_gt.shape else ', same count but different indices'}); "
+                         f"({F_gt.shape[0]} vs {F.shape[0]} faces"
+                         f"{'' if F.shape != F_gt.shape else ', same count but different indices'}); "
                          "AAD needs identical faces")
 
 

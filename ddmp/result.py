@@ -104,7 +104,8 @@ class DenoiseResult:
             text = "# the input vertex (0-based) of each vertex of the repaired output, one a line\n"
             paths["source"] = write_text_atomic(out_dir / "input_vertices.txt",
                                                 text + "\n".join(map(str, self.source.tolist())) + "\n")
-        text = self.config.to_yaml() if hasattr(self.config, "to_yaml") else yaml.safe_dump(self.config, sort_keys=False)
+        text = (self.config.to_yaml() if hasattr(self.config, "to_yaml")
+                else yaml.safe_dump(self.config, sort_keys=False))
         paths["config"] = write_text_atomic(out_dir / "config.yaml", text)
         return paths
 

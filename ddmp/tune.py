@@ -5,8 +5,9 @@
 Searches the loss weights k1..k5 (``k_pos, k_lap, k_nrm, k_bnf, k_con``) and the bilateral pass
 count (Eq. 7) on validation meshes with ground truth, minimizing their mean AAD, as the paper
 did on sharp-sphere, twelve, carter and grayloc. Random search (seeded) proposes the trials and
-ASHA stops the bad ones early (the first trial is the preset's own weights): a trial fits the validation meshes one after another, always
-in the same order, and reports the mean AAD of the meshes done so far, so trials are compared
+ASHA stops the bad ones early (the first trial is the preset's own weights): a trial fits the
+validation meshes one after another, always in the same order, and reports the mean AAD of the
+meshes done so far, so trials are compared
 on the same meshes at every rung and a trial that is bad on the first meshes never fits the
 rest. The best trial is written as a YAML preset that ``ddmp denoise --config`` takes.
 """
@@ -51,7 +52,8 @@ def validation_set(specs: Sequence[str]) -> list:
             stem = path.stem[: -len("_noise")] if path.stem.endswith("_noise") else path.stem
             guess = path.with_name(f"{stem}_gt{path.suffix}")
             if not guess.is_file():
-                raise InputError(f"{noisy}: tuning needs a ground truth; give it as {noisy},GT (no {guess.name} beside it)")
+                raise InputError(f"{noisy}: tuning needs a ground truth; give it as {noisy},GT "
+                                 f"(no {guess.name} beside it)")
             gt = str(guess)
         for p in (noisy, gt):
             if not Path(p).is_file():
@@ -131,7 +133,8 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
         param_space=search_space(base),
         tune_config=rtune.TuneConfig(metric="mean_aad", mode="min", num_samples=trials, scheduler=scheduler,
                                      search_alg=BasicVariantGenerator(points_to_evaluate=[start], random_state=seed)),
-        run_config=rtune.RunConfig(name=out.stem, storage_path=str(out.parent / ".ray_tune"), verbose=1 if progress else 0),
+        run_config=rtune.RunConfig(name=out.stem, storage_path=str(out.parent / ".ray_tune"),
+                                   verbose=1 if progress else 0),
     )
     results = tuner.fit()
     rows = []
@@ -140,16 +143,19 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
         rows.append({"trial": "preset" if all(r.config.get(k) == v for k, v in start.items()) else "search",
                      **{k: r.config.get(k) for k in (*WEIGHTS, "bnf_iterations")},
                      "mean_aad": m.get("mean_aad"), "meshes_done": m.get("meshes_done", 0),
-                     "status": "error" if r.error else ("complete" if m.get("meshes_done") == len(meshes) else "stopped early"),
+                     "status": "error" if r.error else
+                     ("complete" if m.get("meshes_done") == len(meshes) else "stopped early"),
                      "error": "" if not r.error else error_text(r.error),
                      **{f"aad_{v.name}": m.get(f"aad_{v.name}") for v in meshes}})
-    finished = [r for r in rows if r["status"] == "complete" and r["mean_aad"] is not None and math.isfinite(r["mean_aad"])]
+    finished = [r for r in rows
+                if r["status"] == "complete" and r["mean_aad"] is not None and math.isfinite(r["mean_aad"])]
     if not finished:
         _write_trials(rows, out)
         errors = sorted({r["error"] for r in rows if r["error"]})
         raise InputError(f"no trial finished all {len(meshes)} meshes" + (f": {'; '.join(errors)}" if errors else ""))
     best = min(finished, key=lambda r: r["mean_aad"])
-    params = {k: (int(best[k]) if k == "bnf_iterations" else round(float(best[k]), 4)) for k in (*WEIGHTS, "bnf_iterations")}
+    params = {k: (int(best[k]) if k == "bnf_iterations" else round(float(best[k]), 4))
+              for k in (*WEIGHTS, "bnf_iterations")}
     text = (f"# ddmp tune: best of {len(rows)} trials, mean AAD {best['mean_aad']:.3f} deg over "
             f"{', '.join(v.name for v in meshes)} at {iterations} iterations (base preset {preset})\n"
             + base.replace(**params).to_yaml())

@@ -110,6 +110,11 @@ class Viewer:
     def url(self) -> str:
         return f"http://{self.host}:{self.port}"
 
+    @property
+    def status(self) -> str:
+        """The side panel's text as shown now (markdown): iteration, loss terms, AAD."""
+        return self._status.content
+
     def _errors(self, V: np.ndarray) -> Optional[np.ndarray]:
         return None if self.gt is None else face_angle_errors(V, self.gt.V, self.F).numpy()
 

@@ -7,7 +7,7 @@ For every Table 1 mesh that has data, fits the same input as the Table 1 DDMP ro
 noisy file, or the same synthesized one) with ``cad-fast`` or ``non-cad-fast`` (the row's weights,
 450 iterations, cosine learning-rate decay), writes ``bench/fast_mode/<mesh>_<preset>.json``, and
 puts each beside the reference run (``experiments/results/runs/<mesh>/ddmp``) in
-``bench/fast_mode/fast_mode.md``. The target (issue 4): AAD within 0.2 deg of the reference in at
+``bench/fast_mode/fast_mode.md``. The target: AAD within 0.2 deg of the reference in at
 most half its wall time. The reference AAD at the fast run's iteration count is listed too, so that one can tell
 the schedule's effect from stopping early, and the seconds per iteration of both, since on a shared
 machine the load, not the code, sets most of the difference between two runs' speeds.
@@ -74,7 +74,8 @@ def table(cfgs: list, results: Path = RESULTS, out: Path = OUT) -> str:
                   f"{at:.2f}" if at is not None else ""]
         cells += [f"{fast['output_aad_deg']:.2f}" if fast else "not run"]
         if ref and fast and ref.get("device", "cpu") != fast.get("device", "cpu"):
-            cells += ["", "", "", "", "", f"not comparable: reference on {ref.get('device')}, fast on {fast.get('device')}"]
+            why = f"not comparable: reference on {ref.get('device')}, fast on {fast.get('device')}"
+            cells += ["", "", "", "", "", why]
         elif ref and fast:
             diff, frac = fast["output_aad_deg"] - ref["output_aad_deg"], fast["wall_time_s"] / ref["wall_time_s"]
             ok = diff <= AAD_MARGIN and frac <= WALL_FRACTION

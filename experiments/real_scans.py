@@ -33,8 +33,10 @@ def run(name: str, quiet: bool = False, force: bool = False, results: Path = RES
         if code:
             return code
     view = ["--front", f"--up={SCANS[name]}", "--size", "700", "520"]
-    for mesh, title, png in ((noisy, "input (real scan)", "input"), (output, "DDMP, real-scan preset (50 iterations)", "ddmp")):
-        code = ddmp(["render", str(mesh), *view, "--title", f"{name}: {title}", "-o", str(fig / f"real_{name}_{png}.png")])
+    for mesh, title, png in ((noisy, "input (real scan)", "input"),
+                             (output, "DDMP, real-scan preset (50 iterations)", "ddmp")):
+        code = ddmp(["render", str(mesh), *view, "--title", f"{name}: {title}",
+                     "-o", str(fig / f"real_{name}_{png}.png")])
         if code:
             return code
     return 0

@@ -6,7 +6,8 @@
 Each (mesh, variant) runs once into experiments/results/runs/<mesh>/<slug>/ (the denoised mesh,
 metrics.json with the AAD curve, config.yaml), or <slug>-it<N>/ when --iters shortens it; a
 finished run is reused unless --force, and a table row shows the full-length run where there is
-one, else the longest quick run (marked "quick run"). The runner then writes experiments/results/table<N>.csv and .md, with
+one, else the longest quick run (marked "quick run"). The runner then writes
+experiments/results/table<N>.csv and .md, with
 every row beside the paper's value. --check exits 1 where a full-length DDMP row misses its
 tolerance: AAD <= paper + 0.3 deg on the paper's own inputs, + 0.6 deg on synthesized inputs
 (AHD above paper x 1.2 is flagged, not failed).
@@ -135,7 +136,8 @@ def fit_row(cfg: dict, *, preset=None, device=None, progress: bool = False, resu
 
 
 def _ran(label: str, m: dict) -> str:
-    return f"{label}: AAD {m['output_aad_deg']:.2f} deg ({m.get('iterations') or '-'} iterations, {m['wall_time_s']:.0f} s)"
+    return (f"{label}: AAD {m['output_aad_deg']:.2f} deg "
+            f"({m.get('iterations') or '-'} iterations, {m['wall_time_s']:.0f} s)")
 
 
 def ray_row(item: tuple, threads: int) -> dict:

@@ -30,7 +30,8 @@ def main(argv=None) -> int:
     noisy, gt = inputs(cfg, args.results)
     r = denoise(noisy, gt=gt, preset=cfg["preset"], iterations=args.iters or 1000, seed=args.seed,
                 device=args.device, progress=not args.quiet, **cfg["config"])
-    print(f"fit: AAD {r.metrics['output_aad_deg']:.2f} deg with {r.config.vertex_update_iterations} vertex-update iterations")
+    print(f"fit: AAD {r.metrics['output_aad_deg']:.2f} deg with "
+          f"{r.config.vertex_update_iterations} vertex-update iterations")
     # Eq. (8) is translation- and scale-equivariant, so the input frame gives what the fit's frame gives
     F = noisy.F
     out = {}

@@ -2,7 +2,6 @@ import os
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
@@ -21,13 +20,6 @@ def octa():
 @pytest.fixture
 def ring():
     return shapes.flanged_ring(32)
-
-
-@pytest.fixture
-def write_obj(tmp_path):
-    def _write(name, V, F):
-        return save(tmp_path / name, np.asarray(V, float), np.asarray(F, np.int64))
-    return _write
 
 
 @pytest.fixture

@@ -94,7 +94,8 @@ def test_cli_baseline(tmp_path, capsys):
     V, F = shapes.flanged_ring(24)
     gt = save(tmp_path / "p_gt.obj", V, F)
     noisy = save(tmp_path / "p_noise.obj", gaussian_noise(V, F, 0.3, seed=0), F)
-    assert main(["baseline", "taubin", str(noisy), "--gt", str(gt), "--iterations", "3", "-o", str(tmp_path / "o")]) == 0
+    assert main(["baseline", "taubin", str(noisy), "--gt", str(gt), "--iterations", "3",
+                 "-o", str(tmp_path / "o")]) == 0
     out = capsys.readouterr().out
     assert out.startswith("taubin: AAD ")
     assert (tmp_path / "o" / "p_noise_taubin.obj").exists() and (tmp_path / "o" / "metrics.json").exists()

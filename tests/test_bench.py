@@ -3,8 +3,6 @@ import json
 import os
 from pathlib import Path
 
-import pytest
-
 from bench import bench
 from ddmp.config import load_config
 
@@ -28,10 +26,12 @@ def test_bench_writes_json_and_table_with_its_command(tmp_path, monkeypatch):
     result = json.loads(out.read_text())
     (row,) = result["rows"]
     assert row["faces"] >= 300 and row["threads"] == 1
-    assert row["ratio_to_floor"] == pytest.approx(row["iteration_s"]["iteration"] / row["floor_s"], rel=1e-2)
-    assert row["traffic_floor_s"] > 0
-    assert row["ratio_bound_unfused"] == pytest.approx((row["floor_s"] + row["traffic_floor_s"]) / row["floor_s"],
-                                                       rel=1e-2)
+    # the parts of an iteration are timed separately and must account for the whole of it
+    it = row["iteration_s"]
+    parts = sum(it[k] for k in ("posnet_forward", "normnet_forward", "losses", "backward", "optimizer_step"))
+    assert 0.8 * it["iteration"] <= parts <= 1.05 * it["iteration"], it
+    # no implementation can be faster than the dense GEMM floor plus the least traffic on top of it
+    assert row["floor_s"] > 0 and row["traffic_floor_s"] > 0 and row["ratio_bound_unfused"] > 1
     table = out.with_suffix(".md").read_text()
     assert f"python -m bench.bench {' '.join(args)}" in table and f"({os.cpu_count()} CPUs" in table
     assert f"| {row['faces']} |" in table

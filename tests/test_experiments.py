@@ -68,7 +68,8 @@ def test_quick_run_end_to_end(results):
 def test_quick_pass_does_not_overwrite_a_full_run(results):
     fake_run(results, "twelve", "normnet", 1.5)
     cfg = [c for c in runner.configs(3, "twelve", "NormNet")][0]
-    assert runner.run_dir(cfg, 2, results).name == "normnet-it2" and runner.run_dir(cfg, 1000, results).name == "normnet"
+    assert runner.run_dir(cfg, 2, results).name == "normnet-it2"
+    assert runner.run_dir(cfg, 1000, results).name == "normnet"
     assert runner.finished_run(cfg, results).name == "normnet"
 
 
@@ -121,6 +122,7 @@ def test_seeds_refits_a_row_with_other_seeds_and_noise_draws(results):
     # another preset (a fast one) goes to its own file, and the line says which preset ran
     assert seeds.main(["--table", "3", "--mesh", "twelve", "--variant", "posnet-nolap", "--seeds", "1",
                        "--iters", "2", "--preset", "non-cad-fast", "--results", str(results)]) == 0
-    (fast,) = [json.loads(x) for x in (results / "investigations" / "posnet-nolap_twelve_non-cad-fast_seeds.jsonl").open()]
+    fast_lines = results / "investigations" / "posnet-nolap_twelve_non-cad-fast_seeds.jsonl"
+    (fast,) = [json.loads(x) for x in fast_lines.open()]
     assert fast["preset"] == "non-cad-fast" and lines[1]["preset"] != "non-cad-fast" and fast["iterations"] == 2
     assert seeds.main(["--table", "3", "--mesh", "sharp-sphere", "--variant", "ddmp", "--noise-seeds", "1"]) == 2

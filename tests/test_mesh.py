@@ -4,7 +4,7 @@ import torch
 
 from ddmp import shapes
 from ddmp.errors import InputError
-from ddmp.mesh import Mesh, Transform, compact, face_areas, face_normals, load, mean_edge_length, save, validate
+from ddmp.mesh import Mesh, Transform, face_areas, face_normals, load, mean_edge_length, save, validate
 
 
 def test_roundtrip_all_formats(tmp_path, ring):
@@ -17,9 +17,23 @@ def test_roundtrip_all_formats(tmp_path, ring):
         assert m.n_faces == F.shape[0]
 
 
-def test_save_is_atomic_and_leaves_no_temp(tmp_path, octa):
+def test_save_is_atomic_and_leaves_no_temp(tmp_path, octa, monkeypatch):
     save(tmp_path / "a.obj", *octa)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.obj"]
+    before = (tmp_path / "a.obj").read_bytes()
+    import igl
+
+    def fail_half_way(path, V, F):                  # a write that dies after some bytes
+        with open(path, "w") as fh:
+            fh.write("v 0 0 0\n")
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(igl, "write_triangle_mesh", fail_half_way)
+    with pytest.raises(OSError):
+        save(tmp_path / "a.obj", *octa)
+    with pytest.raises(OSError):
+        save(tmp_path / "b.obj", *octa)
+    # the old file is whole, the new one was never published, no temporary file is left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.obj"] and (tmp_path / "a.obj").read_bytes() == before
 
 
 def test_quads_are_triangulated(tmp_path):
@@ -48,11 +62,13 @@ def test_transform_is_official_normalization(ring):
     np.testing.assert_allclose(t.invert(U), V, atol=1e-9)
 
 
-def test_compact_drops_unreferenced(octa):
+def test_drop_unreferenced_keeps_the_order(octa):
+    from ddmp.cleanup import drop_unreferenced
     V, F = octa
-    V2 = np.vstack([V, [[9.0, 9.0, 9.0]]])
-    m, keep = compact(Mesh(V2, F))
-    assert m.n_vertices == 6 and list(keep) == list(range(6))
+    V2 = np.vstack([[[9.0, 9.0, 9.0]], V, [[8.0, 8.0, 8.0]]])
+    V_c, F_c, kept, remap = drop_unreferenced(V2, F + 1)
+    assert list(kept) == list(range(1, 7)) and np.array_equal(V_c, V) and np.array_equal(F_c, F)
+    assert remap[0] == remap[7] == -1
 
 
 @pytest.mark.parametrize("case,message", [

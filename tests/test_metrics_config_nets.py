@@ -81,9 +81,15 @@ def test_unknown_preset():
 # --------------------------------------------------------------- networks
 
 
+# the official implementation's widths, written out (../shared/paper/README.md), not read from ddmp
+OFFICIAL_WIDTHS = [32, 64, 128, 256, 256, 512, 512, 256, 256, 128, 64, 32]
+
+
 def test_architecture_matches_official():
     net = PosNet()
-    assert [c.out_channels for c in net.convs] == list(WIDTHS) and len(net.convs) == 12
+    assert list(WIDTHS) == OFFICIAL_WIDTHS
+    assert [c.out_channels for c in net.convs] == OFFICIAL_WIDTHS
+    assert [c.in_channels for c in net.convs] == [16] + OFFICIAL_WIDTHS[:-1]
     assert net.convs[0].in_channels == 16 and NormNet().convs[0].in_channels == 7
     assert [m.out_features for m in net.head if isinstance(m, torch.nn.Linear)] == [16, 3]
     assert all(isinstance(n, torch.nn.BatchNorm1d) for n in net.norms)

@@ -1,4 +1,4 @@
-"""Issue 7: the live viewer, `ddmp render` and `ddmp curves`."""
+"""The live viewer, `ddmp render` and `ddmp curves`."""
 import json
 import time
 import urllib.error
@@ -37,7 +37,7 @@ def test_viewer_serves_on_localhost_and_stops(pair):
         viewer.update(10, gt.V, {"loss": 1.5, "E_pos": 0.25})
         assert _wait(lambda: viewer.shown == 10)
         # the panel shows the AAD of the mesh on screen: the ground truth itself scores 0
-        assert "iteration** 10" in viewer._status.content and "AAD** 0.00 deg" in viewer._status.content
+        assert "iteration** 10" in viewer.status and "AAD** 0.00 deg" in viewer.status
     finally:
         viewer.close()
     viewer.close()                                   # idempotent
@@ -55,7 +55,7 @@ def test_viewer_drops_stale_snapshots(pair):
         for it in range(1, 201):
             viewer.update(it, noisy.V, {"loss": 1.0})
         assert _wait(lambda: viewer.shown == 200)
-        assert "AAD" not in viewer._status.content                # no ground truth, no AAD
+        assert "AAD" not in viewer.status                # no ground truth, no AAD
 
 
 def test_viewer_on_a_busy_port_moves_and_says_where(pair):

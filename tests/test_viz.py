@@ -19,6 +19,30 @@ def test_render_draws_the_mesh(tmp_path):
     assert (np.abs(left - 1.0).sum(axis=2) > 0.1).mean() > 0.05     # not all white background
 
 
-def test_plot_curves(tmp_path):
+def test_error_colours_land_where_the_error_is(tmp_path):
+    """A flat grid seen face-on, error 30 deg on its left half and 0 on its right: red pixels on one
+    side of the picture, blue on the other, and the grid fills the middle of the frame."""
+    import matplotlib.image as mpimg
+
+    from ddmp.viz import front_view
+    V, F = shapes.grid(16, 16)
+    x = V[F].mean(axis=1)[:, 0]
+    errors = np.where(x < 8, 30.0, 0.0)
+    img = mpimg.imread(render([dict(V=V, F=F, errors=errors)], tmp_path / "e.png", views=[front_view(V, F)],
+                              colorbar=False, pixels=(300, 300)))[:, :, :3]
+    red = (img[:, :, 0] > 0.5) & (img[:, :, 2] < 0.3)
+    blue = (img[:, :, 2] > 0.4) & (img[:, :, 0] < 0.2)
+    assert red.sum() > 5000 and blue.sum() > 5000                   # about half the grid each
+    cols = np.arange(img.shape[1])
+    red_x, blue_x = (red.sum(0) * cols).sum() / red.sum(), (blue.sum(0) * cols).sum() / blue.sum()
+    assert abs(red_x - blue_x) > 0.25 * img.shape[1]               # side by side, not mixed
+    rows = np.arange(img.shape[0])
+    assert abs((red.sum(1) * rows).sum() / red.sum() - img.shape[0] / 2) < 0.15 * img.shape[0]
+
+
+def test_plot_curves_draws_both_lines(tmp_path):
+    import matplotlib.image as mpimg
     p = plot_curves({"run": ([10, 20, 30], [9.0, 5.0, 3.0])}, tmp_path / "c.png", reference={"ref": ([20], [4.0])})
-    assert p.stat().st_size > 1000
+    img = mpimg.imread(p)[:, :, :3]
+    coloured = np.abs(img - img.mean(axis=2, keepdims=True)).sum(axis=2) > 0.2    # not white, grey or black
+    assert coloured.sum() > 200
