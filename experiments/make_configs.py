@@ -24,10 +24,11 @@ def variant_of(table: int, row: dict):
     return {1: row.get("method"), 3: row.get("variant"), 4: row.get("initial_smoothing")}[table]
 
 
-def main():
+def main(root: Path = HERE / "configs"):
+    """Write every row config under ``root/table<N>/``."""
     info = meshes()
     for table, variants in TABLES.items():
-        out = HERE / "configs" / f"table{table}"
+        out = Path(root) / f"table{table}"
         out.mkdir(parents=True, exist_ok=True)
         for row in paper_rows(table):
             name, mesh = variant_of(table, row), row["model"]

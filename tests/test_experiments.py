@@ -126,3 +126,17 @@ def test_seeds_refits_a_row_with_other_seeds_and_noise_draws(results):
     (fast,) = [json.loads(x) for x in fast_lines.open()]
     assert fast["preset"] == "non-cad-fast" and lines[1]["preset"] != "non-cad-fast" and fast["iterations"] == 2
     assert seeds.main(["--table", "3", "--mesh", "sharp-sphere", "--variant", "ddmp", "--noise-seeds", "1"]) == 2
+
+
+def test_the_committed_row_configs_are_what_make_configs_writes(tmp_path):
+    """experiments/configs is generated: regenerating it must change nothing (no hand edits, no
+    stale files)."""
+    from pathlib import Path
+
+    from experiments.make_configs import main as make_configs
+    make_configs(tmp_path)
+    committed = Path(runner.__file__).parent / "configs"
+    names = sorted(p.relative_to(committed).as_posix() for p in committed.rglob("*.yaml"))
+    assert names == sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.yaml"))
+    for name in names:
+        assert (tmp_path / name).read_text() == (committed / name).read_text(), name
