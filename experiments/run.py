@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from ddmp.baselines import run_baseline
@@ -205,19 +206,44 @@ def collect(table: int, results: Path = RESULTS, folder=None) -> list:
                         "commit": metrics.get("commit", "")})
             row["diff_deg"] = row["aad_deg"] - row["paper_aad_deg"]
             row["ahd_flag"] = "AHD high" if row["ahd_1e-3"] > AHD_FLAG * row["paper_ahd_1e-3"] else ""
+            row["precision"] = metrics.get("precision", "fp32")
+            if cfg["method"] == "ddmp" and full:
+                seeds = seed_values(cfg, metrics, results)
+                if len(seeds) >= 3:
+                    aads = sorted(seeds.values())
+                    row.update({"seeds": " ".join(map(str, sorted(seeds))), "median_aad_deg": float(np.median(aads)),
+                                "min_aad_deg": aads[0], "max_aad_deg": aads[-1]})
             if cfg["method"] != "ddmp":
                 row["status"] = "baseline"
             elif not full:
                 row["status"] = "quick run"
             else:
-                row["status"] = "ok" if row["diff_deg"] <= TOLERANCE[m["input"]] else "miss"
+                judged = row.get("median_aad_deg", row["aad_deg"])      # the median of the seeds where run
+                row["status"] = "ok" if judged - row["paper_aad_deg"] <= TOLERANCE[m["input"]] else "miss"
         rows.append(row)
     return rows
 
 
+def seed_values(cfg: dict, metrics: dict, results: Path = RESULTS) -> dict:
+    """``{seed: AAD}`` of a full-length DDMP row: the row's own run, and the other network seeds
+    that ``experiments.seeds`` fitted on the same input with the same preset and length."""
+    seed0 = int(cfg.get("config", {}).get("seed", metrics.get("seed", 0)))
+    out = {seed0: metrics["output_aad_deg"]}
+    path = results / "investigations" / f"{cfg['slug']}_{cfg['mesh']}_seeds.jsonl"
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            r = json.loads(line)
+            same_input = r.get("noise_seed") in (None, cfg.get("noise_seed", 0))
+            same_fit = r.get("preset", cfg["preset"]) == cfg["preset"] and r["iterations"] == metrics["iterations"]
+            if same_input and same_fit:
+                out.setdefault(int(r["seed"]), r["output_aad_deg"])
+    return out
+
+
 COLUMNS = ["table", "mesh", "type", "variant", "input", "status", "paper_input_aad_deg", "input_aad_deg",
-           "paper_aad_deg", "aad_deg", "diff_deg", "paper_ahd_1e-3", "ahd_1e-3", "ahd_flag", "iterations",
-           "wall_s", "device", "threads", "commit"]
+           "paper_aad_deg", "aad_deg", "diff_deg", "seeds", "median_aad_deg", "min_aad_deg", "max_aad_deg",
+           "paper_ahd_1e-3", "ahd_1e-3", "ahd_flag", "iterations", "precision", "wall_s", "device", "threads",
+           "commit"]
 
 
 def _fmt(v, digits=2):
@@ -229,22 +255,27 @@ def _fmt(v, digits=2):
 def write(table: int, rows: list, results: Path = RESULTS) -> tuple:
     csv_path, md_path = results / f"table{table}.csv", results / f"table{table}.md"
     write_csv_atomic(csv_path, [{k: _fmt(r.get(k), 4) for k in COLUMNS} for r in rows], COLUMNS)
-    head = ["mesh", "variant", "input (ours / paper AAD)", "AAD ours", "AAD paper", "diff", "AHD ours",
-            "AHD paper", "status", "iterations", "wall s", "device", "commit"]
+    head = ["mesh", "variant", "input (ours / paper AAD)", "AAD ours", "AAD paper", "diff",
+            "median of seeds [range]", "AHD ours", "AHD paper", "status", "iterations", "precision", "wall s",
+            "device", "commit"]
     cells = []
     for r in rows:
         inp = f"{r['input']} ({_fmt(r.get('input_aad_deg'))} / {r['paper_input_aad_deg']})" \
             if r.get("input_aad_deg") is not None else r["input"]
         status = r["status"] + (f", {r['ahd_flag']}" if r.get("ahd_flag") else "")
+        seeds = (f"{r['median_aad_deg']:.2f} (seeds {r['seeds']}) [{r['min_aad_deg']:.2f}, {r['max_aad_deg']:.2f}]"
+                 if r.get("median_aad_deg") is not None else "")
         cells.append([
             r["mesh"], r["variant"], inp, _fmt(r.get("aad_deg")), _fmt(r["paper_aad_deg"]),
-            _fmt(r.get("diff_deg")) if r.get("diff_deg") is None else f"{r['diff_deg']:+.2f}",
+            _fmt(r.get("diff_deg")) if r.get("diff_deg") is None else f"{r['diff_deg']:+.2f}", seeds,
             _fmt(r.get("ahd_1e-3")), _fmt(r["paper_ahd_1e-3"]), status, _fmt(r.get("iterations")),
-            _fmt(r.get("wall_s"), 0), _fmt(r.get("device")), _fmt(r.get("commit"))])
+            _fmt(r.get("precision")), _fmt(r.get("wall_s"), 0), _fmt(r.get("device")), _fmt(r.get("commit"))])
     intro = (f"# Table {table}: this implementation beside the paper\n\n"
              "AAD in degrees, AHD in 1e-3 of the ground-truth bounding-box diagonal. "
              "Input: `exact` = the paper's own noisy file, `synthesized` = Gaussian noise made here "
-             "(level and seed in the config). Generated by `python -m experiments.run --table "
+             "(level and seed in the config). Where other network seeds were fitted "
+             "(`python -m experiments.seeds`), the median of all seeds and their range are shown, and the "
+             "status judges the median. Generated by `python -m experiments.run --table "
              f"{table}`.\n\n")
     write_text_atomic(md_path, intro + markdown_table(head, cells))
     return csv_path, md_path
@@ -289,7 +320,8 @@ def main(argv=None) -> int:
     if args.check:
         misses = [r for r in rows if r["status"] == "miss"]
         for r in misses:
-            print(f"MISS table {args.table} {r['mesh']} / {r['variant']}: AAD {r['aad_deg']:.2f} vs paper "
+            judged = f"median AAD {r['median_aad_deg']:.2f}" if r.get("median_aad_deg") else f"AAD {r['aad_deg']:.2f}"
+            print(f"MISS table {args.table} {r['mesh']} / {r['variant']}: {judged} vs paper "
                   f"{r['paper_aad_deg']:.2f} (+{TOLERANCE[r['input']]} allowed)", file=sys.stderr)
         checked = sum(r["status"] in ("ok", "miss") for r in rows)
         print(f"check: {checked - len(misses)} of {checked} full-length rows within tolerance")

@@ -140,3 +140,21 @@ def test_the_committed_row_configs_are_what_make_configs_writes(tmp_path):
     assert names == sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.yaml"))
     for name in names:
         assert (tmp_path / name).read_text() == (committed / name).read_text(), name
+
+
+def test_check_judges_the_median_of_the_seeds(results):
+    """A row with other seeds fitted is judged on the median of all its seeds: one unlucky seed
+    does not make a miss, and a lucky one does not hide it."""
+    fake_run(results, "fandisk", "ddmp", 1.93 + 0.5)                 # seed 0 alone: a miss (+0.3 allowed)
+    inv = results / "investigations"
+    inv.mkdir(parents=True)
+    lines = [{"seed": s, "noise_seed": None, "preset": "cad", "output_aad_deg": a, "iterations": 1000}
+             for s, a in ((1, 2.0), (2, 2.1))]
+    lines.append({"seed": 3, "noise_seed": None, "preset": "cad-fast", "output_aad_deg": 9.0, "iterations": 450})
+    (inv / "ddmp_fandisk_seeds.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    row = {(r["mesh"], r["variant"]): r for r in runner.collect(1, results)}[("fandisk", "DDMP")]
+    assert row["seeds"] == "0 1 2" and row["median_aad_deg"] == pytest.approx(2.1)   # the fast run is left out
+    assert row["min_aad_deg"] == pytest.approx(2.0) and row["max_aad_deg"] == pytest.approx(2.43)
+    assert row["status"] == "ok"
+    runner.write(1, [row], results)
+    assert "2.10 (seeds 0 1 2) [2.00, 2.43]" in (results / "table1.md").read_text()
