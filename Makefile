@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench real-scans fast-mode
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale real-scans fast-mode
 
 install: $(STAMP)
 
@@ -53,6 +53,11 @@ real-scans: install
 
 bench: install
 	$(BIN)/python -m bench.bench $(ARGS)
+
+# How load, set-up, s/iteration, peak RSS and evaluation grow from 50k to 1M faces (bench/scale.json, .md);
+# the 1M size needs about an hour and most of 24 GB here. ARGS="--faces 50000 100000" for a part of it.
+bench-scale: install
+	$(BIN)/python -m bench.scale $(ARGS)
 
 # Time to result: cad-fast / non-cad-fast against the Table 1 reference runs (bench/fast_mode/fast_mode.md)
 fast-mode: install

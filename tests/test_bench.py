@@ -35,3 +35,25 @@ def test_bench_writes_json_and_table_with_its_command(tmp_path, monkeypatch):
     table = out.with_suffix(".md").read_text()
     assert f"python -m bench.bench {' '.join(args)}" in table and f"({os.cpu_count()} CPUs" in table
     assert f"| {row['faces']} |" in table
+
+
+def test_scale_exponent_is_the_log_log_slope():
+    from bench import scale
+    rows = [{"faces": f, "peak_rss_mb": 100.0 * f ** 0.5,
+             "seconds": {k: 1e-3 * f ** (2.0 if k == "ahd" else 1.0) for k in scale.STAGES}} for f in (10, 100, 1000)]
+    a = scale.exponents(rows)
+    assert a["iteration"] == 1.0 and a["ahd"] == 2.0 and a["peak_rss_mb"] == 0.5
+
+
+def test_scale_runs_end_to_end(tmp_path, monkeypatch):
+    import json
+
+    from bench import scale
+    monkeypatch.chdir(ROOT)                          # the per-size subprocess runs `-m bench.scale`
+    out = tmp_path / "s.json"
+    assert scale.main(["--faces", "400", "800", "--iters", "1", "--threads", "1", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    faces = [r["faces"] for r in result["rows"]]
+    assert faces == sorted(faces) and len(faces) == 2
+    assert set(result["rows"][0]["seconds"]) == set(scale.STAGES) and result["rows"][0]["peak_rss_mb"] > 100
+    assert "exponent a" in out.with_suffix(".md").read_text() and "low_memory" in result["exponents"]

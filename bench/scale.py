@@ -1,0 +1,168 @@
+"""How each stage of a run grows with the mesh: load, set-up, s/iteration, peak memory, evaluation.
+
+    python -m bench.scale [--faces 50000 100000 250000 500000 1000000] [--iters 2] [--threads 2]
+                          [--mode low_memory|default] [--out bench/scale.json]
+
+For each size, a fresh subprocess makes the procedural part with about that many faces
+(``bench.bench.ring_for``) and its Gaussian-noise copy (0.3 mean edge lengths), writes both as
+OBJ, and times
+
+* ``load``: reading and checking the noisy file (``ddmp.mesh.load``: parse, validate, weld);
+* ``input``: ``ddmp.cleanup.prepare_input`` (weld, compact) and the normalizing transform;
+* ``smoothing``: the base shape S(x) of the real-scan preset (30 uniform Laplacian steps);
+* ``graphs``: both dual graphs with their GCN and mean operators;
+* ``iteration``: seconds per iteration of ``ddmp.denoise`` with the real-scan preset (the mean over
+  ``--iters`` iterations, the first included);
+* ``aad``, ``ahd``: the two scores of the output against the ground truth;
+
+and the process's peak RSS. Each figure's growth exponent ``a`` in ``figure ~ faces^a`` is a
+least-squares fit over the sizes run (``bench/scale.md``); a stage near 1 is linear. The load
+average is recorded before and after each size, since the machine is shared.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+STAGES = ("load", "input", "smoothing", "graphs", "iteration", "aad", "ahd")
+
+
+def run_one(faces: int, iters: int, mode: str) -> dict:
+    import numpy as np
+    import torch
+
+    from ddmp.cleanup import prepare_input
+    from ddmp.config import load_config
+    from ddmp.fit import denoise
+    from ddmp.graphs import face_graph, vertex_graph
+    from ddmp.mesh import Mesh, Transform, load, save
+    from ddmp.metrics import aad, ahd
+    from ddmp.noise import gaussian_noise
+    from ddmp.smoothing import smooth
+
+    from .bench import ring_for
+
+    V, F = ring_for(faces)
+    rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "mode": mode, "iterations": iters,
+           "threads": torch.get_num_threads(), "load_before": os.getloadavg()[0]}
+    t = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        noisy_path = save(Path(tmp) / "noisy.obj", gaussian_noise(V, F, 0.3, seed=0), F)
+        start = time.perf_counter()
+        noisy = load(noisy_path)
+        t["load"] = time.perf_counter() - start
+    gt = Mesh(V, F, "gt")
+    cfg = load_config("real-scan", iterations=iters, low_memory=(mode == "low_memory"))
+    start = time.perf_counter()
+    work, _ = prepare_input(noisy)
+    transform = Transform.fit(work.V, work.F)
+    Vn = transform.apply(work.V)
+    t["input"] = time.perf_counter() - start
+    start = time.perf_counter()
+    smooth(Vn, work.F, cfg.smoothing, cfg.smoothing_iterations)
+    t["smoothing"] = time.perf_counter() - start
+    start = time.perf_counter()
+    vertex_graph(work.F, work.n_vertices), face_graph(work.F)
+    t["graphs"] = time.perf_counter() - start
+    result = denoise(noisy, config=cfg)
+    t["iteration"] = result.metrics["s_per_iteration"]
+    rec["fit_setup_s"] = result.metrics["setup_time_s"]
+    start = time.perf_counter()
+    aad(result.mesh.V, gt.V, gt.F)
+    t["aad"] = time.perf_counter() - start
+    start = time.perf_counter()
+    ahd(result.mesh.V, result.mesh.F, gt.V, gt.F)
+    t["ahd"] = time.perf_counter() - start
+    rec["seconds"] = {k: round(v, 4) for k, v in t.items()}
+    rec["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    rec["load_after"] = os.getloadavg()[0]
+    assert np.isfinite(result.mesh.V).all()
+    return rec
+
+
+def exponents(rows: list) -> dict:
+    """``figure ~ faces^a``: the least-squares slope of log(figure) on log(faces), per figure."""
+    import numpy as np
+    if len(rows) < 2:
+        return {}
+    x = np.log([r["faces"] for r in rows])
+    out = {}
+    for k in (*STAGES, "peak_rss_mb"):
+        y = [r["peak_rss_mb"] if k == "peak_rss_mb" else r["seconds"][k] for r in rows]
+        if min(y) > 0:
+            out[k] = round(float(np.polyfit(x, np.log(y), 1)[0]), 2)
+    return out
+
+
+def table(rows: list, slopes: dict) -> str:
+    from ddmp.files import markdown_table
+    head = ["faces", "mode", *(f"{k} s" if k != "iteration" else "s/iteration" for k in STAGES), "peak RSS MB",
+            "load before/after"]
+    cells = [[f"{r['faces']:,}", r["mode"], *(r["seconds"][k] for k in STAGES), r["peak_rss_mb"],
+              f"{r['load_before']:.2f}/{r['load_after']:.2f}"] for r in rows]
+    if slopes:
+        cells.append(["exponent a", "", *(slopes.get(k, "") for k in STAGES), slopes.get("peak_rss_mb", ""), ""])
+    return markdown_table(head, cells)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--faces", type=int, nargs="+", default=[50000, 100000, 250000, 500000, 1000000])
+    ap.add_argument("--iters", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--mode", choices=("low_memory", "default"), default="low_memory")
+    ap.add_argument("--out", default="bench/scale.json")
+    ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    import torch
+    torch.set_num_threads(args.threads)
+    if args.one:
+        print(json.dumps(run_one(args.one, args.iters, args.mode)))
+        return 0
+    out = Path(args.out)
+    previous = json.loads(out.read_text())["rows"] if out.is_file() else []
+    rows = list(previous)
+    for faces in args.faces:
+        cmd = [sys.executable, "-m", "bench.scale", "--one", str(faces), "--iters", str(args.iters),
+               "--threads", str(args.threads), "--mode", args.mode]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode:
+            print(f"{faces} faces: failed ({done.stderr.strip().splitlines()[-1] if done.stderr else done.returncode})",
+                  file=sys.stderr)
+            continue
+        row = json.loads(done.stdout.strip().splitlines()[-1])
+        rows = [r for r in rows if not (r["mode"] == row["mode"] and r["faces"] == row["faces"])] + [row]
+        print(f"{row['faces']} faces: {row['seconds']['iteration']} s/iteration, {row['peak_rss_mb']} MB",
+              file=sys.stderr)
+        _write(out, rows, argv)                     # each finished size is kept, even if a later one is killed
+    return 0
+
+
+def _write(out: Path, rows: list, argv) -> None:
+    import platform
+
+    from ddmp.files import write_text_atomic
+
+    from .bench import cpu_model
+    rows = sorted(rows, key=lambda r: (r["mode"], r["faces"]))
+    by_mode = {m: [r for r in rows if r["mode"] == m] for m in sorted({r["mode"] for r in rows})}
+    slopes = {m: exponents(rs) for m, rs in by_mode.items()}
+    result = {"machine": {"cpu": cpu_model(), "cpus": os.cpu_count(), "platform": platform.platform()},
+              "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows, "exponents": slopes}
+    write_text_atomic(out, json.dumps(result, indent=1) + "\n")
+    text = (f"`python -m bench.scale {' '.join(argv if argv is not None else sys.argv[1:])}`, {result['date']}, "
+            f"{result['machine']['cpu']} ({result['machine']['cpus']} CPUs)\n\n")
+    for m, rs in by_mode.items():
+        text += f"### {m}\n\n" + table(rs, slopes[m]) + "\n"
+    write_text_atomic(out.with_suffix(".md"), text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
