@@ -1,7 +1,8 @@
 """How each stage of a run grows with the mesh: load, set-up, s/iteration, peak memory, evaluation.
 
     python -m bench.scale [--faces 50000 100000 250000 500000 1000000] [--iters 2] [--threads 2]
-                          [--mode low_memory|default] [--out bench/scale.json]
+                          [--mode low_memory|low_memory_fp16|low_memory_bf16|default]
+                          [--out bench/scale.json]
 
 For each size, a fresh subprocess makes the procedural part with about that many faces
 (``bench.bench.ring_for``) and its Gaussian-noise copy (0.3 mean edge lengths), writes both as
@@ -32,6 +33,7 @@ import time
 from pathlib import Path
 
 STAGES = ("load", "input", "smoothing", "graphs", "iteration", "aad", "ahd")
+MODES = ("low_memory", "low_memory_fp16", "low_memory_bf16", "default")
 
 
 def run_one(faces: int, iters: int, mode: str) -> dict:
@@ -59,7 +61,8 @@ def run_one(faces: int, iters: int, mode: str) -> dict:
         noisy = load(noisy_path)
         t["load"] = time.perf_counter() - start
     gt = Mesh(V, F, "gt")
-    cfg = load_config("real-scan", iterations=iters, low_memory=(mode == "low_memory"))
+    cfg = load_config("real-scan", iterations=iters, low_memory=mode.startswith("low_memory"),
+                      saved_precision=mode.split("_")[-1] if mode.endswith(("fp16", "bf16")) else "fp32")
     start = time.perf_counter()
     work, _ = prepare_input(noisy)
     transform = Transform.fit(work.V, work.F)
@@ -117,7 +120,8 @@ def main(argv=None) -> int:
     ap.add_argument("--faces", type=int, nargs="+", default=[50000, 100000, 250000, 500000, 1000000])
     ap.add_argument("--iters", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--mode", choices=("low_memory", "default"), default="low_memory")
+    ap.add_argument("--mode", choices=MODES, default="low_memory",
+                    help="low_memory: checkpointing; _fp16/_bf16: its saved block inputs in that precision")
     ap.add_argument("--out", default="bench/scale.json")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)

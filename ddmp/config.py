@@ -58,6 +58,7 @@ class Config:
     vertex_update_iterations: int = 10
     # speed and memory (off in the reference presets)
     low_memory: bool = False       # activation checkpointing, freed memory returned at once
+    saved_precision: str = "fp32"  # low_memory: block inputs kept for the backward pass in fp32 | fp16 | bf16
     precision: str = "fp32"        # fp32 | tf32 (CUDA matmuls) | bf16 (autocast)
     # networks
     code_dim: int = 16
@@ -79,6 +80,8 @@ class Config:
             raise InputError(f"config: betas must be two numbers in [0, 1), got {list(self.betas)!r}")
         if any(w < 1 for w in self.widths):
             raise InputError(f"config: widths must be positive integers, got {list(self.widths)!r}")
+        if self.saved_precision not in ("fp32", "fp16", "bf16"):
+            raise InputError(f"config: saved_precision must be fp32, fp16 or bf16, got '{self.saved_precision}'")
         if self.bnf_source not in ("normnet", "posnet"):
             raise InputError(f"config: bnf_source must be normnet or posnet, got '{self.bnf_source}'")
         if self.smoothing not in SMOOTHING_METHODS:

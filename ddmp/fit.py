@@ -157,9 +157,11 @@ def init_state(p: Problem, cfg: Config, frame: InputFrame) -> FitState:
     reproducible: the networks' initial weights come from the global generator.
     """
     device = p.x_in.device
-    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope, checkpoint=cfg.low_memory).to(device) \
+    saved = {"fp32": torch.float32, "fp16": torch.float16, "bf16": torch.bfloat16}[cfg.saved_precision]
+    kw = dict(checkpoint=cfg.low_memory, saved_dtype=saved)
+    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope, **kw).to(device) \
         if cfg.networks != "normnet" else None
-    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope, checkpoint=cfg.low_memory).to(device) \
+    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope, **kw).to(device) \
         if cfg.networks != "posnet" else None
     gen = torch.Generator().manual_seed(cfg.seed)
     z = torch.randn(p.x_in.shape[0], cfg.code_dim, generator=gen).to(device)

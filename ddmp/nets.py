@@ -74,14 +74,18 @@ class GCNStack(nn.Module):
         fast: use :func:`gcn_layer` (needs a symmetric ``adj_t``) instead of ``GCNConv.forward``.
         checkpoint: recompute each block's activations in the backward pass instead of keeping
             them (activation checkpointing: less memory, about one more forward pass of time).
+        saved_dtype: with ``checkpoint``, the dtype in which each block's input is kept for the
+            recomputation (``torch.float16`` halves the largest memory of a big fit; the block then
+            computes in float32 from the rounded input, in the forward and the backward pass alike).
 
     Shapes: ``x [n, in_channels]``, ``adj_t`` sparse ``[n, n]`` -> ``[n, out_channels]``.
     """
 
     def __init__(self, in_channels: int, widths: Sequence[int] = WIDTHS, out_channels: int = 3,
-                 negative_slope: float = 0.01, fast: bool = True, checkpoint: bool = False):
+                 negative_slope: float = 0.01, fast: bool = True, checkpoint: bool = False,
+                 saved_dtype: torch.dtype = torch.float32):
         super().__init__()
-        self.fast, self.checkpoint = fast, checkpoint
+        self.fast, self.checkpoint, self.saved_dtype = fast, checkpoint, saved_dtype
         dims = [in_channels, *widths]
         self.convs = nn.ModuleList(GCNConv(a, b, normalize=False) for a, b in zip(dims[:-1], dims[1:]))
         self.norms = nn.ModuleList(nn.BatchNorm1d(b) for b in widths)
@@ -90,11 +94,18 @@ class GCNStack(nn.Module):
 
     def forward(self, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
         for conv, norm in zip(self.convs, self.norms):
-            if self.checkpoint and torch.is_grad_enabled():
+            if self.checkpoint and torch.is_grad_enabled() and self.saved_dtype != x.dtype:
+                # only the rounded copy is kept; the float32 output of the last block is freed here
+                x = torch.utils.checkpoint.checkpoint(self._block_from, conv, norm, x.to(self.saved_dtype), adj_t,
+                                                      use_reentrant=False)
+            elif self.checkpoint and torch.is_grad_enabled():
                 x = torch.utils.checkpoint.checkpoint(self._block, conv, norm, x, adj_t, use_reentrant=False)
             else:
                 x = self._block(conv, norm, x, adj_t)
         return self.head(x)
+
+    def _block_from(self, conv: GCNConv, norm: nn.BatchNorm1d, saved: torch.Tensor, adj_t: torch.Tensor):
+        return self._block(conv, norm, saved.float(), adj_t)
 
     def _block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
         h = norm(gcn_layer(conv, x, adj_t, bias=False) if self.fast else conv(x, adj_t))

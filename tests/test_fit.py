@@ -187,3 +187,25 @@ def test_low_memory_mode_returns_freed_memory():
     kept = {mode: float(subprocess.run([sys.executable, "-c", script, mode], capture_output=True, text=True,
                                        check=True).stdout) for mode in ("off", "on")}
     assert kept["off"] > 8 and kept["on"] < 2, kept
+
+
+@pytest.mark.parametrize("saved,tol", [(torch.float16, 2e-3), (torch.bfloat16, 2e-2)])
+def test_low_memory_with_16_bit_saved_inputs_rounds_only_the_saved_inputs(ring, saved, tol):
+    """Keeping each checkpointed block's input in 16 bits changes a network's output by about that
+    format's rounding carried through 12 blocks (measured here: fp16 7e-4, bf16 6e-3 relative) and
+    its gradients by a few percent (fp16 3e-2, bf16 4e-2: batch norm's backward amplifies it)."""
+    from ddmp.graphs import vertex_graph
+    from ddmp.nets import PosNet
+    V, F = ring
+    adj = vertex_graph(F, len(V)).adj_t
+    z = torch.randn(len(V), 16, generator=torch.Generator().manual_seed(0))
+    out = {}
+    for name, kw in (("fp32", {}), ("saved", {"saved_dtype": saved})):
+        torch.manual_seed(0)
+        net = PosNet(checkpoint=True, **kw)
+        y = net(z, adj)
+        y.pow(2).sum().backward()
+        out[name] = (y.detach(), torch.cat([p.grad.ravel() for p in net.parameters() if p.grad is not None]))
+    (y0, g0), (y1, g1) = out["fp32"], out["saved"]
+    assert not torch.equal(y0, y1)                                   # the rounding is in effect
+    assert (y1 - y0).norm() / y0.norm() < tol and (g1 - g0).norm() / g0.norm() < 0.1
