@@ -63,6 +63,11 @@ def gcn_layer(conv: GCNConv, x: torch.Tensor, adj_t: torch.Tensor, bias: bool = 
     return h + conv.bias if bias and conv.bias is not None else h
 
 
+def _full(x: torch.Tensor) -> torch.Tensor:
+    """``x`` in float32 if it is a 16-bit float (float64 stays float64)."""
+    return x.float() if x.dtype in (torch.float16, torch.bfloat16) else x
+
+
 class GCNStack(nn.Module):
     """``len(widths)`` blocks of ``GCNConv -> BatchNorm1d -> LeakyReLU``, then the two-layer head.
 
@@ -93,19 +98,32 @@ class GCNStack(nn.Module):
         self.head = nn.Sequential(nn.Linear(widths[-1], 16), nn.LeakyReLU(negative_slope), nn.Linear(16, out_channels))
 
     def forward(self, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
-        for conv, norm in zip(self.convs, self.norms):
-            if self.checkpoint and torch.is_grad_enabled() and self.saved_dtype != x.dtype:
-                # only the rounded copy is kept; the float32 output of the last block is freed here
-                x = torch.utils.checkpoint.checkpoint(self._block_from, conv, norm, x.to(self.saved_dtype), adj_t,
-                                                      use_reentrant=False)
-            elif self.checkpoint and torch.is_grad_enabled():
-                x = torch.utils.checkpoint.checkpoint(self._block, conv, norm, x, adj_t, use_reentrant=False)
+        last = len(self.convs) - 1
+        for i, (conv, norm) in enumerate(zip(self.convs, self.norms)):
+            if i in (0, last):
+                # Under bf16 autocast the first and last blocks and the head stay in float32: they
+                # are narrow (cheap), and bf16 there quantizes what the losses see (measured: the
+                # angle between bf16 and fp32 NormNet normals at initialization on fandisk falls
+                # from 1.68 to 0.85 deg). Outside autocast this changes nothing.
+                with torch.autocast(device_type=x.device.type, enabled=False):
+                    x = self._run_block(conv, norm, _full(x), adj_t)
             else:
-                x = self._block(conv, norm, x, adj_t)
-        return self.head(x)
+                x = self._run_block(conv, norm, x, adj_t)
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            return self.head(_full(x))
+
+    def _run_block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
+        """One block, checkpointed in the low-memory mode (its input kept in ``saved_dtype``)."""
+        if not (self.checkpoint and torch.is_grad_enabled()):
+            return self._block(conv, norm, x, adj_t)
+        if self.saved_dtype in (torch.float16, torch.bfloat16) and x.dtype == torch.float32:
+            # only the rounded copy is kept; the float32 output of the last block is freed here
+            return torch.utils.checkpoint.checkpoint(self._block_from, conv, norm, x.to(self.saved_dtype), adj_t,
+                                                     use_reentrant=False)
+        return torch.utils.checkpoint.checkpoint(self._block, conv, norm, x, adj_t, use_reentrant=False)
 
     def _block_from(self, conv: GCNConv, norm: nn.BatchNorm1d, saved: torch.Tensor, adj_t: torch.Tensor):
-        return self._block(conv, norm, saved.float(), adj_t)
+        return self._block(conv, norm, _full(saved), adj_t)
 
     def _block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
         h = norm(gcn_layer(conv, x, adj_t, bias=False) if self.fast else conv(x, adj_t))
