@@ -14,7 +14,6 @@ so the same code runs a table, a folder or a tuning study, on a laptop or a clus
 """
 from __future__ import annotations
 
-import csv
 import json
 import traceback
 from dataclasses import dataclass, field
@@ -22,7 +21,7 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 from .errors import InputError
-from .files import write_text_atomic
+from .files import write_csv_atomic
 
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
 COLUMNS = ["name", "status", "error", "input", "input_aad_deg", "output_aad_deg", "input_ahd", "output_ahd",
@@ -192,13 +191,7 @@ def denoise_job(job: Job, threads: int) -> dict:
 
 def write_csv(rows: Sequence[dict], path) -> Path:
     """``rows`` sorted by name, in :data:`COLUMNS` order (written atomically)."""
-    import io
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
-    w.writeheader()
-    for r in sorted(rows, key=lambda r: r["name"]):
-        w.writerow({k: ("" if r.get(k) is None else r[k]) for k in COLUMNS})
-    return write_text_atomic(Path(path), buf.getvalue())
+    return write_csv_atomic(Path(path), sorted(rows, key=lambda r: r["name"]), COLUMNS)
 
 
 def batch_folder(folder, out, *, force: bool = False, cpus_per_run: float = 2, gpus_per_run: float = 0,

@@ -13,15 +13,13 @@ rest. The best trial is written as a YAML preset that ``ddmp denoise --config`` 
 """
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
 from .errors import InputError
-from .files import write_text_atomic
+from .files import write_csv_atomic, write_text_atomic
 
 WEIGHTS = ("k_pos", "k_lap", "k_nrm", "k_bnf", "k_con")
 
@@ -167,11 +165,7 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
 
 
 def _write_trials(rows: Sequence[dict], out: Path) -> Path:
-    buf = io.StringIO()
     names = list(rows[0]) if rows else list(WEIGHTS)
-    w = csv.DictWriter(buf, fieldnames=names)
-    w.writeheader()
     # means over more meshes first: a mean over one mesh is not comparable with one over four
-    for r in sorted(rows, key=lambda r: (-(r["meshes_done"] or 0), r["mean_aad"] is None, r["mean_aad"] or 0)):
-        w.writerow({k: "" if r.get(k) is None else r[k] for k in names})
-    return write_text_atomic(out.with_suffix(".trials.csv"), buf.getvalue())
+    ordered = sorted(rows, key=lambda r: (-(r["meshes_done"] or 0), r["mean_aad"] is None, r["mean_aad"] or 0))
+    return write_csv_atomic(out.with_suffix(".trials.csv"), ordered, names)
