@@ -153,7 +153,7 @@ class FitState:
 def init_state(p: Problem, cfg: Config, frame: InputFrame) -> FitState:
     """Both networks (or the one a variant fits), the code ``z ~ N(0, 1)`` and one Adam each.
 
-    ``torch.manual_seed(cfg.seed)`` must have been called before :func:`prepare` for a run to be
+    ``torch.manual_seed(cfg.seed)`` must have been called before this for a run to be
     reproducible: the networks' initial weights come from the global generator.
     """
     device = p.x_in.device
