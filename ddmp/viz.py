@@ -31,7 +31,7 @@ def error_colors(errors, cmap: str = "jet", bytes: bool = False) -> np.ndarray:
     return colormaps[cmap](np.clip((np.asarray(errors) - lo) / (hi - lo), 0, 1), bytes=bytes)
 
 
-def _savefig(fig, path, dpi: int) -> Path:
+def _savefig(fig, path, dpi: int, colors: int = 128) -> Path:
     """Write the figure atomically (:func:`ddmp.files.atomic_path`) and close it; a PNG as a
     128-colour palette image (a third of the size of RGBA, and flat-shaded faces need no more)."""
     import io
@@ -48,18 +48,18 @@ def _savefig(fig, path, dpi: int) -> Path:
                 buf = io.BytesIO()
                 fig.savefig(buf, dpi=dpi, format="png")
                 buf.seek(0)
-                palette_png(buf, tmp)
+                palette_png(buf, tmp, colors)
     finally:
         plt.close(fig)
     return Path(path)
 
 
-def palette_png(source, target) -> None:
-    """Re-encode a PNG (a path or file object) as an optimized 128-colour palette PNG, undithered."""
+def palette_png(source, target, colors: int = 128) -> None:
+    """Re-encode a PNG (a path or file object) as an optimized palette PNG of ``colors`` colours, undithered."""
     from PIL import Image
     with Image.open(source) as im:
         rgb = im.convert("RGB")
-    rgb.quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(target, format="PNG",
+    rgb.quantize(colors=colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(target, format="PNG",
                                                                                           optimize=True)
 
 
@@ -122,7 +122,7 @@ def draw_mesh(ax, V: np.ndarray, F: np.ndarray, errors: Optional[np.ndarray] = N
 
 
 def render(panels: Sequence[dict], path, views: Sequence = VIEWS[:1], size: tuple = (4.0, 4.0),
-           colorbar: bool = True, dpi: int = 100, pixels: Optional[tuple] = None) -> Path:
+           colorbar: bool = True, dpi: int = 100, pixels: Optional[tuple] = None, colors: int = 128) -> Path:
     """Render ``panels`` (dicts with ``V``, ``F``, optional ``errors``, ``title``) side by side,
     one row per view (one panel: the views side by side), to a PNG at ``path``.
 
@@ -151,7 +151,7 @@ def render(panels: Sequence[dict], path, views: Sequence = VIEWS[:1], size: tupl
         sm = cm.ScalarMappable(norm=Normalize(*ERROR_RANGE_DEG), cmap="jet")
         cax = fig.add_axes([0.89, 0.2, 0.015, 0.6])
         fig.colorbar(sm, cax=cax, label="angular error (deg)")
-    return _savefig(fig, path, dpi)
+    return _savefig(fig, path, dpi, colors)
 
 
 def _log_degrees(ax) -> None:

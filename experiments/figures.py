@@ -22,7 +22,9 @@ def figures_for(cfg: dict, noisy, gt, run: Path, results: Path = HERE / "results
               dict(V=out.V, F=out.F, errors=face_angle_errors(out.V, gt.V, gt.F).numpy(),
                    title=f"{cfg['variant']}  {metrics['output_aad_deg']:.2f} deg"),
               dict(V=gt.V, F=gt.F, errors=None, title="ground truth")]
-    paths = [render(panels, FIGURES / f"{cfg['mesh']}_{cfg['slug']}.png", views=[(35, 25), (215, 25)])]
+    # 3 inches a panel and 64 colours: the committed figures stay small (experiments/results < 3 MB)
+    paths = [render(panels, FIGURES / f"{cfg['mesh']}_{cfg['slug']}.png", views=[(35, 25), (215, 25)],
+                    size=(3.0, 3.0), colors=64)]
     curve = [(h["iteration"], h["aad_deg"]) for h in read_curve(run) if "aad_deg" in h]
     if curve:
         reference = {}
