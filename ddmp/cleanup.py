@@ -78,7 +78,7 @@ def repair(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     ca = np.concatenate([corner[:, 0], corner[:, 1], corner[:, 2]])
     cb = np.concatenate([corner[:, 1], corner[:, 2], corner[:, 0]])
     lo, hi = np.minimum(a, b), np.maximum(a, b)
-    edge, inverse, count = np.unique(np.stack([lo, hi], 1), axis=0, return_inverse=True, return_counts=True)
+    _, inverse, count = np.unique(np.stack([lo, hi], 1), axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.ravel()
     report["non_manifold_edges"] = int((count > 2).sum())
     manifold = count[inverse] == 2
