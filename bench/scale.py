@@ -36,7 +36,7 @@ STAGES = ("load", "input", "smoothing", "graphs", "iteration", "aad", "ahd")
 MODES = ("low_memory", "low_memory_fp16", "low_memory_bf16", "default")
 
 
-def run_one(faces: int, iters: int, mode: str) -> dict:
+def run_one(faces: int, iters: int, mode: str, precision: str = "fp32") -> dict:
     import numpy as np
     import torch
 
@@ -52,7 +52,8 @@ def run_one(faces: int, iters: int, mode: str) -> dict:
     from .bench import ring_for
 
     V, F = ring_for(faces)
-    rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "mode": mode, "iterations": iters,
+    rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "mode": mode, "precision": precision,
+           "iterations": iters,
            "threads": torch.get_num_threads(), "load_before": os.getloadavg()[0]}
     t = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -62,7 +63,8 @@ def run_one(faces: int, iters: int, mode: str) -> dict:
         t["load"] = time.perf_counter() - start
     gt = Mesh(V, F, "gt")
     cfg = load_config("real-scan", iterations=iters, low_memory=mode.startswith("low_memory"),
-                      saved_precision=mode.split("_")[-1] if mode.endswith(("fp16", "bf16")) else "fp32")
+                      saved_precision=mode.split("_")[-1] if mode.endswith(("fp16", "bf16")) else "fp32",
+                      precision=precision)
     start = time.perf_counter()
     work, _ = prepare_input(noisy)
     transform = Transform.fit(work.V, work.F)
@@ -108,7 +110,7 @@ def table(rows: list, slopes: dict) -> str:
     from ddmp.files import markdown_table
     head = ["faces", "mode", *(f"{k} s" if k != "iteration" else "s/iteration" for k in STAGES), "peak RSS MB",
             "load before/after"]
-    cells = [[f"{r['faces']:,}", r["mode"], *(r["seconds"][k] for k in STAGES), r["peak_rss_mb"],
+    cells = [[f"{r['faces']:,}", _key(r), *(r["seconds"][k] for k in STAGES), r["peak_rss_mb"],
               f"{r['load_before']:.2f}/{r['load_after']:.2f}"] for r in rows]
     if slopes:
         cells.append(["exponent a", "", *(slopes.get(k, "") for k in STAGES), slopes.get("peak_rss_mb", ""), ""])
@@ -122,31 +124,39 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--mode", choices=MODES, default="low_memory",
                     help="low_memory: checkpointing; _fp16/_bf16: its saved block inputs in that precision")
+    ap.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
+                    help="compute precision of the fit (bf16: autocast; pays on CPUs with AMX-BF16)")
     ap.add_argument("--out", default="bench/scale.json")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     import torch
     torch.set_num_threads(args.threads)
     if args.one:
-        print(json.dumps(run_one(args.one, args.iters, args.mode)))
+        print(json.dumps(run_one(args.one, args.iters, args.mode, args.precision)))
         return 0
     out = Path(args.out)
     previous = json.loads(out.read_text())["rows"] if out.is_file() else []
     rows = list(previous)
     for faces in args.faces:
         cmd = [sys.executable, "-m", "bench.scale", "--one", str(faces), "--iters", str(args.iters),
-               "--threads", str(args.threads), "--mode", args.mode]
+               "--threads", str(args.threads), "--mode", args.mode, "--precision", args.precision]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode:
             print(f"{faces} faces: failed ({done.stderr.strip().splitlines()[-1] if done.stderr else done.returncode})",
                   file=sys.stderr)
             continue
         row = json.loads(done.stdout.strip().splitlines()[-1])
-        rows = [r for r in rows if not (r["mode"] == row["mode"] and r["faces"] == row["faces"])] + [row]
+        rows = [r for r in rows if _key(r) != _key(row) or r["faces"] != row["faces"]] + [row]
         print(f"{row['faces']} faces: {row['seconds']['iteration']} s/iteration, {row['peak_rss_mb']} MB",
               file=sys.stderr)
         _write(out, rows, argv)                     # each finished size is kept, even if a later one is killed
     return 0
+
+
+def _key(row: dict) -> str:
+    """The series a row belongs to: its mode, and its compute precision where that is not fp32."""
+    precision = row.get("precision", "fp32")
+    return row["mode"] if precision == "fp32" else f"{row['mode']} + {precision} compute"
 
 
 def _write(out: Path, rows: list, argv) -> None:
@@ -155,8 +165,8 @@ def _write(out: Path, rows: list, argv) -> None:
     from ddmp.files import write_text_atomic
 
     from .bench import cpu_model
-    rows = sorted(rows, key=lambda r: (r["mode"], r["faces"]))
-    by_mode = {m: [r for r in rows if r["mode"] == m] for m in sorted({r["mode"] for r in rows})}
+    rows = sorted(rows, key=lambda r: (_key(r), r["faces"]))
+    by_mode = {m: [r for r in rows if _key(r) == m] for m in sorted({_key(r) for r in rows})}
     slopes = {m: exponents(rs) for m, rs in by_mode.items()}
     result = {"machine": {"cpu": cpu_model(), "cpus": os.cpu_count(), "platform": platform.platform()},
               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows, "exponents": slopes}

@@ -184,6 +184,22 @@ def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
     return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=n, eta_min=eta_min)
 
 
+@contextlib.contextmanager
+def frozen_running_stats(net: torch.nn.Module):
+    """Batch norm leaves its running statistics alone inside (for an extra forward pass)."""
+    norms = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    kept = [(m.momentum, None if m.num_batches_tracked is None else m.num_batches_tracked.clone()) for m in norms]
+    for m in norms:
+        m.momentum = 0.0
+    try:
+        yield
+    finally:
+        for m, (momentum, count) in zip(norms, kept):
+            m.momentum = momentum
+            if count is not None:
+                m.num_batches_tracked.copy_(count)
+
+
 def precision_context(precision: str, device: torch.device):
     """Autocast for ``bf16``; nothing for ``fp32`` and ``tf32`` (set once by :func:`ddmp.runtime.set_precision`).
     The losses always run in float32, outside this context."""
@@ -203,9 +219,19 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     """
     cfg, p = state.config, state.problem
     state._cache.clear()
+    # In the low-memory mode the two networks' activations are never held at once: PosNet first
+    # runs without a graph, the loss's backward pass stops at its output, and PosNet is run again
+    # for its own half. The same gradients, for one more PosNet forward pass.
+    one_at_a_time = cfg.low_memory and state.posnet is not None and state.normnet is not None
     # forward
     with precision_context(cfg.precision, p.x_in.device):
-        x_out = p.x_smooth + state.posnet(state.z, p.vertex_graph.adj_t).float() if state.posnet is not None else p.x_in
+        if state.posnet is None:
+            x_out = p.x_in
+        elif one_at_a_time:
+            with torch.no_grad(), frozen_running_stats(state.posnet):
+                x_out = (p.x_smooth + state.posnet(state.z, p.vertex_graph.adj_t).float()).requires_grad_()
+        else:
+            x_out = p.x_smooth + state.posnet(state.z, p.vertex_graph.adj_t).float()
         n_out = state.normnet(p.features, p.face_graph.adj_t).float() if state.normnet is not None else None
     # loss
     terms = loss_terms(x_out, n_out, p, cfg)
@@ -215,6 +241,11 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     for opt in state.optimizers:
         opt.zero_grad(set_to_none=True)
     loss.backward()
+    if one_at_a_time:
+        with precision_context(cfg.precision, p.x_in.device):
+            again = state.posnet(state.z, p.vertex_graph.adj_t).float()
+        again.backward(x_out.grad)
+        x_out = x_out.detach()
     if state.normnet is not None:
         torch.nn.utils.clip_grad_norm_(state.normnet.parameters(), cfg.grad_clip_nrm)
     for opt, sched in zip(state.optimizers, state.schedulers):

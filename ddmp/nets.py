@@ -106,17 +106,19 @@ class GCNStack(nn.Module):
                 # angle between bf16 and fp32 NormNet normals at initialization on fandisk falls
                 # from 1.68 to 0.85 deg). Outside autocast this changes nothing.
                 with torch.autocast(device_type=x.device.type, enabled=False):
-                    x = self._run_block(conv, norm, _full(x), adj_t)
+                    # the network's own input (7 or 16 channels) is kept unrounded in the low-memory mode
+                    x = self._run_block(conv, norm, _full(x), adj_t, round_saved=i != 0)
             else:
                 x = self._run_block(conv, norm, x, adj_t)
         with torch.autocast(device_type=x.device.type, enabled=False):
             return self.head(_full(x))
 
-    def _run_block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
-        """One block, checkpointed in the low-memory mode (its input kept in ``saved_dtype``)."""
+    def _run_block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor,
+                   round_saved: bool = True) -> torch.Tensor:
+        """One block, checkpointed in the low-memory mode (its input kept in ``saved_dtype`` if ``round_saved``)."""
         if not (self.checkpoint and torch.is_grad_enabled()):
             return self._block(conv, norm, x, adj_t)
-        if self.saved_dtype in (torch.float16, torch.bfloat16) and x.dtype == torch.float32:
+        if round_saved and self.saved_dtype in (torch.float16, torch.bfloat16) and x.dtype == torch.float32:
             # only the rounded copy is kept; the float32 output of the last block is freed here
             return torch.utils.checkpoint.checkpoint(self._block_from, conv, norm, x.to(self.saved_dtype), adj_t,
                                                      use_reentrant=False)

@@ -209,3 +209,21 @@ def test_low_memory_with_16_bit_saved_inputs_rounds_only_the_saved_inputs(ring, 
     (y0, g0), (y1, g1) = out["fp32"], out["saved"]
     assert not torch.equal(y0, y1)                                   # the rounding is in effect
     assert (y1 - y0).norm() / y0.norm() < tol and (g1 - g0).norm() / g0.norm() < 0.1
+
+
+@pytest.mark.parametrize("saved", [torch.float16, torch.bfloat16])
+def test_low_memory_keeps_the_network_input_unrounded(ring, saved):
+    """Only hidden activations are kept in 16 bits: the input (here PosNet's code) is saved as it is,
+    so the recomputed first block sees exactly what the forward pass saw."""
+    from ddmp.graphs import vertex_graph
+    from ddmp.nets import PosNet
+    V, F = ring
+    adj = vertex_graph(F, len(V)).adj_t
+    z = torch.randn(len(V), 16, generator=torch.Generator().manual_seed(0))
+    kept = []
+    with torch.autograd.graph.saved_tensors_hooks(lambda t: kept.append(t) or t, lambda t: t):
+        PosNet(checkpoint=True, saved_dtype=saved)(z, adj)
+    hidden = [t for t in kept if t.dim() == 2 and t.shape[0] == len(V) and t.shape[1] in (64, 128, 256, 512)]
+    assert any(t is z for t in kept)
+    assert not any(t.shape == z.shape and t.dtype == saved for t in kept)
+    assert hidden and all(t.dtype == saved for t in hidden)
