@@ -137,7 +137,8 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     cfg = load_config("cad")
     V, F = ring_for(target_faces)
     rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "threads": torch.get_num_threads(),
-           "device": str(device), "fast_path": fast, "low_memory": checkpoint, "load_before": os.getloadavg()}
+           "device": str(device), "fast_path": fast, "low_memory": checkpoint, "precision": cfg.precision,
+           "load_before": os.getloadavg()}
     # the low-memory mode of a fit (low_memory: true) also returns freed memory at once; so does the bench
     rec["prompt_release"] = (checkpoint or prompt_release) and release_freed_memory_promptly()
     stage = {}
@@ -270,8 +271,10 @@ def main(argv=None):
         print(f"{rows[-1]['faces']} faces: {rows[-1]['iteration_s']['iteration']} s/iteration "
               f"({rows[-1]['ratio_to_floor']} x floor)", file=sys.stderr)
     import ddmp
+    from ddmp.runtime import has_fast_bf16
     result = {"machine": {"platform": platform.platform(), "processor": platform.processor(), "cpu": cpu_model(),
-                          "cpus": os.cpu_count(), "torch": torch.__version__, "ddmp": ddmp.__version__},
+                          "cpus": os.cpu_count(), "fast_bf16": has_fast_bf16(args.device), "torch": torch.__version__,
+                          "ddmp": ddmp.__version__},
               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows}
     out = Path(args.out)
     from ddmp.files import write_text_atomic  # a killed run leaves the last result whole; makes the folder
@@ -280,8 +283,8 @@ def main(argv=None):
     # the table beside its JSON, saying where and how it was measured
     write_text_atomic(out.with_suffix(".md"),
         f"`python -m bench.bench {' '.join(argv if argv is not None else sys.argv[1:])}`, {result['date']}, "
-        f"{m['cpu'] or m['processor']} ({m['cpus']} CPUs, {m['platform']}), torch {m['torch']}, "
-        f"device {args.device}\n\n"
+        f"{m['cpu'] or m['processor']} ({m['cpus']} CPUs, {m['platform']}, "
+        f"{'with' if m['fast_bf16'] else 'without'} fast bf16), torch {m['torch']}, device {args.device}, fp32\n\n"
         + table(rows) + "\n")
     print(table(rows))
     return 0

@@ -168,11 +168,14 @@ def _write(out: Path, rows: list, argv) -> None:
     rows = sorted(rows, key=lambda r: (_key(r), r["faces"]))
     by_mode = {m: [r for r in rows if _key(r) == m] for m in sorted({_key(r) for r in rows})}
     slopes = {m: exponents(rs) for m, rs in by_mode.items()}
-    result = {"machine": {"cpu": cpu_model(), "cpus": os.cpu_count(), "platform": platform.platform()},
+    from ddmp.runtime import has_fast_bf16
+    result = {"machine": {"cpu": cpu_model(), "cpus": os.cpu_count(), "platform": platform.platform(),
+                          "fast_bf16": has_fast_bf16("cpu")},
               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows, "exponents": slopes}
     write_text_atomic(out, json.dumps(result, indent=1) + "\n")
     text = (f"`python -m bench.scale {' '.join(argv if argv is not None else sys.argv[1:])}`, {result['date']}, "
-            f"{result['machine']['cpu']} ({result['machine']['cpus']} CPUs)\n\n")
+            f"{result['machine']['cpu']} ({result['machine']['cpus']} CPUs, "
+            f"{'with' if result['machine']['fast_bf16'] else 'without'} AMX-BF16)\n\n")
     for m, rs in by_mode.items():
         text += f"### {m}\n\n" + table(rs, slopes[m]) + "\n"
     write_text_atomic(out.with_suffix(".md"), text)

@@ -59,7 +59,7 @@ class Config:
     # speed and memory (off in the reference presets)
     low_memory: bool = False       # activation checkpointing, freed memory returned at once
     saved_precision: str = "fp32"  # low_memory: block inputs kept for the backward pass in fp32 | fp16 | bf16
-    precision: str = "fp32"        # fp32 | tf32 (CUDA matmuls) | bf16 (autocast)
+    precision: str = "fp32"        # fp32 | tf32 (CUDA matmuls) | bf16 (autocast) | auto: bf16 where the chip has it
     # networks
     code_dim: int = 16
     widths: tuple = WIDTHS
@@ -100,8 +100,8 @@ class Config:
             raise InputError("config: output: vertex_update needs NormNet (networks: both or normnet)")
         if self.lr_schedule not in ("constant", "cosine"):
             raise InputError(f"config: lr_schedule must be constant or cosine, got '{self.lr_schedule}'")
-        if self.precision not in ("fp32", "tf32", "bf16"):
-            raise InputError(f"config: precision must be fp32, tf32 or bf16, got '{self.precision}'")
+        if self.precision not in ("fp32", "tf32", "bf16", "auto"):
+            raise InputError(f"config: precision must be fp32, tf32, bf16 or auto, got '{self.precision}'")
         if not self.widths:
             raise InputError("config: widths must not be empty")
 

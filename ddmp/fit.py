@@ -32,7 +32,7 @@ from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_los
 from .mesh import Mesh, Transform, face_areas, face_centroids, face_normals
 from .nets import NormNet, PosNet
 from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
-from .runtime import release_freed_memory_promptly, resolve_device, set_precision, versions
+from .runtime import release_freed_memory_promptly, resolve_device, resolve_precision, set_precision, versions
 from .smoothing import smooth
 
 # --------------------------------------------------------------------------- what is fixed for a mesh
@@ -201,9 +201,9 @@ def frozen_running_stats(net: torch.nn.Module):
 
 
 def precision_context(precision: str, device: torch.device):
-    """Autocast for ``bf16``; nothing for ``fp32`` and ``tf32`` (set once by :func:`ddmp.runtime.set_precision`).
-    The losses always run in float32, outside this context."""
-    if precision == "bf16":
+    """Autocast for ``bf16`` (and ``auto`` where it means bf16); nothing for ``fp32`` and ``tf32``
+    (set once by :func:`ddmp.runtime.set_precision`). The losses always run in float32, outside this context."""
+    if resolve_precision(precision, device) == "bf16":
         return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
     return contextlib.nullcontext()
 
@@ -334,6 +334,8 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
         else load_config(preset, config, **overrides)
     gt_mesh = load_ground_truth(gt, mesh)
     device = resolve_device(device)
+    requested = cfg.precision
+    cfg = cfg.replace(precision=resolve_precision(cfg.precision, device))
     set_precision(cfg.precision, device)
     if cfg.low_memory:
         release_freed_memory_promptly()
@@ -361,7 +363,8 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     normals = None if state.n_out is None else state.n_out.cpu().double().numpy()
     positions = None if state.posnet is None else state.frame.to_input(state.x_out)
     metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,
-               "precision": cfg.precision, "setup_time_s": round(setup, 3),
+               "precision": cfg.precision, **({"precision_requested": requested} if requested != cfg.precision else {}),
+               "setup_time_s": round(setup, 3),
                "wall_time_s": round(wall, 3), "s_per_iteration": round(wall / max(cfg.iterations, 1), 4),
                "device": str(device), "threads": torch.get_num_threads(),
                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}

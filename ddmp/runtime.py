@@ -2,6 +2,7 @@
 switches, the allocator setting of the low-memory mode, and the versions recorded with a result."""
 from __future__ import annotations
 
+import functools
 import platform
 from importlib import metadata
 from typing import Optional, Union
@@ -45,6 +46,37 @@ def resolve_device(device: Optional[Union[str, "torch.device"]]):  # noqa: F821
     if device.type == "cuda" and not torch.cuda.is_available():
         raise InputError("device 'cuda' requested but CUDA is not available (use --device cpu)")
     return device
+
+
+@functools.lru_cache(maxsize=None)
+def cpu_flags() -> frozenset:
+    """The CPU's feature flags (``/proc/cpuinfo``; empty where that file is missing)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def has_fast_bf16(device) -> bool:
+    """Whether bf16 matrix products run faster than fp32 here: a CPU with AMX-BF16 (Intel Xeon
+    since Sapphire Rapids), or a CUDA GPU of compute capability 8.0 or more (Ampere and later).
+    Without AMX a CPU emulates them, slower than fp32 (measured on an AMD EPYC with AVX2)."""
+    import torch
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.get_device_capability(device)[0] >= 8
+    return device.type == "cpu" and "amx_bf16" in cpu_flags()
+
+
+def resolve_precision(precision: str, device) -> str:
+    """``auto``: ``bf16`` where :func:`has_fast_bf16`, else ``fp32``; any other value as it is."""
+    if precision != "auto":
+        return precision
+    return "bf16" if has_fast_bf16(device) else "fp32"
 
 
 def set_precision(precision: str, device) -> None:

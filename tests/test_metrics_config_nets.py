@@ -102,3 +102,22 @@ def test_normnet_outputs_unit_normals(ring):
     out = NormNet()(torch.randn(F.shape[0], 7), g.adj_t)
     assert out.shape == (F.shape[0], 3)
     torch.testing.assert_close(out.norm(dim=1), torch.ones(F.shape[0]))
+
+
+@pytest.mark.parametrize("flags,want", [({"avx2", "fma"}, "fp32"), ({"avx512f", "amx_tile", "amx_bf16"}, "bf16")])
+def test_precision_auto_follows_the_chip(monkeypatch, flags, want):
+    """``auto`` is bf16 only where the CPU has AMX-BF16 (elsewhere bf16 is emulated and slower)."""
+    from ddmp import runtime
+    monkeypatch.setattr(runtime, "cpu_flags", lambda: frozenset(flags))
+    assert runtime.resolve_precision("auto", "cpu") == want
+    assert runtime.resolve_precision("fp32", "cpu") == "fp32"      # an explicit choice is kept
+
+
+def test_denoise_records_what_auto_resolved_to(monkeypatch, ring):
+    from ddmp import runtime
+    from ddmp.fit import denoise
+    monkeypatch.setattr(runtime, "cpu_flags", lambda: frozenset({"avx2"}))
+    V, F = ring
+    m = denoise((V, F), preset="cad", iterations=1, precision="auto", device="cpu").metrics
+    assert m["precision"] == "fp32" and m["precision_requested"] == "auto"
+    assert "precision_requested" not in denoise((V, F), preset="cad", iterations=1, device="cpu").metrics
