@@ -2,7 +2,7 @@
 
     python -m bench.scale [--faces 50000 100000 250000 500000 1000000] [--iters 2] [--threads 2]
                           [--mode low_memory|low_memory_fp16|low_memory_bf16|default]
-                          [--out bench/scale.json]
+                          [--precision fp32|bf16] [--device cpu|cuda] [--out bench/scale.json]
 
 For each size, a fresh subprocess makes the procedural part with about that many faces
 (``bench.bench.ring_for``) and its Gaussian-noise copy (0.3 mean edge lengths), writes both as
@@ -36,7 +36,7 @@ STAGES = ("load", "input", "smoothing", "graphs", "iteration", "aad", "ahd")
 MODES = ("low_memory", "low_memory_fp16", "low_memory_bf16", "default")
 
 
-def run_one(faces: int, iters: int, mode: str, precision: str = "fp32") -> dict:
+def run_one(faces: int, iters: int, mode: str, precision: str = "fp32", device: str = "cpu") -> dict:
     import numpy as np
     import torch
 
@@ -53,7 +53,7 @@ def run_one(faces: int, iters: int, mode: str, precision: str = "fp32") -> dict:
 
     V, F = ring_for(faces)
     rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "mode": mode, "precision": precision,
-           "iterations": iters,
+           "device": device, "iterations": iters,
            "threads": torch.get_num_threads(), "load_before": os.getloadavg()[0]}
     t = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -76,7 +76,9 @@ def run_one(faces: int, iters: int, mode: str, precision: str = "fp32") -> dict:
     start = time.perf_counter()
     vertex_graph(work.F, work.n_vertices), face_graph(work.F)
     t["graphs"] = time.perf_counter() - start
-    result = denoise(noisy, config=cfg)
+    result = denoise(noisy, config=cfg, device=device)
+    if device.startswith("cuda"):
+        rec["cuda_peak_mb"] = round(torch.cuda.max_memory_allocated() / 2**20, 1)
     t["iteration"] = result.metrics["s_per_iteration"]
     rec["fit_setup_s"] = result.metrics["setup_time_s"]
     start = time.perf_counter()
@@ -108,12 +110,15 @@ def exponents(rows: list) -> dict:
 
 def table(rows: list, slopes: dict) -> str:
     from ddmp.files import markdown_table
+    cuda = any("cuda_peak_mb" in r for r in rows)
     head = ["faces", "mode", *(f"{k} s" if k != "iteration" else "s/iteration" for k in STAGES), "peak RSS MB",
-            "load before/after"]
+            *(["CUDA peak MB"] if cuda else []), "load before/after"]
     cells = [[f"{r['faces']:,}", _key(r), *(r["seconds"][k] for k in STAGES), r["peak_rss_mb"],
-              f"{r['load_before']:.2f}/{r['load_after']:.2f}"] for r in rows]
+              *([r.get("cuda_peak_mb", "")] if cuda else []), f"{r['load_before']:.2f}/{r['load_after']:.2f}"]
+             for r in rows]
     if slopes:
-        cells.append(["exponent a", "", *(slopes.get(k, "") for k in STAGES), slopes.get("peak_rss_mb", ""), ""])
+        cells.append(["exponent a", "", *(slopes.get(k, "") for k in STAGES), slopes.get("peak_rss_mb", ""),
+                      *([""] if cuda else []), ""])
     return markdown_table(head, cells)
 
 
@@ -126,25 +131,28 @@ def main(argv=None) -> int:
                     help="low_memory: checkpointing; _fp16/_bf16: its saved block inputs in that precision")
     ap.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
                     help="compute precision of the fit (bf16: autocast; pays on CPUs with AMX-BF16)")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
     ap.add_argument("--out", default="bench/scale.json")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     import torch
     torch.set_num_threads(args.threads)
     if args.one:
-        print(json.dumps(run_one(args.one, args.iters, args.mode, args.precision)))
+        print(json.dumps(run_one(args.one, args.iters, args.mode, args.precision, args.device)))
         return 0
     out = Path(args.out)
     previous = json.loads(out.read_text())["rows"] if out.is_file() else []
     rows = list(previous)
     for faces in args.faces:
         cmd = [sys.executable, "-m", "bench.scale", "--one", str(faces), "--iters", str(args.iters),
-               "--threads", str(args.threads), "--mode", args.mode, "--precision", args.precision]
+               "--threads", str(args.threads), "--mode", args.mode, "--precision", args.precision,
+               "--device", args.device]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode:
-            print(f"{faces} faces: failed ({done.stderr.strip().splitlines()[-1] if done.stderr else done.returncode})",
-                  file=sys.stderr)
-            continue
+            # out of memory, as a rule: a larger mesh would not fit either
+            print(f"{faces} faces: failed ({done.stderr.strip().splitlines()[-1] if done.stderr else done.returncode});"
+                  " larger sizes skipped", file=sys.stderr)
+            break
         row = json.loads(done.stdout.strip().splitlines()[-1])
         rows = [r for r in rows if _key(r) != _key(row) or r["faces"] != row["faces"]] + [row]
         print(f"{row['faces']} faces: {row['seconds']['iteration']} s/iteration, {row['peak_rss_mb']} MB",
@@ -155,8 +163,9 @@ def main(argv=None) -> int:
 
 def _key(row: dict) -> str:
     """The series a row belongs to: its mode, and its compute precision where that is not fp32."""
-    precision = row.get("precision", "fp32")
-    return row["mode"] if precision == "fp32" else f"{row['mode']} + {precision} compute"
+    precision, device = row.get("precision", "fp32"), row.get("device", "cpu")
+    key = row["mode"] if precision == "fp32" else f"{row['mode']} + {precision} compute"
+    return key if device == "cpu" else f"{key} on {device}"
 
 
 def _write(out: Path, rows: list, argv) -> None:

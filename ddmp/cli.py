@@ -43,6 +43,9 @@ def _add_fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: cuda when available)")
     p.add_argument("--threads", type=int, metavar="N", help="torch CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--low-memory", action="store_true",
+                   help="the large-mesh mode: activations recomputed instead of kept, the kept ones in bf16, "
+                        "bf16 compute where the chip has it (overrides those fields of --config)")
 
 
 def _add_ray_args(p: argparse.ArgumentParser, unit: str) -> None:
@@ -149,8 +152,9 @@ def _fit_kwargs(args) -> dict:
     set_threads(args.threads)
     if args.iters is not None and args.iters < 1:
         raise InputError(f"--iters must be at least 1, got {args.iters}")
+    from .config import LARGE_MESH
     return dict(preset=args.preset, config=args.config, device=args.device, progress=not args.quiet,
-                iterations=args.iters, seed=args.seed)
+                iterations=args.iters, seed=args.seed, **(LARGE_MESH if args.low_memory else {}))
 
 
 def _summary(metrics: dict) -> str:

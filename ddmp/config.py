@@ -23,6 +23,10 @@ WIDTHS = (32, 64, 128, 256, 256, 512, 512, 256, 256, 128, 64, 32)
 SMOOTHING_METHODS = ("uniform", "cotangent", "bnf", "none")
 #: old field name -> new one; the old name is still read, with a warning
 RENAMED = {"checkpoint": "low_memory"}
+# The large-mesh mode (``ddmp denoise --low-memory``; measured in bench/scale.md): activation
+# checkpointing, one network's activations at a time, the saved ones in bf16, and bf16 compute
+# where the chip has it.
+LARGE_MESH = {"low_memory": True, "saved_precision": "bf16", "precision": "auto"}
 
 
 @dataclass

@@ -4,7 +4,7 @@
 # It times fandisk at 1000 iterations, runs the benchmark on CUDA, finds the largest procedural
 # mesh that fits, then runs every Table 1/3/4 row with data that has no full-length result yet,
 # and packs what it measured into $OUT (at most 8 files come back, so results travel as a tarball).
-# Test it here first:  DEVICE=cpu ITERS=2 ROW_BUDGET_S=60 BENCH_FACES=5000 FIT_SIZES="5000 10000" \
+# Test it here first:  DEVICE=cpu ITERS=2 ROW_BUDGET_S=60 BENCH_FACES=5000 FIT_SIZES="5000 10000" SCALE_SIZES=5000 \
 #                       OUT=/tmp/gpu_out RESULTS=/tmp/gpu_out/results bash gpu/run_all.sh
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -15,6 +15,7 @@ ROW_BUDGET_S=${ROW_BUDGET_S:-420}     # each table's stage stops after this many
 BENCH_FACES=${BENCH_FACES:-5000 20000 50000}
 RESULTS=${RESULTS:-experiments/results}   # finished full-length rows there are reused, not rerun
 FIT_SIZES=${FIT_SIZES:-200000 500000 1000000 2000000 4000000}
+SCALE_SIZES=${SCALE_SIZES:-50000 250000 1000000 2000000 4000000 8000000}   # each series stops at the first that fails
 PY=${PY:-python3}
 mkdir -p "$OUT"
 log() { echo "[$(date +%T)] $*" | tee -a "$OUT/run_all.log"; }
@@ -58,6 +59,13 @@ for faces in map(int, sys.argv[2:]):
             torch.cuda.empty_cache(); torch.cuda.reset_peak_memory_stats()
 json.dump(found, open(os.path.join(os.environ.get("OUT", "/tmp"), "largest.json"), "w"), indent=1)
 PY
+
+log "scale series (bench.scale), default mode and the large-mesh mode, up to the largest mesh that fits"
+for mode in "default fp32" "low_memory_bf16 bf16"; do
+  set -- $mode
+  $PY -m bench.scale --device "$DEVICE" --faces $SCALE_SIZES --mode "$1" --precision "$2" --iters 2 \
+      --out "$OUT/scale_$DEVICE.json" 2>&1 | tee -a "$OUT/run_all.log"
+done
 
 log "table rows without a full-length result ($ROW_BUDGET_S s at most)"
 for t in 1 3 4; do

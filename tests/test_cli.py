@@ -23,6 +23,24 @@ def test_denoise_writes_outputs(pair, tmp_path, cli):
     assert load(tmp_path / "o" / "part_noise_ddmp.obj").n_faces == load(noisy).n_faces
 
 
+def test_low_memory_flag_sets_the_large_mesh_mode(pair, tmp_path, cli):
+    import yaml
+
+    from ddmp.config import LARGE_MESH
+    from ddmp.runtime import resolve_precision
+    noisy, _ = pair
+    config = tmp_path / "c.yaml"
+    config.write_text("preset: cad\nsaved_precision: fp16\n")
+    code, _, _ = cli("denoise", noisy, "--config", config, "--low-memory", "--iters", 2, "--quiet",
+                     "-o", tmp_path / "o")
+    assert code == 0
+    used = yaml.safe_load((tmp_path / "o" / "config.yaml").read_text())
+    assert used["preset"] == "cad" and used["low_memory"] is True and used["saved_precision"] == "bf16"
+    assert used["precision"] == resolve_precision(LARGE_MESH["precision"], "cpu")
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert metrics["precision"] == used["precision"] and np.isfinite(metrics["wall_time_s"])
+
+
 def write_bad(tmp_path, case):
     p = tmp_path / (f"{case}.off" if case == "nan" else f"{case}.obj")
     V, F = shapes.octahedron()
