@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale real-scans fast-mode
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode
 
 install: $(STAMP)
 
@@ -58,6 +58,10 @@ bench: install
 # the 1M size needs about an hour and most of 24 GB here. ARGS="--faces 50000 100000" for a part of it.
 bench-scale: install
 	$(BIN)/python -m bench.scale $(ARGS)
+
+# bf16 against fp32 on fandisk and block, cad-fast and cad (bench/bf16/bf16.md; about 1.5 h on one core here)
+bench-bf16: install
+	$(BIN)/python -m experiments.bf16 $(ARGS)
 
 # Time to result: cad-fast / non-cad-fast against the Table 1 reference runs (bench/fast_mode/fast_mode.md)
 fast-mode: install
