@@ -51,8 +51,11 @@ def test_presets_have_the_paper_values():
     # the fast modes keep their base's weights; only the schedule and the length change
     for fast, base, iterations in (("cad-fast", cad, 450), ("non-cad-fast", non, 450)):
         f = load_config(fast)
-        assert f.replace(iterations=1000, lr_schedule="constant", lr_final=base.lr_final, preset=base.preset) == base
-        assert (f.iterations, f.lr_schedule) == (iterations, "cosine")
+        assert f.replace(iterations=1000, lr_schedule="constant", lr_final=base.lr_final, preset=base.preset,
+                         precision="fp32") == base
+        assert (f.iterations, f.lr_schedule, f.precision) == (iterations, "cosine", "auto")
+    # the paper's presets stay in fp32, for reproduction
+    assert cad.precision == non.precision == load_config("real-scan").precision == "fp32"
 
 
 def test_user_yaml_overrides(tmp_path):

@@ -11,3 +11,6 @@ bnf_iterations: 1
 iterations: 450
 lr_schedule: cosine
 lr_final: 0.1
+# bf16 where the chip has it (AMX-BF16, or CUDA 8.0+); fp32 elsewhere. Within 0.05 deg of fp32 on fandisk
+# and block, cad-fast and cad, one seed each (bench/bf16/bf16.md).
+precision: auto
