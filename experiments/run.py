@@ -101,14 +101,15 @@ def finished_run(cfg: dict, results: Path = RESULTS):
     return quick[-1].parent if quick else None
 
 
-def run_one(cfg: dict, iters, device, force: bool, results: Path = RESULTS, progress: bool = True) -> dict:
+def run_one(cfg: dict, iters, device, force: bool, results: Path = RESULTS, progress: bool = True,
+            precision: str = "fp32") -> dict:
     out = run_dir(cfg, iters, results)
     done = out / "metrics.json"
     want = iters or full_iterations(cfg)
     if done.exists() and not force:
         return json.loads(done.read_text())
     if cfg["method"] == "ddmp":
-        result = fit_row(cfg, device=device, progress=progress, iterations=want, results=results)
+        result = fit_row(cfg, device=device, progress=progress, iterations=want, results=results, precision=precision)
     else:
         code = commit()
         result = run_baseline(cfg["method"], *inputs(cfg, results))
@@ -142,16 +143,16 @@ def _ran(label: str, m: dict) -> str:
 
 
 def ray_row(item: tuple, threads: int) -> dict:
-    """One row as a Ray task (``--ray``): ``item = (cfg, iters, device, force, results)``."""
-    cfg, iters, device, force, results = item
-    m = run_one(cfg, iters, device, force, results, progress=False)
+    """One row as a Ray task (``--ray``): ``item = (cfg, iters, device, force, results, precision)``."""
+    cfg, iters, device, force, results, precision = item
+    m = run_one(cfg, iters, device, force, results, progress=False, precision=precision)
     return {"status": "ok", **{k: m.get(k) for k in ("output_aad_deg", "output_ahd", "iterations", "wall_time_s")}}
 
 
 def run_on_ray(todo: list, args) -> None:
     """All rows of ``todo`` as Ray tasks (``make table1 RAY=1``); errors are printed per row."""
     from ddmp.batch import run_many
-    items = [(cfg, args.iters, args.device, args.force, args.results) for cfg in todo]
+    items = [(cfg, args.iters, args.device, args.force, args.results, args.precision) for cfg in todo]
     names = [f"table {args.table} {cfg['mesh']} / {cfg['variant']}" for cfg in todo]
     for row in run_many(ray_row, items, names, cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run,
                         address=args.address, progress=not args.quiet):
@@ -293,6 +294,9 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", type=Path, help="run these row configs (default: experiments/configs/table<N>)")
     ap.add_argument("--ray", action="store_true", help="run the rows as Ray tasks (needs ddmp[ray])")
     ap.add_argument("--address", help="with --ray: join this Ray cluster (default: start a local instance)")
+    ap.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
+                    help="DDMP rows in bf16 (the table's precision column says so; bf16 was within 0.05 deg of "
+                         "fp32 on fandisk and block at 1000 iterations, bench/bf16/bf16.md)")
     ap.add_argument("--cpus-per-run", type=float, default=2)
     ap.add_argument("--gpus-per-run", type=float, default=0)
     args = apply_run_args(add_run_args(ap).parse_args(argv))
@@ -306,7 +310,8 @@ def main(argv=None) -> int:
         label = f"table {args.table} {cfg['mesh']} / {cfg['variant']}"
         if not args.collect_only and not args.ray:
             try:
-                m = run_one(cfg, args.iters, args.device, args.force, args.results, progress=not args.quiet)
+                m = run_one(cfg, args.iters, args.device, args.force, args.results, progress=not args.quiet,
+                            precision=args.precision)
                 print(_ran(label, m))
             except DDMPError as exc:
                 print(f"{label}: skipped: {exc}")

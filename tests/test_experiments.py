@@ -59,10 +59,12 @@ def test_quick_run_end_to_end(results):
     except runner.InputError as exc:
         pytest.skip(f"paper data not present ({exc})")
     assert runner.main(["--table", "3", "--mesh", "twelve", "--variant", "NormNet", "--iters", "2", "--quiet",
-                        "--results", str(results)]) == 0
+                        "--results", str(results), "--precision", "bf16"]) == 0
     m = json.loads((results / "runs" / "twelve" / "normnet-it2" / "metrics.json").read_text())
     assert m["iterations"] == 2 and m["input_kind"] == "synthesized" and m["variant_config"]["networks"] == "normnet"
-    assert "| twelve | NormNet |" in (results / "table3.md").read_text()
+    assert m["precision"] == "bf16"
+    line = [x for x in (results / "table3.md").read_text().splitlines() if x.startswith("| twelve | NormNet |")][0]
+    assert "| 2 | bf16 |" in line                              # the row says it ran in bf16
 
 
 def test_quick_pass_does_not_overwrite_a_full_run(results):
