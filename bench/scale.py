@@ -2,7 +2,7 @@
 
     python -m bench.scale [--faces 50000 100000 250000 500000 1000000] [--iters 2] [--threads 2]
                           [--mode low_memory|low_memory_fp16|low_memory_bf16|default]
-                          [--precision fp32|bf16] [--parts K] [--device cpu|cuda] [--out bench/scale.json]
+                          [--precision fp32|bf16] [--device cpu|cuda] [--out bench/scale.json]
 
 For each size, a fresh subprocess makes the procedural part with about that many faces
 (``bench.bench.ring_for``) and its Gaussian-noise copy (0.3 mean edge lengths), writes both as
@@ -36,7 +36,7 @@ STAGES = ("load", "input", "smoothing", "graphs", "iteration", "aad", "ahd")
 MODES = ("low_memory", "low_memory_fp16", "low_memory_bf16", "default")
 
 
-def run_one(faces: int, iters: int, mode: str, precision: str = "fp32", device: str = "cpu", parts: int = 1) -> dict:
+def run_one(faces: int, iters: int, mode: str, precision: str = "fp32", device: str = "cpu") -> dict:
     import numpy as np
     import torch
 
@@ -53,7 +53,7 @@ def run_one(faces: int, iters: int, mode: str, precision: str = "fp32", device: 
 
     V, F = ring_for(faces)
     rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "mode": mode, "precision": precision,
-           "device": device, "parts": parts, "iterations": iters,
+           "device": device, "iterations": iters,
            "threads": torch.get_num_threads(), "load_before": os.getloadavg()[0]}
     t = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -64,7 +64,7 @@ def run_one(faces: int, iters: int, mode: str, precision: str = "fp32", device: 
     gt = Mesh(V, F, "gt")
     cfg = load_config("real-scan", iterations=iters, low_memory=mode.startswith("low_memory"),
                       saved_precision=mode.split("_")[-1] if mode.endswith(("fp16", "bf16")) else "fp32",
-                      precision=precision, parts=parts)
+                      precision=precision)
     start = time.perf_counter()
     work, _ = prepare_input(noisy)
     transform = Transform.fit(work.V, work.F)
@@ -132,14 +132,13 @@ def main(argv=None) -> int:
     ap.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
                     help="compute precision of the fit (bf16: autocast; pays on CPUs with AMX-BF16)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
-    ap.add_argument("--parts", type=int, default=1, help="partitioned fitting into this many parts (1: off)")
     ap.add_argument("--out", default="bench/scale.json")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     import torch
     torch.set_num_threads(args.threads)
     if args.one:
-        print(json.dumps(run_one(args.one, args.iters, args.mode, args.precision, args.device, args.parts)))
+        print(json.dumps(run_one(args.one, args.iters, args.mode, args.precision, args.device)))
         return 0
     out = Path(args.out)
     previous = json.loads(out.read_text())["rows"] if out.is_file() else []
@@ -147,7 +146,7 @@ def main(argv=None) -> int:
     for faces in args.faces:
         cmd = [sys.executable, "-m", "bench.scale", "--one", str(faces), "--iters", str(args.iters),
                "--threads", str(args.threads), "--mode", args.mode, "--precision", args.precision,
-               "--device", args.device, "--parts", str(args.parts)]
+               "--device", args.device]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode:
             # out of memory, as a rule: a larger mesh would not fit either
@@ -166,7 +165,6 @@ def _key(row: dict) -> str:
     """The series a row belongs to: its mode, and its compute precision where that is not fp32."""
     precision, device = row.get("precision", "fp32"), row.get("device", "cpu")
     key = row["mode"] if precision == "fp32" else f"{row['mode']} + {precision} compute"
-    key += f", {row['parts']} parts" if row.get("parts", 1) > 1 else ""
     return key if device == "cpu" else f"{key} on {device}"
 
 

@@ -64,7 +64,6 @@ class Config:
     low_memory: bool = False       # activation checkpointing, freed memory returned at once
     saved_precision: str = "fp32"  # low_memory: block inputs kept for the backward pass in fp32 | fp16 | bf16
     precision: str = "fp32"        # fp32 | tf32 (CUDA matmuls) | bf16 (autocast) | auto: bf16 where the chip has it
-    parts: int = 1                 # > 1: partitioned fitting (experimental, ddmp.partition: not the full fit's result)
     # networks
     code_dim: int = 16
     widths: tuple = WIDTHS
@@ -91,8 +90,6 @@ class Config:
             raise InputError(f"config: bnf_source must be normnet or posnet, got '{self.bnf_source}'")
         if self.smoothing not in SMOOTHING_METHODS:
             raise InputError(f"config: smoothing must be one of {', '.join(SMOOTHING_METHODS)}, got '{self.smoothing}'")
-        if self.parts < 1:
-            raise InputError(f"config: parts must be at least 1, got {self.parts!r}")
         for name in ("iterations", "bnf_iterations", "bnf_warmup", "smoothing_iterations", "code_dim",
                      "vertex_update_iterations"):
             if int(getattr(self, name)) < 0 or int(getattr(self, name)) != getattr(self, name):

@@ -30,8 +30,7 @@ from .graphs import face_graph, vertex_graph
 from .hooks import JsonlLog, ProgressBar, Score
 from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
 from .mesh import Mesh, Transform, face_areas, face_centroids, face_normals
-from .nets import NormNet, PosNet, WholeGraphStats
-from .partition import make_parts, mean_centroid_distance, part_loss
+from .nets import NormNet, PosNet
 from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
 from .runtime import release_freed_memory_promptly, resolve_device, resolve_precision, set_precision, versions
 from .smoothing import smooth
@@ -130,8 +129,6 @@ class FitState:
     schedulers: list
     x_out: torch.Tensor = None                        # [N_v, 3] PosNet's positions (detached)
     n_out: Optional[torch.Tensor] = None              # [N_f, 3] NormNet's normals (detached)
-    parts: Optional[list] = None                      # a partitioned fit's parts (ddmp.partition.Part)
-    whole: Optional[dict] = None                      # and per network, its batch norms' WholeGraphStats
     _cache: dict = field(default_factory=dict)
 
     def output(self) -> torch.Tensor:
@@ -173,13 +170,8 @@ def init_state(p: Problem, cfg: Config, frame: InputFrame) -> FitState:
         optimizers.append(torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos, betas=cfg.betas))
     if normnet is not None:
         optimizers.append(torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm, betas=cfg.betas))
-    parts = None if cfg.parts == 1 else make_parts(p.faces, p.x_in.shape[0], p.vertex_graph, p.face_graph, p.x_in,
-                                                   cfg.parts, len(cfg.widths), cfg.bnf_iterations)
-    whole = None if parts is None else {
-        "posnet": [WholeGraphStats(p.x_in.shape[0]) for _ in cfg.widths],
-        "normnet": [WholeGraphStats(p.faces.shape[0]) for _ in cfg.widths]}
     return FitState(cfg, p, frame, posnet, normnet, z, optimizers, [lr_scheduler(o, cfg) for o in optimizers],
-                    x_out=p.x_in, parts=parts, whole=whole)
+                    x_out=p.x_in)
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
@@ -225,8 +217,6 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     Returns the detached ``[1 + T]`` tensor ``(E, E_1, ..., E_T)`` on the device, in the order of
     :func:`active_terms`; reading it is the step's only host synchronization.
     """
-    if state.parts:
-        return partitioned_step(state, iteration)
     cfg, p = state.config, state.problem
     state._cache.clear()
     # In the low-memory mode the two networks' activations are never held at once: PosNet first
@@ -264,57 +254,6 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     state.x_out = x_out.detach()
     state.n_out = None if n_out is None else n_out.detach()
     return torch.stack([loss.detach(), *(v.detach() for v in terms.values())])
-
-
-
-def partitioned_step(state: FitState, iteration: int) -> torch.Tensor:
-    """:func:`step` part by part (``parts > 1``; :mod:`ddmp.partition` says what is exact).
-
-    One forward pass over the whole graph without autograd gives the output, the reported loss
-    and every batch norm's statistics; then each part runs forward and backward with those
-    statistics and adds its share of the gradient; then one Adam step, as in :func:`step`.
-    """
-    cfg, p = state.config, state.problem
-    state._cache.clear()
-    device = p.x_in.device
-    pos_stats, nrm_stats = state.whole["posnet"], state.whole["normnet"]
-    with torch.no_grad(), precision_context(cfg.precision, device):
-        x_full = p.x_in
-        if state.posnet is not None:
-            x_full = p.x_smooth + state.posnet.batch_stats(state.z, p.vertex_graph.adj_t, pos_stats).float()
-        n_full = None
-        if state.normnet is not None:
-            n_full = state.normnet.batch_stats(p.features, p.face_graph.adj_t, nrm_stats).float()
-    with torch.no_grad():
-        whole = loss_terms(x_full, n_full, p, cfg)
-        sigma_c = mean_centroid_distance(x_full, p.faces, p.face_graph.edge_index)
-    k = weights(cfg, iteration)
-    for opt in state.optimizers:
-        opt.zero_grad(set_to_none=True)
-    counts = (p.x_in.shape[0], p.faces.shape[0])
-    for part in state.parts:
-        with precision_context(cfg.precision, device):
-            x = None if state.posnet is None else p.x_smooth[part.vertices] + \
-                state.posnet(state.z[part.vertices], part.adj_v, pos_stats, part.own).float()
-            n = None if state.normnet is None else \
-                state.normnet(p.features[part.faces], part.adj_f, nrm_stats, part.core).float()
-        if x is None:
-            x = p.x_in[part.vertices]
-        share = part_loss(x, n, part, whole, k, p.x_in[part.vertices], p.n_in[part.faces], x_full[part.vertices],
-                          counts, sigma_c, cfg)
-        if share.requires_grad:
-            share.backward()
-    for stats in (*pos_stats, *nrm_stats):
-        stats.close_pass()
-    if state.normnet is not None:
-        torch.nn.utils.clip_grad_norm_(state.normnet.parameters(), cfg.grad_clip_nrm)
-    for opt, sched in zip(state.optimizers, state.schedulers):
-        opt.step()
-        sched.step()
-    state.x_out = x_full
-    state.n_out = n_full
-    loss = sum(k[name] * value for name, value in whole.items())
-    return torch.stack([loss, *whole.values()])
 
 # --------------------------------------------------------------------------- the loop
 
