@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .mesh import Mesh, check_topology, edge_face_counts
+from .mesh import Mesh, check_topology, edge_face_counts, referenced
 
 #: vertices closer than this times the bounding-box diagonal (per coordinate) are one vertex
 WELD_TOLERANCE = 1e-9
@@ -62,7 +62,7 @@ def repair(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     keep = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])
     report["faces_with_a_repeated_vertex"] = int((~keep).sum())
     F = F[keep]
-    scale = float(np.ptp(V[np.unique(F)], axis=0).max()) if F.size else 1.0
+    scale = float(np.ptp(V[referenced(F, V.shape[0])], axis=0).max()) if F.size else 1.0
     area = igl.doublearea(V, F) if F.size else np.zeros(0)
     keep = area > 1e-12 * scale * scale
     report["zero_area_faces"] = int((~keep).sum())
@@ -102,7 +102,7 @@ def repair(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     rank[order] = np.arange(n_comp)
     F_r = rank[comp].reshape(m, 3)
     origin = vertex_of_comp[order]
-    used = np.unique(F.ravel()) if F.size else np.zeros(0, dtype=np.int64)
+    used = referenced(F, V.shape[0]) if F.size else np.zeros(0, dtype=np.int64)
     report["vertices_split"] = int(n_comp - used.size)
     report["unreferenced_vertices_dropped"] = int(V.shape[0] - used.size)
     V_r = V[origin]

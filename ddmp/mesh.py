@@ -112,7 +112,7 @@ def check_arrays(mesh: Mesh) -> None:
         bad = int(np.argmax((F < 0).any(axis=1) | (F >= V.shape[0]).any(axis=1)))
         raise InputError(f"{name}: face {bad} has a vertex index outside [0, {V.shape[0]}) "
                          f"({', '.join(str(i) for i in F[bad])})")
-    used = V[np.unique(F)]
+    used = V[referenced(F, V.shape[0])]
     bad = ~np.isfinite(used).all(axis=1)
     if bad.any():
         raise InputError(f"{name}: {int(bad.sum())} vertices of its faces have NaN or infinite coordinates")
@@ -120,6 +120,11 @@ def check_arrays(mesh: Mesh) -> None:
     if big > MAX_COORDINATE:
         raise InputError(f"{name}: coordinates up to {big:.3g}, beyond what the fit can compute with "
                          f"(|x| <= {MAX_COORDINATE:g}); rescale the mesh")
+
+
+def referenced(F: np.ndarray, n_vertices: int) -> np.ndarray:
+    """The vertex indices that faces use, sorted (``np.unique(F)``, in linear time)."""
+    return np.flatnonzero(np.bincount(F.ravel(), minlength=n_vertices))
 
 
 def check_topology(mesh: Mesh, hint: bool = True) -> None:
@@ -132,7 +137,7 @@ def check_topology(mesh: Mesh, hint: bool = True) -> None:
     if degenerate.any():
         raise InputError(f"{name}: {int(degenerate.sum())} faces with a repeated vertex (degenerate triangles; "
                          f"first: face {int(np.argmax(degenerate))}){fix}")
-    used = np.unique(F)
+    used = referenced(F, V.shape[0])
     scale = float(np.ptp(V[used], axis=0).max())
     if not scale > 0:
         raise InputError(f"{name}: all vertices of its faces are at one point")

@@ -34,6 +34,14 @@ class ReadError(ValueError):
 # --------------------------------------------------------------------------- text: the token table
 
 
+def _ranges(n: int, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Bool ``[n]``, True on each ``[starts[i], ends[i])``; the ranges must not overlap or touch."""
+    mark = np.zeros(n + 1, dtype=np.int8)
+    mark[starts] = 1
+    mark[ends] = -1
+    return np.cumsum(mark[:-1], dtype=np.int8) > 0
+
+
 class Tokens:
     """The whitespace-separated tokens of a text, with the 1-based line of each.
 
@@ -43,21 +51,23 @@ class Tokens:
     """
 
     def __init__(self, text: bytes, comment: bytes = b"#", line_offset: int = 0, keywords=None):
+        # Linear passes over the bytes, none of them a cumulative sum in 64 bits (those made
+        # reading a 1M-face OBJ grow faster than the file); lines are found by binary search.
         b = np.frombuffer(text, dtype=np.uint8)
-        newline = b == 10
-        line_idx = np.cumsum(newline) - newline                 # 0-based; a newline ends its own line
+        newlines = np.flatnonzero(b == 10)
         space = np.isin(b, (9, 10, 11, 12, 13, 32))
         if comment and b.size:
-            c = b == ord(comment)
-            if c.any():
-                # a byte is in a comment if a '#' comes before it (or is it) on its line
-                prefix = np.r_[0, np.cumsum(c)]
-                line_start = np.r_[0, np.flatnonzero(newline) + 1]
-                space |= prefix[1:] - prefix[line_start[line_idx]] > 0
+            hashes = np.flatnonzero(b == ord(comment))
+            if hashes.size:
+                # a byte is in a comment from its line's first '#' to the end of that line
+                line_of = np.searchsorted(newlines, hashes)
+                firsts = hashes[np.r_[True, line_of[1:] != line_of[:-1]]]
+                line_end = np.r_[newlines, b.size][np.searchsorted(newlines, firsts)]
+                space |= _ranges(b.size, firsts, line_end)
         flags = np.r_[True, space, True].astype(np.int8)
         d = np.diff(flags)
         starts, ends = np.flatnonzero(d == -1), np.flatnonzero(d == 1)
-        line = line_idx[starts]
+        line = np.searchsorted(newlines, starts)                # 0-based: the newlines before a token
         first = np.r_[True, line[1:] != line[:-1]] if line.size else np.zeros(0, dtype=bool)
         if keywords is not None and starts.size:
             # only the lines whose first token is a keyword (OBJ's v and f, STL's vertex): names,
@@ -70,10 +80,7 @@ class Tokens:
                     hit &= b[np.minimum(starts[heads] + j, b.size - 1)] == ch
                 line_wanted |= hit
             wanted = line_wanted[np.cumsum(first) - 1]           # a line's tokens follow its first
-            mark = np.zeros(b.size + 1, dtype=np.int64)
-            np.add.at(mark, starts[~wanted], 1)
-            np.add.at(mark, ends[~wanted], -1)
-            space = space | (np.cumsum(mark[:-1]) > 0)
+            space = space | _ranges(b.size, starts[~wanted], ends[~wanted])
             starts, ends, line, first = starts[wanted], ends[wanted], line[wanted], first[wanted]
         self.line = line + 1 + line_offset
         lengths = ends - starts
