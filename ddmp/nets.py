@@ -118,17 +118,23 @@ class GCNStack(nn.Module):
         """One block, checkpointed in the low-memory mode (its input kept in ``saved_dtype`` if ``round_saved``)."""
         if not (self.checkpoint and torch.is_grad_enabled()):
             return self._block(conv, norm, x, adj_t)
+        first = [True]
+
+        def block(x):
+            # the recomputation in the backward pass must not update batch norm's running statistics again
+            update, first[0] = first[0], False
+            return self._block(conv, norm, _full(x) if x.dtype != kept else x, adj_t, update)
+        kept = x.dtype
         if round_saved and self.saved_dtype in (torch.float16, torch.bfloat16) and x.dtype == torch.float32:
             # only the rounded copy is kept; the float32 output of the last block is freed here
-            return torch.utils.checkpoint.checkpoint(self._block_from, conv, norm, x.to(self.saved_dtype), adj_t,
-                                                     use_reentrant=False)
-        return torch.utils.checkpoint.checkpoint(self._block, conv, norm, x, adj_t, use_reentrant=False)
+            x = x.to(self.saved_dtype)
+        return torch.utils.checkpoint.checkpoint(block, x, use_reentrant=False)
 
-    def _block_from(self, conv: GCNConv, norm: nn.BatchNorm1d, saved: torch.Tensor, adj_t: torch.Tensor):
-        return self._block(conv, norm, _full(saved), adj_t)
-
-    def _block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
-        h = norm(gcn_layer(conv, x, adj_t, bias=False) if self.fast else conv(x, adj_t))
+    def _block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor,
+               update_stats: bool = True) -> torch.Tensor:
+        h = gcn_layer(conv, x, adj_t, bias=False) if self.fast else conv(x, adj_t)
+        h = norm(h) if update_stats else nn.functional.batch_norm(h, norm.running_mean, norm.running_var, norm.weight,
+                                                                    norm.bias, True, 0.0, norm.eps)
         # In place: BatchNorm's backward needs its input, not its output, and LeakyReLU's (slope > 0)
         # needs only its output, which the next layer keeps anyway; one activation less per block.
         return nn.functional.leaky_relu(h, self.act.negative_slope, inplace=True)

@@ -227,3 +227,25 @@ def test_low_memory_keeps_the_network_input_unrounded(ring, saved):
     assert any(t is z for t in kept)
     assert not any(t.shape == z.shape and t.dtype == saved for t in kept)
     assert hidden and all(t.dtype == saved for t in hidden)
+
+
+def test_low_memory_step_has_the_default_steps_gradients_and_batch_norm_state(ring):
+    """The low-memory step runs PosNet twice (once without autograd); the gradients, and the
+    running statistics and batch counts of its batch norms, are those of the default step."""
+    from ddmp import fit as fitting
+    from ddmp.config import load_config
+    from ddmp.mesh import Transform
+    from ddmp.noise import gaussian_noise
+    V, F = ring
+    Vn = Transform.fit(V, F).apply(gaussian_noise(V, F, 0.3, seed=0))
+    out = {}
+    for low in (False, True):
+        cfg = load_config("cad", iterations=1, low_memory=low)
+        p = fitting.prepare(Vn, F, cfg, torch.device("cpu"))
+        torch.manual_seed(0)
+        state = fitting.init_state(p, cfg, None)
+        fitting.step(state, 200)
+        out[low] = {k: v.clone() for k, v in state.posnet.state_dict().items()}
+    assert out[False].keys() == out[True].keys()
+    for k in out[False]:
+        assert torch.allclose(out[False][k].double(), out[True][k].double(), rtol=1e-4, atol=1e-6), k
