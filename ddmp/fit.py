@@ -245,7 +245,6 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
         with precision_context(cfg.precision, p.x_in.device):
             again = state.posnet(state.z, p.vertex_graph.adj_t).float()
         again.backward(x_out.grad)
-        x_out = x_out.detach()
     if state.normnet is not None:
         torch.nn.utils.clip_grad_norm_(state.normnet.parameters(), cfg.grad_clip_nrm)
     for opt, sched in zip(state.optimizers, state.schedulers):
