@@ -284,7 +284,8 @@ def main(argv=None):
     write_text_atomic(out.with_suffix(".md"),
         f"`python -m bench.bench {' '.join(argv if argv is not None else sys.argv[1:])}`, {result['date']}, "
         f"{m['cpu'] or m['processor']} ({m['cpus']} CPUs, {m['platform']}, "
-        f"{'with' if m['fast_bf16'] else 'without'} fast bf16), torch {m['torch']}, device {args.device}, fp32\n\n"
+        f"{'with' if m['fast_bf16'] else 'without'} fast bf16), torch {m['torch']}, device {args.device}, "
+        f"{', '.join(sorted({r['precision'] for r in rows}))}\n\n"
         + table(rows) + "\n")
     print(table(rows))
     return 0

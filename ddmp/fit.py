@@ -184,22 +184,6 @@ def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
     return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=n, eta_min=eta_min)
 
 
-@contextlib.contextmanager
-def frozen_running_stats(net: torch.nn.Module):
-    """Batch norm leaves its running statistics alone inside (for an extra forward pass)."""
-    norms = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
-    kept = [(m.momentum, None if m.num_batches_tracked is None else m.num_batches_tracked.clone()) for m in norms]
-    for m in norms:
-        m.momentum = 0.0
-    try:
-        yield
-    finally:
-        for m, (momentum, count) in zip(norms, kept):
-            m.momentum = momentum
-            if count is not None:
-                m.num_batches_tracked.copy_(count)
-
-
 def precision_context(precision: str, device: torch.device):
     """Autocast for ``bf16`` (and ``auto`` where it means bf16); nothing for ``fp32`` and ``tf32``
     (set once by :func:`ddmp.runtime.set_precision`). The losses always run in float32, outside this context."""
@@ -228,8 +212,9 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
         if state.posnet is None:
             x_out = p.x_in
         elif one_at_a_time:
-            with torch.no_grad(), frozen_running_stats(state.posnet):
-                x_out = (p.x_smooth + state.posnet(state.z, p.vertex_graph.adj_t).float()).requires_grad_()
+            with torch.no_grad():
+                x_out = p.x_smooth + state.posnet(state.z, p.vertex_graph.adj_t, update_stats=False).float()
+            x_out.requires_grad_()
         else:
             x_out = p.x_smooth + state.posnet(state.z, p.vertex_graph.adj_t).float()
         n_out = state.normnet(p.features, p.face_graph.adj_t).float() if state.normnet is not None else None

@@ -97,7 +97,8 @@ class GCNStack(nn.Module):
         self.act = nn.LeakyReLU(negative_slope)
         self.head = nn.Sequential(nn.Linear(widths[-1], 16), nn.LeakyReLU(negative_slope), nn.Linear(16, out_channels))
 
-    def forward(self, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, adj_t: torch.Tensor, update_stats: bool = True) -> torch.Tensor:
+        """``update_stats=False``: batch norm leaves its running statistics alone (an extra pass)."""
         last = len(self.convs) - 1
         for i, (conv, norm) in enumerate(zip(self.convs, self.norms)):
             if i in (0, last):
@@ -107,24 +108,23 @@ class GCNStack(nn.Module):
                 # from 1.68 to 0.85 deg). Outside autocast this changes nothing.
                 with torch.autocast(device_type=x.device.type, enabled=False):
                     # the network's own input (7 or 16 channels) is kept unrounded in the low-memory mode
-                    x = self._run_block(conv, norm, _full(x), adj_t, round_saved=i != 0)
+                    x = self._run_block(conv, norm, _full(x), adj_t, update_stats, round_saved=i != 0)
             else:
-                x = self._run_block(conv, norm, x, adj_t)
+                x = self._run_block(conv, norm, x, adj_t, update_stats)
         with torch.autocast(device_type=x.device.type, enabled=False):
             return self.head(_full(x))
 
     def _run_block(self, conv: GCNConv, norm: nn.BatchNorm1d, x: torch.Tensor, adj_t: torch.Tensor,
-                   round_saved: bool = True) -> torch.Tensor:
+                   update_stats: bool = True, round_saved: bool = True) -> torch.Tensor:
         """One block, checkpointed in the low-memory mode (its input kept in ``saved_dtype`` if ``round_saved``)."""
         if not (self.checkpoint and torch.is_grad_enabled()):
-            return self._block(conv, norm, x, adj_t)
-        first = [True]
+            return self._block(conv, norm, x, adj_t, update_stats)
+        first, kept = [update_stats], x.dtype
 
         def block(x):
             # the recomputation in the backward pass must not update batch norm's running statistics again
             update, first[0] = first[0], False
             return self._block(conv, norm, _full(x) if x.dtype != kept else x, adj_t, update)
-        kept = x.dtype
         if round_saved and self.saved_dtype in (torch.float16, torch.bfloat16) and x.dtype == torch.float32:
             # only the rounded copy is kept; the float32 output of the last block is freed here
             x = x.to(self.saved_dtype)
@@ -161,5 +161,5 @@ class NormNet(GCNStack):
                  **kwargs):
         super().__init__(in_channels, widths, 3, negative_slope, **kwargs)
 
-    def forward(self, x: torch.Tensor, adj_t: torch.Tensor) -> torch.Tensor:
-        return nn.functional.normalize(torch.tanh(super().forward(x, adj_t)), dim=1)
+    def forward(self, x: torch.Tensor, adj_t: torch.Tensor, update_stats: bool = True) -> torch.Tensor:
+        return nn.functional.normalize(torch.tanh(super().forward(x, adj_t, update_stats)), dim=1)

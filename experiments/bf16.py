@@ -39,7 +39,7 @@ def result_path(mesh: str, preset: str, out: Path = OUT) -> Path:
 
 
 def fp32_metrics(mesh: str, preset: str, results: Path = RESULTS, fast_mode: Path = FAST_MODE):
-    """The fp32 side: Table 1's DDMP run (``cad``) or the fast-mode run (``cad-fast``); None if absent."""
+    """The fp32 side: Table 1's DDMP run (paper presets) or the fast-mode run (fast presets); None if absent."""
     reference = preset in ("cad", "non-cad")
     path = results / "runs" / mesh / "ddmp" / "metrics.json" if reference else fast_mode / f"{mesh}_{preset}.json"
     return json.loads(path.read_text()) if path.is_file() else None
