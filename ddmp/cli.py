@@ -66,6 +66,9 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--gt", help="ground truth with the same faces, for scoring only")
     d.add_argument("-o", "--out", metavar="DIR", help="output folder (default: ddmp_out/<name>)")
     d.add_argument("--save-every", type=int, default=0, metavar="N", help="also write the mesh every N iterations")
+    d.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
+                   help="write OUT/checkpoint.pt every N iterations; a fit stopped (killed, Ctrl-C) continues "
+                        "from it when run again with the same arguments; removed once the result is written")
     d.add_argument("--repair", action="store_true",
                    help="fit a repaired copy: degenerate, zero-area and repeated faces removed, non-manifold "
                         "edges and vertices cut apart, unreferenced vertices dropped (the output is that mesh; "
@@ -177,8 +180,12 @@ def cmd_denoise(args) -> int:
     noisy = Path(args.noisy)
     out = Path(args.out) if args.out else Path("ddmp_out") / noisy.stem
     kwargs = _fit_kwargs(args)
-    if args.save_every < 0:
-        raise InputError(f"--save-every must be at least 1 (or 0: never), got {args.save_every}")
+    for flag in ("save_every", "checkpoint_every"):
+        if getattr(args, flag) < 0:
+            raise InputError(f"--{flag.replace('_', '-')} must be at least 1 (or 0: never), got {getattr(args, flag)}")
+    checkpoint = out / "checkpoint.pt" if args.checkpoint_every else None
+    if checkpoint is not None and checkpoint.is_file():
+        print(f"resuming from {checkpoint}", file=sys.stderr)
     mesh = as_mesh(noisy, topology=not args.repair)
     gt = load_ground_truth(args.gt, mesh)
     check_writable(out)                         # before the fit, not after it
@@ -192,8 +199,11 @@ def cmd_denoise(args) -> int:
         print(f"viewer: {viewer.url}", file=sys.stderr)
         hooks.append(OnMesh(viewer.update))
     try:
-        result = denoise(mesh, gt=gt, hooks=hooks, log_path=out / "log.jsonl", repair=args.repair, **kwargs)
+        result = denoise(mesh, gt=gt, hooks=hooks, log_path=out / "log.jsonl", repair=args.repair,
+                         checkpoint=checkpoint, checkpoint_every=args.checkpoint_every or 50, **kwargs)
         paths = result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
+        if checkpoint is not None:
+            checkpoint.unlink(missing_ok=True)
         print(_summary(result.metrics))
         from .cleanup import describe
         for key in ("cleanup", "repair"):

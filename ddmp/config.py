@@ -52,6 +52,9 @@ class Config:
     grad_clip_nrm: float = 0.8     # gradient-norm clipping, NormNet only
     lr_schedule: str = "constant"  # constant (the paper) | cosine: from lr down to lr * lr_final over the run
     lr_final: float = 0.1
+    lr_warmup: int = 0             # a linear rise of the learning rate over the first lr_warmup iterations
+    output_ema: float = 0.0        # the output is an average of PosNet's positions: decay d of an exponential
+    #                                moving average (bias-corrected), 0: the last positions (the paper)
     seed: int = 0
     # PosNet's base shape S(x_in)
     smoothing: str = "uniform"     # uniform | cotangent | bnf | none
@@ -91,7 +94,7 @@ class Config:
         if self.smoothing not in SMOOTHING_METHODS:
             raise InputError(f"config: smoothing must be one of {', '.join(SMOOTHING_METHODS)}, got '{self.smoothing}'")
         for name in ("iterations", "bnf_iterations", "bnf_warmup", "smoothing_iterations", "code_dim",
-                     "vertex_update_iterations"):
+                     "vertex_update_iterations", "lr_warmup"):
             if int(getattr(self, name)) < 0 or int(getattr(self, name)) != getattr(self, name):
                 raise InputError(f"config: {name} must be a non-negative integer, got {getattr(self, name)!r}")
         if self.networks not in ("both", "posnet", "normnet"):
@@ -104,6 +107,8 @@ class Config:
             raise InputError("config: output: vertex_update needs NormNet (networks: both or normnet)")
         if self.lr_schedule not in ("constant", "cosine"):
             raise InputError(f"config: lr_schedule must be constant or cosine, got '{self.lr_schedule}'")
+        if not 0.0 <= self.output_ema < 1.0:
+            raise InputError(f"config: output_ema must be in [0, 1), got {self.output_ema}")
         if self.precision not in ("fp32", "tf32", "bf16", "auto"):
             raise InputError(f"config: precision must be fp32, tf32, bf16 or auto, got '{self.precision}'")
         if not self.widths:

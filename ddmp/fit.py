@@ -6,16 +6,19 @@ Read top to bottom:
   NormNet's face features) once, on the device;
 * :func:`init_state` builds the two networks, PosNet's fixed code ``z`` and the optimizers;
 * :func:`step` is one iteration: forward, the loss of Eq. (10), backward, Adam;
-* :func:`fit` calls :func:`step` ``iterations`` times and hands each record to the hooks
-  (:mod:`ddmp.hooks`: score, log, progress bar, snapshots, the viewer, or your own);
-* :func:`denoise` does all of it for a file, in the input's own coordinate frame.
+* :func:`fit` calls :func:`step` until ``iterations`` steps are taken and hands each record to the
+  hooks (:mod:`ddmp.hooks`: score, log, progress bar, snapshots, checkpoints, the viewer, or your own);
+* :func:`denoise` does all of it for a file, in the input's own coordinate frame, and resumes a
+  fit from its checkpoint (:meth:`FitState.state_dict`) when given one.
 """
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Optional, Sequence, Union
 
 import numpy as np
@@ -24,10 +27,10 @@ from torch_geometric.data import Data
 
 from .cleanup import InputMap, prepare_input
 from .config import Config, load_config
-from .errors import FitError
+from .errors import FitError, InputError
 from .filters import vertex_update
 from .graphs import face_graph, vertex_graph
-from .hooks import JsonlLog, ProgressBar, Score
+from .hooks import Checkpoint, JsonlLog, ProgressBar, Score
 from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
 from .mesh import Mesh, Transform, face_areas, face_centroids, face_normals
 from .nets import NormNet, PosNet
@@ -129,16 +132,74 @@ class FitState:
     schedulers: list
     x_out: torch.Tensor = None                        # [N_v, 3] PosNet's positions (detached)
     n_out: Optional[torch.Tensor] = None              # [N_f, 3] NormNet's normals (detached)
+    x_avg: Optional[torch.Tensor] = None              # [N_v, 3] their moving average (config.output_ema)
+    iteration: int = 0                                # steps taken
+    history: list = field(default_factory=list)       # their records
+    elapsed_s: float = 0.0                            # fitting wall time before this process (resumed)
+    resumed_at: list = field(default_factory=list)    # the step counts it was resumed at
     _cache: dict = field(default_factory=dict)
 
+    def state_dict(self) -> dict:
+        """Everything that changes during a fit: the networks (weights and batch-norm running
+        statistics), Adam's moments, the schedules, the last outputs, the history. With the fixed
+        inputs, which :func:`prepare` and :func:`init_state` rebuild from the mesh and the seed,
+        this continues a fit bit for bit (:meth:`load_state_dict`)."""
+        nets = {k: None if n is None else n.state_dict()
+                for k, n in (("posnet", self.posnet), ("normnet", self.normnet))}
+        return {"fingerprint": self.fingerprint(), "iteration": self.iteration, "history": self.history,
+                "elapsed_s": self.elapsed_s, "resumed_at": self.resumed_at, **nets,
+                "optimizers": [o.state_dict() for o in self.optimizers],
+                "schedulers": [s.state_dict() for s in self.schedulers], "x_out": self.x_out, "n_out": self.n_out,
+                "x_avg": self.x_avg}
+
+    def load_state_dict(self, d: dict, source: str = "checkpoint") -> None:
+        """Continue from :meth:`state_dict`. Raises :class:`InputError` when ``d`` was written
+        for another mesh or another config (its result would be neither fit's)."""
+        mine, theirs = self.fingerprint(), d.get("fingerprint", {})
+        if theirs.get("input") != mine["input"]:
+            raise InputError(f"{source} was written for another mesh ({theirs.get('input')}, this one is "
+                             f"{mine['input']}); delete it to start afresh")
+        changed = sorted(k for k in set(mine["config"]) | set(theirs.get("config", {}))
+                         if mine["config"].get(k) != theirs.get("config", {}).get(k))
+        if changed:
+            diffs = ", ".join(f"{k}: {theirs.get('config', {}).get(k)!r} -> {mine['config'].get(k)!r}" for k in changed)
+            raise InputError(f"{source} was written with another config ({diffs}); delete it to start afresh")
+        device = self.problem.x_in.device
+        for net, key in ((self.posnet, "posnet"), (self.normnet, "normnet")):
+            if net is not None:
+                net.load_state_dict(d[key])
+        for opt, sd in zip(self.optimizers, d["optimizers"]):
+            opt.load_state_dict(sd)
+        for sched, sd in zip(self.schedulers, d["schedulers"]):
+            sched.load_state_dict(sd)
+        self.x_out = d["x_out"].to(device)
+        self.n_out = None if d["n_out"] is None else d["n_out"].to(device)
+        self.x_avg = None if d["x_avg"] is None else d["x_avg"].to(device)
+        self.iteration, self.history = d["iteration"], list(d["history"])
+        self.elapsed_s, self.resumed_at = d["elapsed_s"], [*d["resumed_at"], d["iteration"]]
+        self._cache.clear()
+
+    def fingerprint(self) -> dict:
+        """What a checkpoint must agree on to be this fit's: the config, and a hash of the fit's
+        input (positions in the normalized frame, faces)."""
+        if "fingerprint" not in self._cache:
+            p = self.problem
+            h = hashlib.sha256(p.x_in.detach().cpu().numpy().tobytes())
+            h.update(p.faces.cpu().numpy().tobytes())
+            self._cache["fingerprint"] = {"input": f"{p.x_in.shape[0]} vertices, {p.faces.shape[0]} faces, "
+                                                   f"sha256 {h.hexdigest()[:16]}", "config": self.config.to_dict()}
+        return self._cache["fingerprint"]
+
     def output(self) -> torch.Tensor:
-        """The output positions ``[N_v, 3]`` of the last forward pass, in the fit's frame: PosNet's,
-        or NormNet's normals applied by Eq. (8). Computed once per iteration (Eq. (8) is not free)."""
+        """The output positions ``[N_v, 3]`` of the last forward pass, in the fit's frame: PosNet's
+        (or their moving average, ``config.output_ema``), or NormNet's normals applied to them by
+        Eq. (8). Computed once per iteration (Eq. (8) is not free)."""
         if "x" not in self._cache:
+            x = self.x_avg if self.x_avg is not None else self.x_out
             if self.config.output == "posnet":
-                self._cache["x"] = self.x_out
+                self._cache["x"] = x
             else:
-                V = vertex_update(self.x_out.cpu().double().numpy(), self.problem.faces.cpu().numpy(),
+                V = vertex_update(x.cpu().double().numpy(), self.problem.faces.cpu().numpy(),
                                   self.n_out.cpu().double().numpy(), self.config.vertex_update_iterations)
                 self._cache["x"] = torch.as_tensor(V, device=self.x_out.device)
         return self._cache["x"]
@@ -175,13 +236,22 @@ def init_state(p: Problem, cfg: Config, frame: InputFrame) -> FitState:
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
-    """Constant learning rate (the paper), or a cosine decay to ``lr * lr_final`` at the last iteration."""
-    if config.lr_schedule == "constant":
-        return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: 1.0)
-    # torch's closed form of CosineAnnealingLR; it stays at eta_min after T_max steps
+    """Constant learning rate (the paper), or a cosine decay to ``lr * lr_final`` at the last
+    iteration; either after a linear warm-up over ``lr_warmup`` iterations when that is set."""
     n = max(config.iterations - 1, 1)
-    eta_min = optimizer.defaults["lr"] * config.lr_final
-    return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=n, eta_min=eta_min)
+    if config.lr_warmup == 0:
+        if config.lr_schedule == "constant":
+            return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: 1.0)
+        # torch's CosineAnnealingLR; it stays at eta_min after T_max steps
+        eta_min = optimizer.defaults["lr"] * config.lr_final
+        return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=n, eta_min=eta_min)
+    w, low = config.lr_warmup, config.lr_final
+
+    def factor(it: int) -> float:
+        cosine = (1 + math.cos(math.pi * min(it, n) / n)) / 2
+        decay = 1.0 if config.lr_schedule == "constant" else low + (1 - low) * cosine
+        return min(1.0, (it + 1) / w) * decay
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
 def precision_context(precision: str, device: torch.device):
@@ -202,7 +272,7 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     :func:`active_terms`; reading it is the step's only host synchronization.
     """
     cfg, p = state.config, state.problem
-    state._cache.clear()
+    state._cache.pop("x", None), state._cache.pop("V", None)
     # In the low-memory mode the two networks' activations are never held at once: PosNet first
     # runs without a graph, the loss's backward pass stops at its output, and PosNet is run again
     # for its own half. The same gradients, for one more PosNet forward pass.
@@ -237,29 +307,36 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
         sched.step()
     state.x_out = x_out.detach()
     state.n_out = None if n_out is None else n_out.detach()
+    if cfg.output_ema and state.posnet is not None:
+        # started at the first positions, so no bias correction; their weight is d^t by step t
+        d = cfg.output_ema
+        state.x_avg = state.x_out.clone() if state.x_avg is None else state.x_avg.mul_(d).add_(state.x_out, alpha=1 - d)
     return torch.stack([loss.detach(), *(v.detach() for v in terms.values())])
 
 # --------------------------------------------------------------------------- the loop
 
 
 def fit(state: FitState, hooks: Sequence = ()) -> list:
-    """Run ``state.config.iterations`` steps; after each, call every hook with
-    ``(iteration, record, state)``. Returns the records (the history).
+    """Take steps until ``state.config.iterations`` are taken (from ``state.iteration``: 0, or
+    where a resumed fit stopped); after each, call every hook with ``(iteration, record, state)``.
+    Returns the records of all steps (``state.history``).
 
     Raises :class:`FitError` when the loss becomes non-finite; each hook's ``close(error)`` is
     called in any case.
     """
     names = [f"E_{n}" for n in active_terms(state.config)]
-    history, error = [], None
+    error = None
     try:
-        for it in range(state.config.iterations):
+        for it in range(state.iteration, state.config.iterations):
             values = step(state, it).tolist()
             record = {"iteration": it + 1, "loss": values[0], **dict(zip(names, values[1:]))}
             if not math.isfinite(values[0]):
                 raise FitError(_nonfinite_message(it, record, state))
+            # counted before the hooks run, so that a checkpoint written by one includes this step
+            state.iteration = it + 1
+            state.history.append(record)
             for hook in hooks:
                 hook(it + 1, record, state)
-            history.append(record)
     except BaseException as exc:
         error = exc
         raise
@@ -268,7 +345,7 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
             close = getattr(hook, "close", None)
             if close is not None:
                 close(error)
-    return history
+    return state.history
 
 
 def _nonfinite_message(it: int, record: dict, state: FitState) -> str:
@@ -292,7 +369,7 @@ def _nonfinite_message(it: int, record: dict, state: FitState) -> str:
 def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str] = None,
             config: Optional[Union[Config, str]] = None, *, device=None, hooks: Sequence = (),
             progress: bool = False, log_path=None, eval_every: int = 10, repair: bool = False,
-            **overrides) -> DenoiseResult:
+            checkpoint=None, checkpoint_every: int = 50, **overrides) -> DenoiseResult:
     """Denoise one mesh with DDMP.
 
     Args:
@@ -310,6 +387,10 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
             repeated faces or non-manifold edges; the result is then the repaired mesh, with
             ``result.source`` the input vertex of each of its vertices, and ``metrics["repair"]``
             what was changed.
+        checkpoint: a file (``.pt``) to write the fit's state to every ``checkpoint_every``
+            iterations and at the last; where it exists, the fit continues from it, bit for bit
+            the same as a fit never stopped (an :class:`InputError` when it belongs to another mesh
+            or config). It is left in place: delete it once the result is saved.
         overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1`` (``None`` ignored).
     """
     mesh = as_mesh(mesh, topology=not repair)
@@ -331,16 +412,21 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     torch.manual_seed(cfg.seed)
     p = prepare(transform.apply(work.V), work.F, cfg, device)
     state = init_state(p, cfg, InputFrame(input_map, transform))
+    if checkpoint is not None and Path(checkpoint).is_file():
+        state.load_state_dict(torch.load(checkpoint, map_location=device, weights_only=False),
+                              source=f"checkpoint {checkpoint}")
     setup = time.perf_counter() - setup_start
 
     # the fit
     own = [] if gt_mesh is None else [Score(torch.as_tensor(transform.apply(gt_mesh.V[input_map.source]),
                                                             device=device), eval_every)]
-    own += [JsonlLog(log_path)] if log_path is not None else []
-    own += [ProgressBar(cfg.iterations)] if progress else []
+    own += [JsonlLog(log_path, state.history)] if log_path is not None else []
+    own += [ProgressBar(cfg.iterations, initial=state.iteration)] if progress else []
+    # last, after the hooks that add to a record
+    last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
     start = time.perf_counter()
-    history = fit(state, [*own, *hooks])
-    wall = time.perf_counter() - start
+    history = fit(state, [*own, *hooks, *last])
+    wall = state.elapsed_s + time.perf_counter() - start
 
     # the result, in the input's frame
     out = Mesh(state.output_in_input_frame(), state.frame.faces.copy(), name=f"{mesh.name} (denoised)")
@@ -350,6 +436,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
                "precision": cfg.precision, **({"precision_requested": requested} if requested != cfg.precision else {}),
                "setup_time_s": round(setup, 3),
                "wall_time_s": round(wall, 3), "s_per_iteration": round(wall / max(cfg.iterations, 1), 4),
+               **({"resumed_at": state.resumed_at} if state.resumed_at else {}),
                "device": str(device), "threads": torch.get_num_threads(),
                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
     if input_map.report:

@@ -1,4 +1,4 @@
-"""What the fitting loop hands each iteration to: the score, the log, the progress bar, snapshots.
+"""What the fitting loop hands each iteration to: the score, the log, the progress bar, snapshots, checkpoints.
 
 A hook is any callable ``hook(iteration, record, state)``, called after every optimizer step in
 the order given, with
@@ -15,8 +15,9 @@ that ended it, or ``None``). A new hook needs no change to the loop: pass it in 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 import torch
@@ -56,10 +57,13 @@ class JsonlLog(Hook):
 
     Opened (truncated) at the first record, so a run that fails before its first iteration leaves
     no file; a run that fails later leaves the lines it reached and a last line with the error.
+    A resumed fit passes the records it resumes with as ``earlier``: they are written first, so the
+    log holds each step once, whatever the stopped run had written past its checkpoint.
     """
 
-    def __init__(self, path):
-        self.path, self.file, self.iteration = Path(path), None, 0
+    def __init__(self, path, earlier: Sequence[dict] = ()):
+        self.path, self.file, self.earlier = Path(path), None, list(earlier)
+        self.iteration = self.earlier[-1]["iteration"] if self.earlier else 0
 
     def __call__(self, iteration, record, state):
         self._write(record)
@@ -69,6 +73,7 @@ class JsonlLog(Hook):
         if self.file is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.file = self.path.open("w")
+            self.file.writelines(json.dumps(r) + "\n" for r in self.earlier)
         self.file.write(json.dumps(record) + "\n")
         self.file.flush()
 
@@ -82,9 +87,9 @@ class JsonlLog(Hook):
 class ProgressBar(Hook):
     """A tqdm bar over the iterations, showing the loss (and AAD when scored)."""
 
-    def __init__(self, total: int, desc: str = "ddmp"):
+    def __init__(self, total: int, desc: str = "ddmp", initial: int = 0):
         from tqdm.auto import tqdm
-        self.bar = tqdm(total=total, desc=desc, unit="it", dynamic_ncols=True)
+        self.bar = tqdm(total=total, initial=initial, desc=desc, unit="it", dynamic_ncols=True)
         self.shown = {}
 
     def __call__(self, iteration, record, state):
@@ -109,6 +114,29 @@ class SaveEvery(Hook):
     def __call__(self, iteration, record, state):
         if _due(iteration, self.every, state):
             save(self.folder / f"iter_{iteration:05d}{self.suffix}", state.output_in_input_frame(), state.frame.faces)
+
+
+class Checkpoint(Hook):
+    """Writes the fit's state (:meth:`ddmp.fit.FitState.state_dict`) to ``path`` every ``every``
+    iterations and at the last, atomically (a kill during the write leaves the previous one), so
+    that ``denoise(checkpoint=path)`` continues a stopped fit. Give it last in the hook list: it
+    saves the history as the earlier hooks left it."""
+
+    def __init__(self, path, every: int = 50):
+        if every < 1:
+            from .errors import InputError
+            raise InputError(f"checkpoint_every must be at least 1, got {every}")
+        self.path, self.every = Path(path), every
+        self.start = time.perf_counter()
+
+    def __call__(self, iteration, record, state):
+        if _due(iteration, self.every, state):
+            from .files import atomic_path
+            d = state.state_dict()
+            d["elapsed_s"] = state.elapsed_s + time.perf_counter() - self.start
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(self.path) as tmp:
+                torch.save(d, tmp)
 
 
 class OnMesh(Hook):

@@ -41,6 +41,7 @@ from .variants import NOT_IMPLEMENTED, TABLES
 HERE = Path(__file__).parent
 TOLERANCE = {"exact": 0.3, "synthesized": 0.6}
 AHD_FLAG = 1.2
+CHECKPOINT = "checkpoint.pt"        # in a run folder while its fit runs; never committed
 
 
 def commit() -> str:
@@ -109,13 +110,16 @@ def run_one(cfg: dict, iters, device, force: bool, results: Path = RESULTS, prog
     if done.exists() and not force:
         return json.loads(done.read_text())
     if cfg["method"] == "ddmp":
-        result = fit_row(cfg, device=device, progress=progress, iterations=want, results=results, precision=precision)
+        # a row killed part-way (a session's end) continues from its checkpoint when run again
+        result = fit_row(cfg, device=device, progress=progress, iterations=want, results=results, precision=precision,
+                         checkpoint=out / CHECKPOINT, checkpoint_every=25)
     else:
         code = commit()
         result = run_baseline(cfg["method"], *inputs(cfg, results))
         result.metrics.update(_provenance(cfg, code, results, result.metrics))
     result.metrics["variant_config"] = cfg.get("config", {})
     result.save(out, stem=f"{cfg['mesh']}_{cfg['slug']}")
+    (out / CHECKPOINT).unlink(missing_ok=True)
     return result.metrics
 
 

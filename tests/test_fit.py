@@ -165,6 +165,44 @@ def test_cosine_schedule_ends_at_lr_final():
     assert lrs[0] == pytest.approx(0.01) and lrs[5] == pytest.approx(0.0055) and lrs[10] == pytest.approx(0.001)
 
 
+def _lrs(cfg, steps):
+    opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=0.01)
+    sched = ddmp.fit.lr_scheduler(opt, cfg)
+    lrs = []
+    for _ in range(steps):
+        lrs.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    return lrs
+
+
+def test_warmup_rises_linearly_then_follows_the_schedule():
+    assert _lrs(Config(iterations=6, lr_warmup=4), 6) == pytest.approx([0.0025, 0.005, 0.0075, 0.01, 0.01, 0.01])
+    # cosine over 11 iterations (n = 10) with a 2-iteration warm-up: 0.01 * min(1, (i+1)/2) * cos factor
+    lrs = _lrs(Config(iterations=11, lr_schedule="cosine", lr_final=0.1, lr_warmup=2), 11)
+    assert lrs[0] == pytest.approx(0.005) and lrs[5] == pytest.approx(0.0055) and lrs[10] == pytest.approx(0.001)
+    # without a warm-up the cosine schedule is torch's own, as before
+    assert _lrs(Config(iterations=11, lr_schedule="cosine", lr_final=0.1), 11)[5] == pytest.approx(0.0055)
+
+
+def test_output_ema_is_the_moving_average_of_posnets_positions(noisy_ring):
+    """d = 0.5 over 3 steps, started at the first positions: 0.25 x1 + 0.25 x2 + 0.5 x3."""
+    noisy, gt = noisy_ring
+    seen = []
+
+    def keep(iteration, record, state):
+        seen.append(state.x_out.clone())
+        if iteration == 3:
+            want = 0.25 * seen[0] + 0.25 * seen[1] + 0.5 * seen[2]
+            torch.testing.assert_close(state.output(), want, rtol=1e-6, atol=1e-7)
+    r = denoise(noisy, gt=gt, preset="cad", iterations=3, output_ema=0.5, hooks=[keep])
+    plain = denoise(noisy, gt=gt, preset="cad", iterations=3)
+    assert len(seen) == 3 and not np.array_equal(r.mesh.V, plain.mesh.V)
+    np.testing.assert_array_equal(r.positions, plain.positions)     # the networks' fit itself is unchanged
+    with pytest.raises(InputError, match="output_ema must be in"):
+        Config(output_ema=1.0)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_low_memory_mode_returns_freed_memory():
     """low_memory: true also fixes glibc's mmap threshold: a freed 16 MiB activation leaves the

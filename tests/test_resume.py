@@ -1,0 +1,92 @@
+"""A fit stopped part-way continues from its checkpoint to the same result, bit for bit."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from ddmp import Mesh, denoise, shapes
+from ddmp.errors import InputError
+from ddmp.noise import gaussian_noise
+
+ITERS, EVERY, STOP = 10, 4, 6          # checkpoints at 4 and 8; the first run dies during step 7
+
+
+class StopAt:
+    """Dies after ``iteration`` steps, as a killed process would (no result written)."""
+
+    def __init__(self, iteration):
+        self.iteration = iteration
+
+    def __call__(self, iteration, record, state):
+        if iteration == self.iteration:
+            raise KeyboardInterrupt
+
+
+def part(seed=0):
+    V, F = shapes.flanged_ring(12)
+    return Mesh(gaussian_noise(V, F, 0.3, seed=seed), F, "noisy"), Mesh(V, F, "gt")
+
+
+# cosine: torch's own schedule must resume where it was; warm-up + EMA: the closed-form schedule and
+# the averaged output; bnf_warmup=5 switches E_bnf on after the resume point in every case;
+# low_memory: checkpointed blocks and the one-network-at-a-time backward
+CASES = {"cosine": {"lr_schedule": "cosine"},
+         "warmup-ema": {"lr_schedule": "cosine", "lr_warmup": 6, "output_ema": 0.8},
+         "low-memory": {"low_memory": True, "saved_precision": "bf16"}}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_a_resumed_fit_is_the_fit_never_stopped(case, tmp_path):
+    noisy, gt = part()
+    kw = dict(gt=gt, preset="cad", iterations=ITERS, bnf_warmup=5, eval_every=2, **CASES[case])
+    whole = denoise(noisy, **kw)
+    ckpt = tmp_path / "checkpoint.pt"
+    with pytest.raises(KeyboardInterrupt):
+        denoise(noisy, checkpoint=ckpt, checkpoint_every=EVERY, hooks=[StopAt(STOP)], log_path=tmp_path / "log.jsonl",
+                **kw)
+    assert torch.load(ckpt, weights_only=False)["iteration"] == EVERY
+    resumed = denoise(noisy, checkpoint=ckpt, checkpoint_every=EVERY, log_path=tmp_path / "log.jsonl", **kw)
+    assert np.array_equal(resumed.mesh.V, whole.mesh.V)
+    assert resumed.history == whole.history                 # losses and the scored AAD, each step once
+    assert resumed.metrics["resumed_at"] == [EVERY] and "resumed_at" not in whole.metrics
+    assert resumed.metrics["output_aad_deg"] == whole.metrics["output_aad_deg"]
+    # the log holds each step once, though the stopped run had logged steps 5 and 6 past its checkpoint
+    logged = [json.loads(line)["iteration"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert logged == list(range(1, ITERS + 1))
+    assert torch.load(ckpt, weights_only=False)["iteration"] == ITERS   # written at the last step too
+
+
+def test_a_checkpoint_of_a_finished_fit_gives_its_result_without_fitting(tmp_path):
+    noisy, _ = part()
+    ckpt = tmp_path / "c.pt"
+    first = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=100)
+    again = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=100)
+    assert np.array_equal(first.mesh.V, again.mesh.V)
+    assert again.metrics["resumed_at"] == [4] and len(again.history) == 4
+
+
+def test_a_checkpoint_of_another_config_or_mesh_is_refused(tmp_path):
+    noisy, _ = part()
+    ckpt = tmp_path / "c.pt"
+    denoise(noisy, preset="cad", iterations=3, checkpoint=ckpt, checkpoint_every=1)
+    with pytest.raises(InputError, match=r"another config \(seed: 0 -> 1\)"):
+        denoise(noisy, preset="cad", iterations=3, seed=1, checkpoint=ckpt)
+    with pytest.raises(InputError, match="another mesh"):
+        denoise(part(seed=1)[0], preset="cad", iterations=3, checkpoint=ckpt)
+    with pytest.raises(InputError, match="checkpoint_every must be at least 1"):
+        denoise(noisy, preset="cad", iterations=3, checkpoint=tmp_path / "d.pt", checkpoint_every=0)
+
+
+def test_cli_resumes_a_stopped_fit_and_removes_the_checkpoint(tmp_path, cli, pair):
+    noisy, gt = pair
+    out = tmp_path / "out"
+    # the stopped run, with the settings the command line gives (its default preset, 4 iterations)
+    with pytest.raises(KeyboardInterrupt):
+        denoise(noisy, iterations=4, checkpoint=out / "checkpoint.pt", checkpoint_every=2, hooks=[StopAt(3)])
+    code, _, stderr = cli("denoise", noisy, "--gt", gt, "--iters", 4, "--checkpoint-every", 2, "-o", out, "--quiet")
+    assert code == 0 and "resuming from" in stderr
+    assert json.loads((out / "metrics.json").read_text())["resumed_at"] == [2]
+    assert not (out / "checkpoint.pt").exists()
+    code, _, stderr = cli("denoise", noisy, "--checkpoint-every", -1, "-o", out)
+    assert code != 0 and "--checkpoint-every must be at least 1" in stderr
