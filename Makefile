@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality
 
 install: $(STAMP)
 
@@ -66,6 +66,12 @@ bench-bf16: install
 # Time to result: cad-fast / non-cad-fast against the Table 1 reference runs (bench/fast_mode/fast_mode.md)
 fast-mode: install
 	$(BIN)/python -m experiments.fast_mode $(ARGS)
+
+# Choosing the quality preset (experiments/results/quality/quality.md): STAGE=select fits every candidate on
+# sharp-sphere and twelve; STAGE=confirm ARGS="--candidates NAME --seeds 0 1" the chosen one on every row with data
+STAGE ?= select
+quality: install
+	$(BIN)/python -m experiments.quality $(STAGE) $(ARGS)
 
 # The official meshes (astaka-pe/Dual-DMP); needs the internet. Nothing partial is left behind.
 data:

@@ -177,3 +177,29 @@ def test_bf16_table_sets_each_bf16_run_beside_its_fp32_run(results, tmp_path):
     assert len(lines) == 2                                   # block cad has no fp32 run here: left out
     assert "| fandisk | cad | 9 | 2.15 | 2.10 | -0.050 | yes |" in lines[0]
     assert "| block | cad-fast | 9 | 2.90 | 3.00 | +0.100 | no |" in lines[1]
+
+
+def test_quality_fits_a_candidate_and_judges_the_median_against_the_paper(results):
+    """experiments.quality: a candidate's overrides reach the fit; the table judges the median
+    of its full-length seeds against the paper's DDMP value (twelve 1.20, sharp-sphere 4.90)."""
+    import experiments.quality as quality
+    try:
+        runner.inputs({"mesh": "twelve", "input": "synthesized", "noise_level": 0.2, "noise_seed": 0}, results)
+    except runner.InputError as exc:
+        pytest.skip(f"paper data not present ({exc})")
+    assert quality.main(["select", "--mesh", "twelve", "--candidates", "cosine-ema", "--iters", "2",
+                         "--results", str(results)]) == 0
+    out = results / "quality" / "twelve" / "cosine-ema-it2-s0"
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["iterations"] == 2 and m["candidate"]["output_ema"] == 0.98
+    assert "lr_schedule: cosine" in (out / "config.yaml").read_text()
+    assert not (out / "checkpoint.pt").exists() and not list(out.glob("*.obj"))
+    # the judgement, on full-length runs written by hand: median 1.20 <= 1.20 is met, 5.00 > 4.90 missed
+    for mesh, seed, aad in (("twelve", 0, 1.10), ("twelve", 1, 1.30), ("sharp-sphere", 0, 5.00)):
+        d = results / "quality" / mesh / f"cosine-s{seed}"
+        d.mkdir(parents=True)
+        (d / "metrics.json").write_text(json.dumps({"output_aad_deg": aad}))
+    lines = {ln.split("|")[1].strip(): ln for ln in quality.collect(results).splitlines()[2:]}
+    assert "1.20 [1.10, 1.30], 2 seeds (met)" in lines["twelve"]
+    assert "5.00, 1 seed (missed)" in lines["sharp-sphere"]
+    assert "cosine-ema" not in quality.collect(results).splitlines()[0]     # the 2-iteration run is left out
