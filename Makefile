@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality time-to-result
 
 install: $(STAMP)
 
@@ -72,6 +72,11 @@ fast-mode: install
 STAGE ?= select
 quality: install
 	$(BIN)/python -m experiments.quality $(STAGE) $(ARGS)
+
+# Time to result on fandisk and block: paper preset, fast preset, quality candidate, one run
+# (experiments/results/time_to_result/time_to_result.md; about 2 h on one core here)
+time-to-result: install
+	$(BIN)/python -m experiments.time_to_result $(ARGS)
 
 # The official meshes (astaka-pe/Dual-DMP); needs the internet. Nothing partial is left behind.
 data:

@@ -203,3 +203,21 @@ def test_quality_fits_a_candidate_and_judges_the_median_against_the_paper(result
     assert "1.20 [1.10, 1.30], 2 seeds (met)" in lines["twelve"]
     assert "5.00, 1 seed (missed)" in lines["sharp-sphere"]
     assert "cosine-ema" not in quality.collect(results).splitlines()[0]     # the 2-iteration run is left out
+
+
+def test_time_to_result_fits_the_three_presets_of_a_mesh_in_one_run(results):
+    import experiments.time_to_result as ttr
+    try:
+        runner.inputs({"mesh": "part-lp", "input": "synthesized", "noise_level": 0.2, "noise_seed": 0}, results)
+    except runner.InputError as exc:
+        pytest.skip(f"paper data not present ({exc})")
+    assert ttr.main(["--mesh", "part-lp", "--iters", "2", "--quality", "cosine-ema", "--results", str(results)]) == 0
+    rows = [ln.split("|")[1:-1] for ln in (results / "time_to_result" / "time_to_result.md").read_text().splitlines()
+            if ln.startswith("| part-lp")]
+    assert [r[1].strip() for r in rows] == ["paper", "fast", "quality (cosine-ema)"]
+    assert [r[2].strip() for r in rows] == ["2", "2", "2"] and rows[0][3].strip() == "fp32"
+    runs = (results / "time_to_result" / "part-lp").iterdir()
+    got = {d.name: json.loads((d / "metrics.json").read_text()) for d in runs}
+    assert got["fast"]["preset"] == "cad-fast" and got["paper"]["preset"] == "cad"
+    assert got["paper"]["output_aad_deg"] != got["quality"]["output_aad_deg"]
+    assert ttr.main(["--mesh", "nut", "--results", str(results)]) == 2       # no data: refused before any fit
