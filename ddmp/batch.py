@@ -24,6 +24,8 @@ from .errors import InputError
 from .files import write_csv_atomic
 
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
+#: a running or stopped fit's state in a mesh's output folder (removed once its result is written)
+CHECKPOINT = "checkpoint.pt"
 COLUMNS = ["name", "status", "error", "input", "input_aad_deg", "output_aad_deg", "input_ahd", "output_ahd",
            "iterations", "wall_time_s", "device", "out_dir"]
 
@@ -183,9 +185,11 @@ def denoise_job(job: Job, threads: int) -> dict:
     from .fit import denoise
     noisy = Path(job.noisy)
     out = Path(job.out_dir)
+    # a batch stopped part-way (a killed worker, a lost node) continues each mesh where it was
     result = denoise(noisy, gt=job.gt, preset=job.preset, config=job.config, device=job.device,
-                     log_path=out / "log.jsonl", **job.overrides)
+                     log_path=out / "log.jsonl", checkpoint=out / CHECKPOINT, checkpoint_every=25, **job.overrides)
     result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
+    (out / CHECKPOINT).unlink(missing_ok=True)
     return row_of(result.metrics, "ok", out)
 
 
@@ -200,6 +204,8 @@ def batch_folder(folder, out, *, force: bool = False, cpus_per_run: float = 2, g
     jobs = folder_jobs(folder, out, **job_kwargs)
     rows, todo = [], []
     for job in jobs:
+        if force:
+            (Path(job.out_dir) / CHECKPOINT).unlink(missing_ok=True)     # rerun from the start
         done = None if force else complete(job)
         if done is not None:
             rows.append({"name": job.name, **row_of(done, "done", job.out_dir)})

@@ -109,6 +109,8 @@ def run_one(cfg: dict, iters, device, force: bool, results: Path = RESULTS, prog
     want = iters or full_iterations(cfg)
     if done.exists() and not force:
         return json.loads(done.read_text())
+    if force:
+        (out / CHECKPOINT).unlink(missing_ok=True)      # a rerun starts afresh, not from a stopped fit
     if cfg["method"] == "ddmp":
         # a row killed part-way (a session's end) continues from its checkpoint when run again
         result = fit_row(cfg, device=device, progress=progress, iterations=want, results=results, precision=precision,

@@ -90,3 +90,17 @@ def test_cli_resumes_a_stopped_fit_and_removes_the_checkpoint(tmp_path, cli, pai
     assert not (out / "checkpoint.pt").exists()
     code, _, stderr = cli("denoise", noisy, "--checkpoint-every", -1, "-o", out)
     assert code != 0 and "--checkpoint-every must be at least 1" in stderr
+
+
+def test_a_batch_job_resumes_its_stopped_fit(tmp_path, pair):
+    """ddmp batch's worker function (called here without Ray) continues from the mesh's checkpoint."""
+    from ddmp.batch import CHECKPOINT, Job, denoise_job
+    noisy, gt = pair
+    out = tmp_path / "part"
+    job = Job("part", str(noisy), str(gt), str(out), preset="cad", overrides={"iterations": 4})
+    with pytest.raises(KeyboardInterrupt):
+        denoise(noisy, preset="cad", iterations=4, checkpoint=out / CHECKPOINT, checkpoint_every=1, hooks=[StopAt(3)])
+    row = denoise_job(job, 1)
+    # the stop came in step 3 before its checkpoint was written (the checkpoint hook runs last)
+    assert row["status"] == "ok" and json.loads((out / "metrics.json").read_text())["resumed_at"] == [2]
+    assert not (out / CHECKPOINT).exists()
