@@ -363,6 +363,19 @@ def _nonfinite_message(it: int, record: dict, state: FitState) -> str:
     return f"{problem}. Try a lower learning rate or another seed"
 
 
+def read_checkpoint(path, device) -> dict:
+    """A checkpoint written by :class:`ddmp.hooks.Checkpoint` (tensors, numbers, strings only:
+    read with ``weights_only``, so a file from elsewhere cannot run code). Raises :class:`InputError`."""
+    try:
+        d = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:                    # torch raises many kinds for a file that is not its own
+        raise InputError(f"checkpoint {path} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0][:200]}); "
+                         "delete it to start afresh") from exc
+    if not isinstance(d, dict) or "fingerprint" not in d:
+        raise InputError(f"checkpoint {path} is not a ddmp checkpoint; delete it to start afresh")
+    return d
+
+
 # --------------------------------------------------------------------------- a file in, a file out
 
 
@@ -413,8 +426,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     p = prepare(transform.apply(work.V), work.F, cfg, device)
     state = init_state(p, cfg, InputFrame(input_map, transform))
     if checkpoint is not None and Path(checkpoint).is_file():
-        state.load_state_dict(torch.load(checkpoint, map_location=device, weights_only=False),
-                              source=f"checkpoint {checkpoint}")
+        state.load_state_dict(read_checkpoint(checkpoint, device), source=f"checkpoint {checkpoint}")
     setup = time.perf_counter() - setup_start
 
     # the fit

@@ -74,6 +74,12 @@ def test_a_checkpoint_of_another_config_or_mesh_is_refused(tmp_path):
         denoise(noisy, preset="cad", iterations=3, seed=1, checkpoint=ckpt)
     with pytest.raises(InputError, match="another mesh"):
         denoise(part(seed=1)[0], preset="cad", iterations=3, checkpoint=ckpt)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError, match="junk.pt cannot be read"):
+        denoise(noisy, preset="cad", iterations=3, checkpoint=tmp_path / "junk.pt")
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
+    with pytest.raises(InputError, match="other.pt is not a ddmp checkpoint"):
+        denoise(noisy, preset="cad", iterations=3, checkpoint=tmp_path / "other.pt")
     with pytest.raises(InputError, match="checkpoint_every must be at least 1"):
         denoise(noisy, preset="cad", iterations=3, checkpoint=tmp_path / "d.pt", checkpoint_every=0)
 
