@@ -24,8 +24,6 @@ from .errors import InputError
 from .files import write_csv_atomic
 
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
-#: a running or stopped fit's state in a mesh's output folder (removed once its result is written)
-CHECKPOINT = "checkpoint.pt"
 COLUMNS = ["name", "status", "error", "input", "input_aad_deg", "output_aad_deg", "input_ahd", "output_ahd",
            "iterations", "wall_time_s", "device", "out_dir"]
 
@@ -183,6 +181,7 @@ def row_of(metrics: dict, status: str, out_dir) -> dict:
 def denoise_job(job: Job, threads: int) -> dict:
     """Denoise one mesh of a folder batch (runs in a Ray worker)."""
     from .fit import denoise
+    from .hooks import CHECKPOINT_NAME as CHECKPOINT
     noisy = Path(job.noisy)
     out = Path(job.out_dir)
     # a batch stopped part-way (a killed worker, a lost node) continues each mesh where it was
@@ -201,6 +200,7 @@ def write_csv(rows: Sequence[dict], path) -> Path:
 def batch_folder(folder, out, *, force: bool = False, cpus_per_run: float = 2, gpus_per_run: float = 0,
                  address: Optional[str] = None, progress: bool = True, **job_kwargs) -> list:
     """Denoise every ``*_noise`` mesh of ``folder`` on Ray; returns the rows written to ``out/batch.csv``."""
+    from .hooks import CHECKPOINT_NAME as CHECKPOINT
     jobs = folder_jobs(folder, out, **job_kwargs)
     rows, todo = [], []
     for job in jobs:

@@ -183,7 +183,8 @@ def cmd_denoise(args) -> int:
     for flag in ("save_every", "checkpoint_every"):
         if getattr(args, flag) < 0:
             raise InputError(f"--{flag.replace('_', '-')} must be at least 1 (or 0: never), got {getattr(args, flag)}")
-    checkpoint = out / "checkpoint.pt" if args.checkpoint_every else None
+    from .hooks import CHECKPOINT_NAME
+    checkpoint = out / CHECKPOINT_NAME if args.checkpoint_every else None
     if checkpoint is not None and checkpoint.is_file():
         print(f"resuming from {checkpoint}", file=sys.stderr)
     mesh = as_mesh(noisy, topology=not args.repair)

@@ -116,6 +116,10 @@ class SaveEvery(Hook):
             save(self.folder / f"iter_{iteration:05d}{self.suffix}", state.output_in_input_frame(), state.frame.faces)
 
 
+#: the checkpoint's file name in an output folder (``ddmp denoise``, ``ddmp batch``, the table runner)
+CHECKPOINT_NAME = "checkpoint.pt"
+
+
 class Checkpoint(Hook):
     """Writes the fit's state (:meth:`ddmp.fit.FitState.state_dict`) to ``path`` every ``every``
     iterations and at the last, atomically (a kill during the write leaves the previous one), so
@@ -134,7 +138,6 @@ class Checkpoint(Hook):
             from .files import atomic_path
             d = state.state_dict()
             d["elapsed_s"] = state.elapsed_s + time.perf_counter() - self.start
-            self.path.parent.mkdir(parents=True, exist_ok=True)
             with atomic_path(self.path) as tmp:
                 torch.save(d, tmp)
 

@@ -30,6 +30,7 @@ from ddmp.data import find_mesh, relative_to_data
 from ddmp.errors import DDMPError, InputError
 from ddmp.files import markdown_table, write_csv_atomic, write_text_atomic
 from ddmp.fit import denoise
+from ddmp.hooks import CHECKPOINT_NAME
 from ddmp.mesh import Mesh, load, save
 from ddmp.metrics import evaluate
 from ddmp.noise import add_noise
@@ -41,7 +42,7 @@ from .variants import NOT_IMPLEMENTED, TABLES
 HERE = Path(__file__).parent
 TOLERANCE = {"exact": 0.3, "synthesized": 0.6}
 AHD_FLAG = 1.2
-CHECKPOINT = "checkpoint.pt"        # in a run folder while its fit runs; never committed
+CHECKPOINT = CHECKPOINT_NAME        # in a run folder while its fit runs; never committed
 
 
 def commit() -> str:
