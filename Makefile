@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality time-to-result
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result
 
 install: $(STAMP)
 
@@ -72,6 +72,13 @@ fast-mode: install
 STAGE ?= select
 quality: install
 	$(BIN)/python -m experiments.quality $(STAGE) $(ARGS)
+
+# The quality preset's column of tables 1, 3 and 4 (cad-hq / non-cad-hq, seeds 0 and 1 on every row with data;
+# about 4 h on one core for the small meshes, 2-2.5 h per seed for each of nicolo, carter and grayloc).
+# ARGS="--mesh fandisk" for one mesh; finished fits are reused.
+quality-preset: install
+	$(BIN)/python -m experiments.quality confirm --seeds 0 1 $(ARGS)
+	for t in 1 3 4; do $(BIN)/python -m experiments.run --table $$t --collect-only || exit 1; done
 
 # Time to result on fandisk and block: paper preset, fast preset, quality candidate, one run
 # (experiments/results/time_to_result/time_to_result.md; about 2 h on one core here)

@@ -1,7 +1,7 @@
 """Choosing a quality preset: levers on the paper's settings, chosen on two meshes, confirmed on the rest.
 
     python -m experiments.quality select  [--candidates cosine cosine-ema ...] [--seeds 0] [--threads 1]
-    python -m experiments.quality confirm --candidates cosine-ema [--seeds 0 1] [--mesh fandisk]
+    python -m experiments.quality confirm [--candidates NAME] [--seeds 0 1] [--mesh fandisk]
     python -m experiments.quality collect
 
 (``--iters N``: shorter fits for a smoke test, into their own folders, left out of the table.)
@@ -42,6 +42,10 @@ CANDIDATES = {
 }
 COMMON = {"iterations": 1000, "precision": "auto"}
 SELECT = ("sharp-sphere", "twelve")
+# The candidate the shipped quality presets are made of (``ddmp/presets/<preset>-hq.yaml`` = the
+# row preset + COMMON + its overrides, tested): the one :func:`choose` picks from the select fits.
+PRESET_CANDIDATE = None
+HQ_PRESET = {"cad": "cad-hq", "non-cad": "non-cad-hq"}
 
 
 def rows(stage: str, mesh=None) -> list:
@@ -78,19 +82,55 @@ def _finished(cfg: dict, candidate: str, results: Path) -> list:
     return [json.loads(p.read_text()) for p in found]
 
 
+def _paper_aad(cfg: dict):
+    want = {**run._paper(3), **run._paper(1)}.get((cfg["mesh"], cfg["variant"]), {}).get("aad_deg")
+    return float(want) if want not in (None, "") else None
+
+
+def choose(results: Path):
+    """The selection rule, fixed before the select fits ended: of the candidates with a
+    full-length seed-0 fit on every select mesh, the one whose worst margin to the paper
+    (``max over meshes of AAD - paper DDMP AAD``) is smallest, ties broken by the mean margin.
+    The worst margin, not the mean, because the preset must beat the paper on every row.
+    Returns ``(name, {name: (worst, mean)})``; the name is None while a candidate is unfinished."""
+    margins = {}
+    for cand in CANDIDATES:
+        m = []
+        for cfg in rows("select"):
+            path = run_dir(cfg, cand, 0, results) / "metrics.json"
+            if not path.is_file():
+                break
+            m.append(json.loads(path.read_text())["output_aad_deg"] - _paper_aad(cfg))
+        else:
+            margins[cand] = (max(m), statistics.mean(m))
+    name = min(margins, key=margins.get) if len(margins) == len(CANDIDATES) else None
+    return name, margins
+
+
+def preset_aads(cfg: dict, results: Path) -> dict:
+    """``{seed: AAD}`` of the quality preset's fits on a table row, where the row is one that
+    ``confirm`` (or ``select``) fits, i.e. the same input and base settings; empty otherwise."""
+    if PRESET_CANDIDATE is None:
+        return {}
+    key = ("mesh", "input", "noise_level", "noise_seed", "preset", "config")
+    same = [c for c in rows("confirm") if all(c.get(k) == cfg.get(k) for k in key)]
+    if not same:
+        return {}
+    found = (results / "quality" / cfg["mesh"]).glob(f"{PRESET_CANDIDATE}-s*/metrics.json")
+    return {int(p.parent.name.rsplit("-s", 1)[1]): json.loads(p.read_text())["output_aad_deg"] for p in found}
+
+
 def collect(results: Path) -> str:
     """The table of every candidate that has a finished fit, one line per mesh."""
     cfgs = {c["mesh"]: c for c in rows("confirm")}
     names = {p.parent.name.rsplit("-s", 1)[0] for p in (results / "quality").glob("*/*/metrics.json")}
     done = [c for c in CANDIDATES if c in names]            # full-length runs only
-    paper = {**run._paper(3), **run._paper(1)}
     head = ["mesh", "split", "paper DDMP", "reference (1000 it, seed 0)", *done]
     lines = []
     for mesh, cfg in cfgs.items():
         ref = run.finished_run(cfg, results)
         ref_m = json.loads((ref / "metrics.json").read_text()) if ref and ref.name == "ddmp" else None
-        want = paper.get((mesh, cfg["variant"]), {}).get("aad_deg")
-        want = float(want) if want not in (None, "") else None
+        want = _paper_aad(cfg)
         cells = [mesh, "select" if mesh in SELECT else "confirm", _f(want), _f(ref_m and ref_m["output_aad_deg"])]
         for cand in done:
             values = [m["output_aad_deg"] for m in _finished(cfg, cand, results)]
@@ -113,10 +153,16 @@ def _f(v):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("stage", choices=("select", "confirm", "collect"))
-    ap.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES), metavar="NAME")
+    ap.add_argument("--candidates", nargs="+", choices=list(CANDIDATES), metavar="NAME",
+                    help="default: every candidate for select, the presets' one (PRESET_CANDIDATE) for confirm")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--mesh")
     args = apply_run_args(add_run_args(ap).parse_args(argv))
+    if args.candidates is None:
+        args.candidates = list(CANDIDATES) if args.stage == "select" else [PRESET_CANDIDATE]
+    if None in args.candidates:
+        print("no candidate chosen yet: name one with --candidates", file=sys.stderr)
+        return 2
     if args.stage != "collect":
         todo = rows(args.stage, args.mesh)
         if not todo:
@@ -128,10 +174,17 @@ def main(argv=None) -> int:
                     m = fit(cfg, cand, seed, args.results, args.device, not args.quiet, args.iters)
                     print(f"{cfg['mesh']} {cand} seed {seed}: AAD {m['output_aad_deg']:.2f} deg, "
                           f"{m['wall_time_s']:.0f} s ({m['precision']})", flush=True)
+    name, margins = choose(args.results)
+    rule = ("\nSelection (seed 0 on " + " and ".join(SELECT) + "; the candidate whose worst margin to the paper, "
+            "max of AAD - paper, is smallest, ties by the mean margin): "
+            + ", ".join(f"`{k}` {w:+.2f} / {m:+.2f}" for k, (w, m) in sorted(margins.items(), key=lambda kv: kv[1]))
+            + (f"; chosen: **`{name}`**" if name else "; not all candidates have finished")
+            + (f"; the presets `cad-hq` and `non-cad-hq` are made of `{PRESET_CANDIDATE}`.\n" if PRESET_CANDIDATE
+               else ".\n"))
     text = ("# Quality preset: candidates against the paper's DDMP\n\nGenerated by `python -m experiments.quality "
             "collect`; candidates (overrides on the row's own preset, "
             f"{', '.join(f'{k}: {v}' for k, v in COMMON.items())}):\n\n"
-            + "".join(f"- `{k}`: {v}\n" for k, v in CANDIDATES.items()) + "\n" + collect(args.results))
+            + "".join(f"- `{k}`: {v}\n" for k, v in CANDIDATES.items()) + rule + "\n" + collect(args.results))
     print(write_text_atomic(args.results / "quality" / "quality.md", text))
     return 0
 

@@ -221,3 +221,49 @@ def test_time_to_result_fits_the_three_presets_of_a_mesh_in_one_run(results):
     assert got["fast"]["preset"] == "cad-fast" and got["paper"]["preset"] == "cad"
     assert got["paper"]["output_aad_deg"] != got["quality"]["output_aad_deg"]
     assert ttr.main(["--mesh", "nut", "--results", str(results)]) == 2       # no data: refused before any fit
+
+
+def _fake_quality(results, mesh, candidate, seed, aad):
+    d = results / "quality" / mesh / f"{candidate}-s{seed}"
+    d.mkdir(parents=True)
+    (d / "metrics.json").write_text(json.dumps({"output_aad_deg": aad}))
+
+
+def test_the_selection_rule_takes_the_smallest_worst_margin_then_the_mean(results):
+    """paper DDMP: sharp-sphere 4.90, twelve 1.20. cosine-0.03 has the best mean but a worse
+    worst margin; cosine-ema and cosine-warmup tie on the worst margin (-0.05), the mean decides."""
+    import experiments.quality as quality
+    fits = {"cosine": (4.70, 1.25), "cosine-0.03": (4.40, 1.30), "cosine-ema": (4.85, 1.15),
+            "cosine-warmup": (4.50, 1.15), "cosine-bnf200": (5.00, 1.00)}
+    for cand, (sphere, twelve) in fits.items():
+        _fake_quality(results, "sharp-sphere", cand, 0, sphere)
+        _fake_quality(results, "twelve", cand, 0, twelve)
+    _fake_quality(results, "twelve", "ema", 0, 1.0)
+    assert quality.choose(results)[0] is None                     # ema has no sharp-sphere fit yet
+    _fake_quality(results, "sharp-sphere", "ema", 0, 4.95)
+    _fake_quality(results, "sharp-sphere", "cosine", 1, 3.0)      # other seeds do not enter the choice
+    name, margins = quality.choose(results)
+    assert name == "cosine-warmup"
+    assert margins["cosine"] == pytest.approx((0.05, -0.075))
+    assert margins["cosine-0.03"] == pytest.approx((0.10, -0.20))
+
+
+def test_the_quality_preset_column_shows_its_seed_median_on_the_rows_it_was_fitted_on(results, monkeypatch):
+    import experiments.quality as quality
+    monkeypatch.setattr(quality, "PRESET_CANDIDATE", "cosine-warmup")
+    fake_run(results, "twelve", "ddmp", 1.17)
+    fake_run(results, "twelve", "smooth-none", 1.50)
+    _fake_quality(results, "twelve", "cosine-warmup", 0, 1.10)
+    _fake_quality(results, "twelve", "cosine-warmup", 1, 1.28)
+    _fake_quality(results, "twelve", "cosine", 0, 0.5)            # another candidate: not the column
+    for table, variant in ((3, "DDMP"), (4, "LS-no-CW (30 itr.)")):
+        rows = {r["variant"]: r for r in runner.collect(table, results) if r["mesh"] == "twelve"}
+        r = rows[variant]
+        assert (r["hq_median_aad_deg"], r["hq_min_aad_deg"], r["hq_max_aad_deg"]) == pytest.approx((1.19, 1.10, 1.28))
+        assert r["hq_status"] == "met" and r["hq_seeds"] == "0 1"
+    assert "hq_median_aad_deg" not in rows["No smooth"]           # another config: the preset was not fitted there
+    md = runner.write(4, runner.collect(4, results), results)[1].read_text()
+    assert "1.19 (seeds 0 1) [1.10, 1.28], met" in md
+    _fake_quality(results, "twelve", "cosine-warmup", 2, 1.40)    # median 1.28 > 1.20
+    r = [r for r in runner.collect(3, results) if (r["mesh"], r["variant"]) == ("twelve", "DDMP")][0]
+    assert r["hq_status"] == "missed"
