@@ -80,7 +80,7 @@ quality-preset: install
 	$(BIN)/python -m experiments.quality confirm --seeds 0 1 $(ARGS)
 	for t in 1 3 4; do $(BIN)/python -m experiments.run --table $$t --collect-only || exit 1; done
 
-# Time to result on fandisk and block: paper preset, fast preset, quality candidate, one run
+# Time to result on fandisk and block: paper preset, fast preset, quality preset (cad-hq), one run
 # (experiments/results/time_to_result/time_to_result.md; about 2 h on one core here)
 time-to-result: install
 	$(BIN)/python -m experiments.time_to_result $(ARGS)

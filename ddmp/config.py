@@ -150,7 +150,7 @@ class Config:
 
 
 FIELDS = {f.name for f in dataclasses.fields(Config)}
-PRESETS = ("non-cad", "cad", "real-scan", "cad-fast", "non-cad-fast")
+PRESETS = ("non-cad", "cad", "real-scan", "cad-fast", "non-cad-fast", "cad-hq", "non-cad-hq")
 
 
 def from_dict(d: Mapping[str, Any], source: str = "config") -> Config:

@@ -44,7 +44,7 @@ COMMON = {"iterations": 1000, "precision": "auto"}
 SELECT = ("sharp-sphere", "twelve")
 # The candidate the shipped quality presets are made of (``ddmp/presets/<preset>-hq.yaml`` = the
 # row preset + COMMON + its overrides, tested): the one :func:`choose` picks from the select fits.
-PRESET_CANDIDATE = None
+PRESET_CANDIDATE = "cosine-ema"
 HQ_PRESET = {"cad": "cad-hq", "non-cad": "non-cad-hq"}
 
 
@@ -177,7 +177,7 @@ def main(argv=None) -> int:
     name, margins = choose(args.results)
     rule = ("\nSelection (seed 0 on " + " and ".join(SELECT) + "; the candidate whose worst margin to the paper, "
             "max of AAD - paper, is smallest, ties by the mean margin): "
-            + ", ".join(f"`{k}` {w:+.2f} / {m:+.2f}" for k, (w, m) in sorted(margins.items(), key=lambda kv: kv[1]))
+            + ", ".join(f"`{k}` {w:+.3f} / {m:+.3f}" for k, (w, m) in sorted(margins.items(), key=lambda kv: kv[1]))
             + (f"; chosen: **`{name}`**" if name else "; not all candidates have finished")
             + (f"; the presets `cad-hq` and `non-cad-hq` are made of `{PRESET_CANDIDATE}`.\n" if PRESET_CANDIDATE
                else ".\n"))

@@ -1,11 +1,10 @@
 """Time to result: the paper's preset, the fast preset and the quality preset, one machine, one run.
 
-    python -m experiments.time_to_result [--mesh fandisk block] [--quality cosine-ema] [--threads 1]
+    python -m experiments.time_to_result [--mesh fandisk block] [--threads 1]
 
 For each mesh (its Table 1 DDMP row: the same input), fits in this one process, one after the
 other: the row's own preset at its 1000 iterations (the paper's settings, fp32), the fast preset
-(``cad-fast`` / ``non-cad-fast``), and the quality candidate (``--quality``, a name of
-:data:`experiments.quality.CANDIDATES`, on the row's weights). Each fit goes to
+(``cad-fast`` / ``non-cad-fast``), and the quality preset (``cad-hq`` / ``non-cad-hq``). Each fit goes to
 ``experiments/results/time_to_result/<mesh>/<label>/`` and the table to
 ``experiments/results/time_to_result/time_to_result.md``, with the CPU, the threads and the load
 average before and after every fit, since on a shared machine the load sets much of a wall time.
@@ -29,12 +28,13 @@ from .common import add_run_args, apply_run_args
 MESHES = ("fandisk", "block")
 
 
-def plans(cfg: dict, candidate: str, iters=None) -> list:
+def plans(cfg: dict, iters=None) -> list:
     """``(label, preset, overrides)`` of the three fits of a row."""
     fast = "cad-fast" if cfg["preset"] == "cad" else "non-cad-fast"
+    hq = quality.HQ_PRESET[cfg["preset"]]
     short = {"iterations": iters} if iters else {}
     return [("paper", cfg["preset"], {"precision": "fp32", **short}), ("fast", fast, short),
-            (f"quality ({candidate})", cfg["preset"], {**quality.COMMON, **quality.CANDIDATES[candidate], **short})]
+            (f"quality ({hq})", hq, short)]
 
 
 def folder(results: Path) -> Path:
@@ -70,8 +70,6 @@ def main(argv=None) -> int:
     from bench.bench import cpu_model
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mesh", nargs="+", default=list(MESHES))
-    ap.add_argument("--quality", default="cosine", choices=list(quality.CANDIDATES),
-                    help="the quality candidate (experiments/quality.py) to time")
     ap.add_argument("--collect-only", action="store_true", help="only rebuild the table")
     args = apply_run_args(add_run_args(ap).parse_args(argv))
     cfgs = [c for m in args.mesh for c in run.configs(1, m, "ddmp")]
@@ -80,7 +78,7 @@ def main(argv=None) -> int:
         return 2
     if not args.collect_only:
         for cfg in cfgs:
-            for label, preset, overrides in plans(cfg, args.quality, args.iters):
+            for label, preset, overrides in plans(cfg, args.iters):
                 m = fit(cfg, label, preset, overrides, args.results, args.device, not args.quiet)
                 print(f"{cfg['mesh']} {label}: AAD {m['output_aad_deg']:.2f} deg in {m['wall_time_s']:.0f} s "
                       f"({m['precision']})", flush=True)

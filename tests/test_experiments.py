@@ -211,14 +211,14 @@ def test_time_to_result_fits_the_three_presets_of_a_mesh_in_one_run(results):
         runner.inputs({"mesh": "part-lp", "input": "synthesized", "noise_level": 0.2, "noise_seed": 0}, results)
     except runner.InputError as exc:
         pytest.skip(f"paper data not present ({exc})")
-    assert ttr.main(["--mesh", "part-lp", "--iters", "2", "--quality", "cosine-ema", "--results", str(results)]) == 0
+    assert ttr.main(["--mesh", "part-lp", "--iters", "2", "--results", str(results)]) == 0
     rows = [ln.split("|")[1:-1] for ln in (results / "time_to_result" / "time_to_result.md").read_text().splitlines()
             if ln.startswith("| part-lp")]
-    assert [r[1].strip() for r in rows] == ["paper", "fast", "quality (cosine-ema)"]
+    assert [r[1].strip() for r in rows] == ["paper", "fast", "quality (cad-hq)"]
     assert [r[2].strip() for r in rows] == ["2", "2", "2"] and rows[0][3].strip() == "fp32"
     runs = (results / "time_to_result" / "part-lp").iterdir()
     got = {d.name: json.loads((d / "metrics.json").read_text()) for d in runs}
-    assert got["fast"]["preset"] == "cad-fast" and got["paper"]["preset"] == "cad"
+    assert got["fast"]["preset"] == "cad-fast" and got["paper"]["preset"] == "cad" and got["quality"]["preset"] == "cad-hq"
     assert got["paper"]["output_aad_deg"] != got["quality"]["output_aad_deg"]
     assert ttr.main(["--mesh", "nut", "--results", str(results)]) == 2       # no data: refused before any fit
 
@@ -267,3 +267,18 @@ def test_the_quality_preset_column_shows_its_seed_median_on_the_rows_it_was_fitt
     _fake_quality(results, "twelve", "cosine-warmup", 2, 1.40)    # median 1.28 > 1.20
     r = [r for r in runner.collect(3, results) if (r["mesh"], r["variant"]) == ("twelve", "DDMP")][0]
     assert r["hq_status"] == "missed"
+
+
+def test_the_quality_presets_are_the_chosen_candidate_on_the_paper_presets():
+    """cad-hq / non-cad-hq = cad / non-cad + COMMON + the chosen candidate's overrides, so that the
+    candidate's fits in experiments/results/quality are the presets' fits; and the committed
+    select fits choose that candidate by the rule."""
+    import experiments.quality as quality
+    from ddmp.config import load_config
+    settings = {**quality.COMMON, **quality.CANDIDATES[quality.PRESET_CANDIDATE]}
+    for base, hq in quality.HQ_PRESET.items():
+        assert load_config(hq).replace(preset=base) == load_config(base, **settings)
+        assert load_config(hq) != load_config(base).replace(preset=hq)
+    if not (runner.RESULTS / "quality" / "twelve").is_dir():
+        pytest.skip("no committed select fits")
+    assert quality.choose(runner.RESULTS)[0] == quality.PRESET_CANDIDATE
