@@ -3,7 +3,7 @@
 #     bash gpu/run_all.sh            (carry: data, wheels; see gpu/README.md)
 # It times fandisk at 1000 iterations, runs the benchmark on CUDA, finds the largest procedural
 # mesh that fits, then runs every Table 1/3/4 row with data that has no full-length result yet,
-# fits the quality-preset candidates (experiments.quality select),
+# fits the quality presets' seeds 0 and 1 on the rows without them (experiments.quality confirm),
 # and packs what it measured into $OUT (at most 8 files come back, so results travel as a tarball).
 # Test it here first:  DEVICE=cpu ITERS=2 ROW_BUDGET_S=60 BENCH_FACES=5000 FIT_SIZES="5000 10000" SCALE_SIZES=5000 \
 #                       OUT=/tmp/gpu_out RESULTS=/tmp/gpu_out/results bash gpu/run_all.sh
@@ -76,8 +76,8 @@ done
 log "fast mode against the references that ran on this device ($ROW_BUDGET_S s at most)"
 timeout "$ROW_BUDGET_S" $PY -m experiments.fast_mode --device "$DEVICE" --quiet --results "$RESULTS" \
     --out "$RESULTS/fast_mode" 2>&1 | tee -a "$OUT/run_all.log"
-log "quality-preset candidates on sharp-sphere and twelve ($ROW_BUDGET_S s at most; a stopped fit resumes next time)"
-timeout "$ROW_BUDGET_S" $PY -m experiments.quality select --device "$DEVICE" --quiet --results "$RESULTS" $it 2>&1 \
+log "quality presets (cad-hq / non-cad-hq), seeds 0 and 1, rows without them ($ROW_BUDGET_S s at most; a stopped fit resumes next time)"
+timeout "$ROW_BUDGET_S" $PY -m experiments.quality confirm --seeds 0 1 --device "$DEVICE" --quiet --results "$RESULTS" $it 2>&1 \
     | tee -a "$OUT/run_all.log"
 mkdir -p "$RESULTS/quality"
 tar czf "$OUT/runs.tgz" --exclude='*.obj' --exclude=checkpoint.pt -C "$RESULTS" runs fast_mode quality \
