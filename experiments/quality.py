@@ -108,14 +108,15 @@ def choose(results: Path):
 
 
 def preset_aads(cfg: dict, results: Path) -> dict:
-    """``{seed: AAD}`` of the quality preset's fits on a table row, where the row is one that
-    ``confirm`` (or ``select``) fits, i.e. the same input and base settings; empty otherwise."""
+    """``{seed: AAD}`` of the quality preset's fits on a table row (empty while none has
+    finished), where the row is one that ``confirm`` (or ``select``) fits, i.e. the same input
+    and base settings; None for any other row."""
     if PRESET_CANDIDATE is None:
-        return {}
+        return None
     key = ("mesh", "input", "noise_level", "noise_seed", "preset", "config")
     same = [c for c in rows("confirm") if all(c.get(k) == cfg.get(k) for k in key)]
     if not same:
-        return {}
+        return None
     found = (results / "quality" / cfg["mesh"]).glob(f"{PRESET_CANDIDATE}-s*/metrics.json")
     return {int(p.parent.name.rsplit("-s", 1)[1]): json.loads(p.read_text())["output_aad_deg"] for p in found}
 

@@ -239,13 +239,16 @@ def _quality_column(cfg: dict, paper_aad: float, results: Path) -> dict:
     it was fitted: the median of its seeds, their range, and whether it beats the paper."""
     from .quality import preset_aads
     found = preset_aads(cfg, results)
-    if not found:
+    if found is None:
         return {}
+    if not found:
+        return {"hq_status": "not run"}
     aads = sorted(found.values())
     med = float(np.median(aads))
     # judged at the paper's two decimals, as in experiments/results/quality/quality.md
     return {"hq_seeds": " ".join(map(str, sorted(found))), "hq_median_aad_deg": med, "hq_min_aad_deg": aads[0],
-            "hq_max_aad_deg": aads[-1], "hq_status": "met" if round(med, 2) <= paper_aad else "missed"}
+            "hq_max_aad_deg": aads[-1],
+            "hq_status": ("met" if round(med, 2) <= paper_aad else "missed") + ("" if len(aads) > 1 else ", 1 seed of 2")}
 
 
 def seed_values(cfg: dict, metrics: dict, results: Path = RESULTS) -> dict:
@@ -290,7 +293,8 @@ def write(table: int, rows: list, results: Path = RESULTS) -> tuple:
         seeds = (f"{r['median_aad_deg']:.2f} (seeds {r['seeds']}) [{r['min_aad_deg']:.2f}, {r['max_aad_deg']:.2f}]"
                  if r.get("median_aad_deg") is not None else "")
         hq = (f"{r['hq_median_aad_deg']:.2f} (seeds {r['hq_seeds']}) [{r['hq_min_aad_deg']:.2f}, "
-              f"{r['hq_max_aad_deg']:.2f}], {r['hq_status']}" if r.get("hq_median_aad_deg") is not None else "")
+              f"{r['hq_max_aad_deg']:.2f}], {r['hq_status']}" if r.get("hq_median_aad_deg") is not None
+              else r.get("hq_status", ""))
         cells.append([
             r["mesh"], r["variant"], inp, _fmt(r.get("aad_deg")), _fmt(r["paper_aad_deg"]),
             _fmt(r.get("diff_deg")) if r.get("diff_deg") is None else f"{r['diff_deg']:+.2f}", seeds,

@@ -253,7 +253,11 @@ def test_the_quality_preset_column_shows_its_seed_median_on_the_rows_it_was_fitt
     monkeypatch.setattr(quality, "PRESET_CANDIDATE", "cosine-warmup")
     fake_run(results, "twelve", "ddmp", 1.17)
     fake_run(results, "twelve", "smooth-none", 1.50)
+    r = [r for r in runner.collect(3, results) if (r["mesh"], r["variant"]) == ("twelve", "DDMP")][0]
+    assert r["hq_status"] == "not run" and "hq_median_aad_deg" not in r
     _fake_quality(results, "twelve", "cosine-warmup", 0, 1.10)
+    r = [r for r in runner.collect(3, results) if (r["mesh"], r["variant"]) == ("twelve", "DDMP")][0]
+    assert r["hq_status"] == "met, 1 seed of 2"                  # the judgement wants seeds 0 and 1
     _fake_quality(results, "twelve", "cosine-warmup", 1, 1.28)
     _fake_quality(results, "twelve", "cosine", 0, 0.5)            # another candidate: not the column
     for table, variant in ((3, "DDMP"), (4, "LS-no-CW (30 itr.)")):
