@@ -247,8 +247,8 @@ def _quality_column(cfg: dict, paper_aad: float, results: Path) -> dict:
     med = float(np.median(aads))
     # judged at the paper's two decimals, as in experiments/results/quality/quality.md
     return {"hq_seeds": " ".join(map(str, sorted(found))), "hq_median_aad_deg": med, "hq_min_aad_deg": aads[0],
-            "hq_max_aad_deg": aads[-1],
-            "hq_status": ("met" if round(med, 2) <= paper_aad else "missed") + ("" if len(aads) > 1 else ", 1 seed of 2")}
+            "hq_max_aad_deg": aads[-1], "hq_status": ("met" if round(med, 2) <= paper_aad else "missed")
+            + ("" if len(aads) > 1 else ", 1 seed of 2")}
 
 
 def seed_values(cfg: dict, metrics: dict, results: Path = RESULTS) -> dict:

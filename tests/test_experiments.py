@@ -218,7 +218,7 @@ def test_time_to_result_fits_the_three_presets_of_a_mesh_in_one_run(results):
     assert [r[2].strip() for r in rows] == ["2", "2", "2"] and rows[0][3].strip() == "fp32"
     runs = (results / "time_to_result" / "part-lp").iterdir()
     got = {d.name: json.loads((d / "metrics.json").read_text()) for d in runs}
-    assert got["fast"]["preset"] == "cad-fast" and got["paper"]["preset"] == "cad" and got["quality"]["preset"] == "cad-hq"
+    assert [got[k]["preset"] for k in ("paper", "fast", "quality")] == ["cad", "cad-fast", "cad-hq"]
     assert got["paper"]["output_aad_deg"] != got["quality"]["output_aad_deg"]
     assert ttr.main(["--mesh", "nut", "--results", str(results)]) == 2       # no data: refused before any fit
 
