@@ -21,6 +21,7 @@ the seeds fitted, with their range, and "met" where the median is at most the pa
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import statistics
 import sys
@@ -77,14 +78,37 @@ def fit(cfg: dict, candidate: str, seed: int, results: Path, device=None, progre
     return result.metrics
 
 
-def _finished(cfg: dict, candidate: str, results: Path) -> list:
+def _finished(cfg: dict, candidate: str, results: Path) -> dict:
+    """``{seed: metrics}`` of a candidate's full-length fits on a row."""
     found = sorted((results / "quality" / cfg["mesh"]).glob(f"{candidate}-s*/metrics.json"))
-    return [json.loads(p.read_text()) for p in found]
+    return {int(p.parent.name.rsplit("-s", 1)[1]): json.loads(p.read_text()) for p in found}
+
+
+def beats(median: float, paper: float) -> bool:
+    """The judgement of both tables: the median at most the paper's value, at the paper's two
+    decimals (so that a median of 1.2000000000000002 ties 1.20)."""
+    return round(median, 2) <= paper
+
+
+@functools.lru_cache(maxsize=None)
+def _paper() -> dict:
+    return {**run._paper(3), **run._paper(1)}
 
 
 def _paper_aad(cfg: dict):
-    want = {**run._paper(3), **run._paper(1)}.get((cfg["mesh"], cfg["variant"]), {}).get("aad_deg")
+    want = _paper().get((cfg["mesh"], cfg["variant"]), {}).get("aad_deg")
     return float(want) if want not in (None, "") else None
+
+
+def _fit_key(cfg: dict) -> str:
+    """A row's input and base settings: rows with the same key are one fit for the quality preset."""
+    return json.dumps([cfg.get(k) for k in ("mesh", "input", "noise_level", "noise_seed", "preset", "config")],
+                      sort_keys=True)
+
+
+@functools.lru_cache(maxsize=None)
+def _confirmed_fits() -> frozenset:
+    return frozenset(_fit_key(c) for c in rows("confirm"))
 
 
 def choose(results: Path):
@@ -111,14 +135,9 @@ def preset_aads(cfg: dict, results: Path) -> dict:
     """``{seed: AAD}`` of the quality preset's fits on a table row (empty while none has
     finished), where the row is one that ``confirm`` (or ``select``) fits, i.e. the same input
     and base settings; None for any other row."""
-    if PRESET_CANDIDATE is None:
+    if _fit_key(cfg) not in _confirmed_fits():
         return None
-    key = ("mesh", "input", "noise_level", "noise_seed", "preset", "config")
-    same = [c for c in rows("confirm") if all(c.get(k) == cfg.get(k) for k in key)]
-    if not same:
-        return None
-    found = (results / "quality" / cfg["mesh"]).glob(f"{PRESET_CANDIDATE}-s*/metrics.json")
-    return {int(p.parent.name.rsplit("-s", 1)[1]): json.loads(p.read_text())["output_aad_deg"] for p in found}
+    return {seed: m["output_aad_deg"] for seed, m in _finished(cfg, PRESET_CANDIDATE, results).items()}
 
 
 def collect(results: Path) -> str:
@@ -134,13 +153,12 @@ def collect(results: Path) -> str:
         want = _paper_aad(cfg)
         cells = [mesh, "select" if mesh in SELECT else "confirm", _f(want), _f(ref_m and ref_m["output_aad_deg"])]
         for cand in done:
-            values = [m["output_aad_deg"] for m in _finished(cfg, cand, results)]
+            values = [m["output_aad_deg"] for m in _finished(cfg, cand, results).values()]
             if not values:
                 cells.append("")
                 continue
             med = statistics.median(values)
-            # judged at the paper's precision (two decimals), so that 1.2000000000000002 ties 1.20
-            mark = "" if want is None else (" (met)" if round(med, 2) <= want else " (missed)")
+            mark = "" if want is None else (" (met)" if beats(med, want) else " (missed)")
             spread = f" [{min(values):.2f}, {max(values):.2f}], {len(values)} seeds" if len(values) > 1 else ", 1 seed"
             cells.append(f"{med:.2f}{spread}{mark}")
         lines.append(cells)
@@ -161,9 +179,6 @@ def main(argv=None) -> int:
     args = apply_run_args(add_run_args(ap).parse_args(argv))
     if args.candidates is None:
         args.candidates = list(CANDIDATES) if args.stage == "select" else [PRESET_CANDIDATE]
-    if None in args.candidates:
-        print("no candidate chosen yet: name one with --candidates", file=sys.stderr)
-        return 2
     if args.stage != "collect":
         todo = rows(args.stage, args.mesh)
         if not todo:
@@ -180,8 +195,7 @@ def main(argv=None) -> int:
             "max of AAD - paper, is smallest, ties by the mean margin): "
             + ", ".join(f"`{k}` {w:+.3f} / {m:+.3f}" for k, (w, m) in sorted(margins.items(), key=lambda kv: kv[1]))
             + (f"; chosen: **`{name}`**" if name else "; not all candidates have finished")
-            + (f"; the presets `cad-hq` and `non-cad-hq` are made of `{PRESET_CANDIDATE}`.\n" if PRESET_CANDIDATE
-               else ".\n"))
+            + f"; the presets `cad-hq` and `non-cad-hq` are made of `{PRESET_CANDIDATE}`.\n")
     text = ("# Quality preset: candidates against the paper's DDMP\n\nGenerated by `python -m experiments.quality "
             "collect`; candidates (overrides on the row's own preset, "
             f"{', '.join(f'{k}: {v}' for k, v in COMMON.items())}):\n\n"

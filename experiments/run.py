@@ -237,7 +237,7 @@ def collect(table: int, results: Path = RESULTS, folder=None) -> list:
 def _quality_column(cfg: dict, paper_aad: float, results: Path) -> dict:
     """The quality preset (``cad-hq`` / ``non-cad-hq``, experiments.quality) on this row, where
     it was fitted: the median of its seeds, their range, and whether it beats the paper."""
-    from .quality import preset_aads
+    from .quality import beats, preset_aads
     found = preset_aads(cfg, results)
     if found is None:
         return {}
@@ -245,9 +245,8 @@ def _quality_column(cfg: dict, paper_aad: float, results: Path) -> dict:
         return {"hq_status": "not run"}
     aads = sorted(found.values())
     med = float(np.median(aads))
-    # judged at the paper's two decimals, as in experiments/results/quality/quality.md
     return {"hq_seeds": " ".join(map(str, sorted(found))), "hq_median_aad_deg": med, "hq_min_aad_deg": aads[0],
-            "hq_max_aad_deg": aads[-1], "hq_status": ("met" if round(med, 2) <= paper_aad else "missed")
+            "hq_max_aad_deg": aads[-1], "hq_status": ("met" if beats(med, paper_aad) else "missed")
             + ("" if len(aads) > 1 else ", 1 seed of 2")}
 
 
