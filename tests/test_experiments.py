@@ -212,10 +212,12 @@ def test_time_to_result_fits_the_three_presets_of_a_mesh_in_one_run(results):
     except runner.InputError as exc:
         pytest.skip(f"paper data not present ({exc})")
     assert ttr.main(["--mesh", "part-lp", "--iters", "2", "--results", str(results)]) == 0
-    rows = [ln.split("|")[1:-1] for ln in (results / "time_to_result" / "time_to_result.md").read_text().splitlines()
-            if ln.startswith("| part-lp")]
+    text = (results / "time_to_result" / "time_to_result.md").read_text()
+    assert "not recorded" not in text                          # each fit names its CPU, for a later --collect-only
+    rows = [ln.split("|")[1:-1] for ln in text.splitlines() if ln.startswith("| part-lp")]
     assert [r[1].strip() for r in rows] == ["paper", "fast", "quality (cad-hq)"]
     assert [r[2].strip() for r in rows] == ["2", "2", "2"] and rows[0][3].strip() == "fp32"
+    assert [r[5].strip() for r in rows] == ["1.78"] * 3          # the paper's Table 1 DDMP value for part-lp
     runs = (results / "time_to_result" / "part-lp").iterdir()
     got = {d.name: json.loads((d / "metrics.json").read_text()) for d in runs}
     assert [got[k]["preset"] for k in ("paper", "fast", "quality")] == ["cad", "cad-fast", "cad-hq"]
