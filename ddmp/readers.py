@@ -25,6 +25,8 @@ import numpy as np
 MAX_TOKEN = 64
 #: the longest PLY header (bytes) read before giving up on finding ``end_header``
 MAX_PLY_HEADER = 1 << 20
+#: bytes of a binary PLY list element examined at once when its rows are found
+CHUNK = 1 << 22
 
 
 class ReadError(ValueError):
@@ -293,7 +295,8 @@ def _ply_header(data: bytes):
         elif words[0] == "property":
             if not elements:
                 raise ReadError(f"header line {no}: a property before any element")
-            if len(words) == 5 and words[1] == "list" and words[2] in _PLY_TYPES and words[3] in _PLY_TYPES:
+            if len(words) == 5 and words[1] == "list" and _PLY_TYPES.get(words[2], "f")[0] != "f" \
+                    and words[3] in _PLY_TYPES:
                 elements[-1]["props"].append((words[4], ("list", _PLY_TYPES[words[2]], _PLY_TYPES[words[3]])))
             elif len(words) == 3 and words[1] in _PLY_TYPES:
                 elements[-1]["props"].append((words[2], _PLY_TYPES[words[1]]))
@@ -357,16 +360,27 @@ def _ply_ascii(body: bytes, elements: list, header_lines: int):
             rows = (h[:, None] + cols).ravel()
             V = to_float(t.tok[rows], t.line[rows], "coordinate").reshape(-1, 3)
         elif e["name"] == "face" and e["count"]:
-            prop = _face_prop(e)
-            if e["props"][0][0] != prop:
-                raise ReadError(f"header line {e['line']}: vertex_indices must be the first face property")
-            k = to_index(t.tok[h], t.line[h], "corner count")
-            if (k > c - 1).any():
-                i = int(np.argmax(k > c - 1))
-                raise ReadError(f"line {t.line[h[i]]}: face {i} announces {k[i]} corners and has {max(c[i] - 1, 0)}")
-            _check_corners(k, t.line[h])
-            corner = np.repeat(h + 1, k) + np.arange(k.sum()) - np.repeat(np.r_[0, np.cumsum(k)[:-1]], k)
-            F = fan(k, to_index(t.tok[corner], t.line[corner], "vertex index"))
+            face_prop, off = _face_prop(e), np.zeros(h.size, dtype=np.int64)
+            for name, kind in e["props"]:                    # the properties in order, all rows at once
+                short = off >= c
+                if short.any():
+                    i = int(np.argmax(short))
+                    raise ReadError(f"line {t.line[h[i]]}: face {i} has {c[i]} values, too few for its properties")
+                if not isinstance(kind, tuple):
+                    off += 1
+                    continue
+                k = to_index(t.tok[h + off], t.line[h + off], "list count")
+                over = (k < 0) | (k > c - off - 1)
+                if over.any():
+                    i = int(np.argmax(over))
+                    raise ReadError(f"line {t.line[h[i]]}: face {i} announces {k[i]} {'corners' if name == face_prop else name} "
+                                    f"and has {max(c[i] - off[i] - 1, 0)}")
+                if name == face_prop:
+                    _check_corners(k, t.line[h])
+                    first = np.repeat(h + off + 1, k)
+                    corner = first + np.arange(k.sum()) - np.repeat(np.r_[0, np.cumsum(k)[:-1]], k)
+                    F = fan(k, to_index(t.tok[corner], t.line[corner], "vertex index"))
+                off += 1 + k
     return V, F
 
 
@@ -394,61 +408,105 @@ def _ply_binary(body: bytes, elements: list, order: str):
     return V, F
 
 
+def _values_at_every_byte(buf: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """``int64 [len(buf) - size + 1]``: the ``dtype`` value that starts at each byte of ``buf``."""
+    size = dtype.itemsize
+    m = buf.size - size + 1
+    out = np.empty(max(m, 0), dtype=np.int64)
+    for s in range(min(size, max(m, 0))):               # one strided read per alignment
+        out[s::size] = np.frombuffer(buf, dtype=dtype, count=(m - 1 - s) // size + 1, offset=s)
+    return out
+
+
 def _binary_lists(body: bytes, pos: int, e: dict, order: str):
-    """An element with list properties. Fast path: one list (the face indices), every row the
-    same length (all triangles, say); otherwise row by row over the counts, which is only needed
-    for mixed polygons and extra lists."""
+    """An element with list properties: ``(F, position after the element)``; ``F`` is the face
+    list fan-triangulated (empty for another element).
+
+    A row's length depends on its lists' counts, so where row ``i + 1`` starts is only known once
+    row ``i`` is read. Instead of reading row by row, the row length is computed at *every* byte
+    as if a row started there (vectorized), which gives the successor ``J[q]`` of every byte
+    ``q``; the row starts are then the chain ``0, J[0], J[J[0]], ...``, found by pointer jumping
+    (``J <- J[J]`` doubles the reach).
+    """
     props, n = e["props"], e["count"]
     if n == 0:
         return np.zeros((0, 3), dtype=np.int64), pos
-    if len(props) == 1 and e["name"] == "face":
+    face_prop = _face_prop(e) if e["name"] == "face" else None
+    if len(props) == 1 and face_prop is not None:
+        # fast path: every face with the first face's corner count (a triangle mesh, say)
         _, (_, ct, it) = props[0]
         if len(body) - pos < np.dtype(ct).itemsize:
             raise ReadError("element face: no data (file cut short?)")
         k0 = int(np.frombuffer(body, dtype=order + ct, count=1, offset=pos)[0])
-        if k0 < 3:
-            raise ReadError(f"element face 0: a face with {k0} corners (a face needs at least 3)")
         stride = np.dtype(ct).itemsize + max(k0, 0) * np.dtype(it).itemsize
-        if k0 >= 0 and n * stride <= len(body) - pos:
+        if k0 >= 3 and n * stride <= len(body) - pos:
             dt = np.dtype([("k", order + ct), ("i", order + it, (k0,))])
             rec = np.frombuffer(body, dtype=dt, count=n, offset=pos)
             if (rec["k"] == k0).all():
-                idx = rec["i"].astype(np.int64)
-                return fan(np.full(n, k0), idx.ravel()), pos + n * stride
-    # general case: row by row (a Python loop, bounded by the bytes present; mixed polygons only)
-    least = sum(np.dtype(k[1] if isinstance(k, tuple) else k).itemsize for _, k in props)
-    if n * least > len(body) - pos:
-        raise ReadError(f"element {e['name']}: the header announces {n} rows of at least {least} bytes, "
-                        f"{len(body) - pos} bytes are left (file cut short?)")
-    counts, flat = [], []
-    face_prop = _face_prop(e) if e["name"] == "face" else None
-    for row in range(n):
+                return fan(np.full(n, k0), rec["i"].astype(np.int64).ravel()), pos + n * stride
+    buf = np.frombuffer(body, dtype=np.uint8, offset=pos)
+    R = buf.size
+    values = {}
+
+    def at(dtype: str, q: np.ndarray) -> np.ndarray:
+        dt = np.dtype(order + dtype)
+        if dt not in values:
+            values[dt] = _values_at_every_byte(buf, dt)
+        return values[dt][np.minimum(q, values[dt].size - 1)] if values[dt].size else np.zeros(q.size, np.int64)
+
+    def walk(q: np.ndarray):
+        """For rows starting at bytes ``q``: where each ends, whether it fits, and where its face list starts."""
+        off, ok, face_at = np.zeros_like(q), np.ones(q.size, dtype=bool), None
         for name, kind in props:
-            if isinstance(kind, tuple):
-                _, ct, it = kind
-                csize, isize = np.dtype(ct).itemsize, np.dtype(it).itemsize
-                if pos + csize > len(body):
-                    raise ReadError(f"element {e['name']} {row}: file cut short")
-                k = int(np.frombuffer(body, dtype=order + ct, count=1, offset=pos)[0])
-                pos += csize
-                if k < 0 or pos + k * isize > len(body):
-                    raise ReadError(f"element {e['name']} {row}: a list of {k} items does not fit in the file")
-                if name == face_prop:
-                    counts.append(k)
-                    flat.append(np.frombuffer(body, dtype=order + it, count=k, offset=pos))
-                pos += k * isize
-            else:
-                pos += np.dtype(kind).itemsize
-                if pos > len(body):
-                    raise ReadError(f"element {e['name']} {row}: file cut short")
+            if not isinstance(kind, tuple):
+                off += np.dtype(kind).itemsize
+                continue
+            _, ct, it = kind
+            p = q + off
+            k = at(ct, p)
+            ok &= (p + np.dtype(ct).itemsize <= R) & (k >= 0)
+            if name == face_prop:
+                face_at = p
+            off += np.dtype(ct).itemsize + np.maximum(k, 0) * np.dtype(it).itemsize
+        return q + off, ok & (q + off <= R), face_at
+
+    least = sum(np.dtype(k[1] if isinstance(k, tuple) else k).itemsize for _, k in props)
+    if n * least > R:                                       # bounds the count before anything is allocated
+        raise ReadError(f"element {e['name']}: the header announces {n} rows of at least {least} bytes, "
+                        f"{R} bytes are left (file cut short?)")
+    # successors of every byte; R + 1 is "no row": a row does not fit there (or starts at the end)
+    index = np.int32 if R + 2 < 2 ** 31 else np.int64
+    J = np.full(R + 2, R + 1, dtype=index)
+    for lo in range(0, R, CHUNK):                           # in chunks: walk's arrays stay small
+        end, ok, _ = walk(np.arange(lo, min(lo + CHUNK, R), dtype=np.int64))
+        J[lo:lo + end.size] = np.where(ok, end, R + 1)
+    # Double until the chain from byte 0 has m >= sqrt(n) rows (J then jumps m rows), then go on a
+    # block of m rows at a time: about log2(n) / 2 passes over the bytes and sqrt(n) small steps.
+    block = np.zeros(1, dtype=index)
+    while block.size ** 2 < n:
+        block = np.concatenate([block, J[block]])       # rows [0, m) and, m rows further on, [m, 2m)
+        J = J[J]
+    blocks = [block]
+    while len(blocks) * block.size < n:
+        blocks.append(J[blocks[-1]])
+    del J
+    starts = np.concatenate(blocks)[:n].astype(np.int64)
+    end, ok, face_at = walk(starts)
+    if not (ok & (starts < R)).all():
+        i = int(np.argmax(~(ok & (starts < R))))
+        raise ReadError(f"element {e['name']} {i}: the row does not fit in the file (file cut short, or a bad list count)")
+    pos += int(end[-1])
     if face_prop is None:
         return np.zeros((0, 3), dtype=np.int64), pos
-    counts = np.array(counts, dtype=np.int64)
+    _, ct, it = dict(props)[face_prop]
+    counts = at(ct, face_at)
     few = counts < 3
     if few.any():
         i = int(np.argmax(few))
         raise ReadError(f"element face {i}: a face with {counts[i]} corners (a face needs at least 3)")
-    return fan(counts, np.concatenate(flat).astype(np.int64) if flat else np.zeros(0, np.int64)), pos
+    first = np.repeat(face_at + np.dtype(ct).itemsize, counts)
+    j = np.arange(counts.sum()) - np.repeat(np.r_[0, np.cumsum(counts)[:-1]], counts)
+    return fan(counts, at(it, first + j * np.dtype(it).itemsize)), pos
 
 
 READERS = {".obj": read_obj, ".off": read_off, ".ply": read_ply, ".stl": read_stl}
