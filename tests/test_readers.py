@@ -133,3 +133,26 @@ def test_ascii_face_line_too_short_for_its_properties(mesh):
     lines[-4] = b"3"                                         # only the quality: no list count
     with pytest.raises(ReadError, match="too few"):
         read_ply(b"\n".join(lines))
+
+
+def test_random_corruptions_of_every_layout_give_read_errors_only(mesh):
+    """Seeded byte flips, cuts and deletions of each layout: a mesh or ReadError, nothing else."""
+    V, polys = mesh
+    rng = np.random.default_rng(0)
+    fmts = ["ascii", "binary_little_endian", "binary_big_endian"]
+    errors = 0
+    for trial in range(300):
+        data = bytearray(write_ply(fmts[trial % 3], V, polys, LAYOUTS[trial % 5], "m" if trial % 2 else None))
+        for _ in range(int(rng.integers(1, 4))):
+            op, i = int(rng.integers(3)), int(rng.integers(len(data)))
+            if op == 0:
+                data[i] = int(rng.integers(256))
+            elif op == 1:
+                data = data[:i]
+            else:
+                data = data[:i] + data[i + int(rng.integers(1, 9)):]
+        try:
+            read_ply(bytes(data))
+        except ReadError:
+            errors += 1
+    assert errors > 150                                      # most corruptions are caught here, not later
