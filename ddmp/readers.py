@@ -33,6 +33,14 @@ class ReadError(ValueError):
     """A file that is not a valid mesh of its format; the message says where."""
 
 
+BOM = b"\xef\xbb\xbf"
+
+
+def _text(data: bytes) -> bytes:
+    """A text format's bytes without the UTF-8 byte-order mark some Windows tools put first."""
+    return data[len(BOM):] if data.startswith(BOM) else data
+
+
 # --------------------------------------------------------------------------- text: the token table
 
 
@@ -56,7 +64,8 @@ class Tokens:
         # Linear passes over the bytes, none of them a cumulative sum in 64 bits (those made
         # reading a 1M-face OBJ grow faster than the file); lines are found by binary search.
         b = np.frombuffer(text, dtype=np.uint8)
-        newlines = np.flatnonzero(b == 10)
+        # a line ends at LF, or at a CR not followed by LF (files from classic Mac OS)
+        newlines = np.flatnonzero((b == 10) | ((b == 13) & (np.r_[b[1:], 0] != 10)))
         space = np.isin(b, (9, 10, 11, 12, 13, 32))
         if comment and b.size:
             hashes = np.flatnonzero(b == ord(comment))
@@ -162,7 +171,7 @@ def _check_corners(counts: np.ndarray, lines: np.ndarray, what: str = "face") ->
 def read_obj(data: bytes):
     """Wavefront OBJ: ``v x y z [w]`` and ``f i[/t[/n]] ...`` lines (1-based, negative = relative);
     every other line is ignored."""
-    t = Tokens(data, keywords=(b"v", b"f"))
+    t = Tokens(_text(data), keywords=(b"v", b"f"))
     vs, vc = t.lines_starting(b"v")
     short = vc < 3
     if short.any():
@@ -194,7 +203,7 @@ def read_off(data: bytes):
     """OFF: ``OFF`` (also ``COFF``, ``NOFF``), ``n_v n_f n_e``, one vertex a line, then one face a
     line, ``k i_1 .. i_k`` (0-based); what follows a vertex's coordinates or a face's indices
     (colours) is ignored."""
-    t = Tokens(data)
+    t = Tokens(_text(data))
     if t.tok.size == 0 or t.tok[0].upper() not in (b"OFF", b"COFF", b"NOFF", b"CNOFF"):
         raise ReadError("line 1: no OFF header")
     if t.tok.size < 3:
@@ -242,6 +251,7 @@ def read_stl(data: bytes):
                                 count=n, offset=84)
             V = rec["v"].reshape(-1, 3).astype(np.float64)
             return V, np.arange(3 * n, dtype=np.int64).reshape(-1, 3)
+    data = _text(data)
     if not data.lstrip()[:5].lower() == b"solid":
         if len(data) >= 84:
             n = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0])
@@ -272,7 +282,10 @@ def _ply_header(data: bytes):
     end = data.find(b"end_header", 0, MAX_PLY_HEADER)
     if not data.startswith(b"ply") or end < 0:
         raise ReadError("not a PLY file (no 'ply' ... 'end_header' header)")
-    body = data.index(b"\n", end) + 1 if b"\n" in data[end:end + 64] else len(data)
+    # the header's lines end as its first does (LF, CRLF or CR); the body starts after end_header's
+    newline = next((nl for nl in (b"\r\n", b"\n", b"\r") if data[3:3 + len(nl)] == nl), b"\n")
+    after = data.find(newline, end, end + 64)
+    body = after + len(newline) if after >= 0 else len(data)
     fmt, elements = None, []
     for no, raw in enumerate(data[:end].decode("ascii", errors="replace").splitlines()[1:], start=2):
         words = raw.split()
@@ -313,13 +326,14 @@ def read_ply(data: bytes):
     """PLY, ASCII or binary (either byte order): ``x y z`` of ``element vertex`` and the
     ``vertex_indices`` (or ``vertex_index``) list of ``element face``; other elements and
     properties are skipped."""
+    data = _text(data)
     fmt, elements, start = _ply_header(data)
     names = [e["name"] for e in elements]
     if "vertex" not in names:
         raise ReadError("PLY header has no 'element vertex'")
     body = data[start:]
     if fmt == "ascii":
-        return _ply_ascii(body, elements, data[:start].count(b"\n"))
+        return _ply_ascii(body, elements, len(data[:start].splitlines()))
     return _ply_binary(body, elements, "<" if fmt == "binary_little_endian" else ">")
 
 

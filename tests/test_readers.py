@@ -1,4 +1,5 @@
-"""PLY layouts beyond the plain triangle file, against a writer that writes row by row.
+"""Files beyond the plain case: PLY layouts (against a writer that writes row by row), and text
+files with CRLF or CR line endings or a byte-order mark.
 
 The writer below is the slow obvious version: every row written with ``struct`` in a Python loop,
 property by property in header order. The reader must give back the polygons it wrote, fan-
@@ -10,7 +11,7 @@ import struct
 import numpy as np
 import pytest
 
-from ddmp.readers import ReadError, fan, read_ply
+from ddmp.readers import ReadError, fan, read_obj, read_off, read_ply, read_stl
 
 FMT = {"uchar": "B", "char": "b", "ushort": "H", "short": "h", "int": "i", "uint": "I", "float": "f", "double": "d"}
 
@@ -156,3 +157,40 @@ def test_random_corruptions_of_every_layout_give_read_errors_only(mesh):
         except ReadError:
             errors += 1
     assert errors > 150                                      # most corruptions are caught here, not later
+
+
+TEXT = {
+    "obj": (read_obj, b"# a triangle\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"),
+    "off": (read_off, b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
+    "ply": (read_ply, b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                      b"property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+                      b"0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
+    "stl": (read_stl, b"solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\n"
+                      b"endloop\nendfacet\nendsolid t\n"),
+}
+
+
+@pytest.mark.parametrize("fmt", sorted(TEXT))
+@pytest.mark.parametrize("newline", [b"\n", b"\r\n", b"\r"])
+@pytest.mark.parametrize("bom", [b"", b"\xef\xbb\xbf"])
+def test_text_files_with_any_line_ending_and_a_byte_order_mark(fmt, newline, bom):
+    reader, data = TEXT[fmt]
+    V, F = reader(bom + data.replace(b"\n", newline))
+    np.testing.assert_array_equal(V, [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    np.testing.assert_array_equal(F, [[0, 1, 2]])
+
+
+@pytest.mark.parametrize("newline", [b"\n", b"\r\n", b"\r"])
+def test_error_lines_count_every_line_ending(newline):
+    data = b"v 0 0 0\nv 1 0 0\nv 0 1 x\nf 1 2 3\n".replace(b"\n", newline)
+    with pytest.raises(ReadError, match="line 3: coordinate 'x'"):
+        read_obj(data)
+
+
+@pytest.mark.parametrize("newline", [b"\r\n", b"\r"])
+def test_binary_ply_with_a_crlf_or_cr_header(mesh, newline):
+    V, polys = mesh
+    data = write_ply("binary_little_endian", V, polys, LAYOUTS[1])
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    _, F = read_ply(data[:end].replace(b"\n", newline) + data[end:])
+    np.testing.assert_array_equal(F, expected(polys))
