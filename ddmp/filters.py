@@ -34,7 +34,10 @@ def bilateral_filter(n: torch.Tensor, centroids: torch.Tensor, areas: torch.Tens
     src, dst = edge_index
     d2c = (centroids[src] - centroids[dst]).pow(2).sum(dim=1)
     if sigma_c is None:
-        sigma_c = d2c.sqrt().mean()
+        # floored: where every centroid coincides (a small closed mesh that the initial smoothing
+        # shrank to a point) 0/0 here made a NaN that torch.where below hid from the forward pass
+        # but not from the backward one
+        sigma_c = d2c.sqrt().mean().clamp(min=1e-12)
     w_spatial = areas[src] * torch.exp(-d2c / (2 * sigma_c ** 2))
     for _ in range(iterations):
         w = w_spatial * torch.exp(-(n[src] - n[dst]).pow(2).sum(dim=1) / (2 * sigma_s ** 2))

@@ -12,9 +12,16 @@ from .filters import bilateral_filter
 from .mesh import face_areas, face_centroids, face_normals
 
 
+def root(s: torch.Tensor) -> torch.Tensor:
+    """``sqrt(s)`` with gradient 0 at ``s = 0`` instead of ``inf * 0 = NaN`` (an RMSE that is exactly
+    zero, e.g. a term with nothing to correct at the first iteration); the same value and gradient
+    wherever ``s > 1e-30``."""
+    return torch.where(s > 0, s.clamp(min=1e-30).sqrt(), s)
+
+
 def position_loss(x_out: torch.Tensor, x_in: torch.Tensor) -> torch.Tensor:
     """E_pos (Eq. 3): ``sqrt(1/N_v sum_i |x_out_i - x_in_i|^2)``. Shapes ``[N_v, 3]`` -> scalar."""
-    return (x_out - x_in).pow(2).sum(dim=1).mean().sqrt()
+    return root((x_out - x_in).pow(2).sum(dim=1).mean())
 
 
 def laplacian_loss(x_out: torch.Tensor, mean_t: torch.Tensor) -> torch.Tensor:
@@ -22,7 +29,7 @@ def laplacian_loss(x_out: torch.Tensor, mean_t: torch.Tensor) -> torch.Tensor:
 
     ``mean_t`` is the row-normalized vertex adjacency (:func:`ddmp.graphs.mean_adjacency`).
     """
-    return (x_out - mean_t @ x_out).pow(2).sum(dim=1).mean().sqrt()
+    return root((x_out - mean_t @ x_out).pow(2).sum(dim=1).mean())
 
 
 def normal_loss(n_out: torch.Tensor, n_in: torch.Tensor) -> torch.Tensor:

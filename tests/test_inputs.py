@@ -170,3 +170,15 @@ def test_a_nan_loss_from_a_collapsed_component_says_so(monkeypatch):
     monkeypatch.setattr(ddmp.fit, "position_loss", lambda x, y: torch.tensor(float("nan")))
     with pytest.raises(FitError, match="smallest face has .* of the mean face area"):
         denoise(mesh, iterations=2)
+
+
+def test_a_tetrahedron_is_refused_not_collapsed_to_a_point():
+    # its vertex graph is complete: every GCN layer gives the four vertices one row, the initial
+    # smoothing shrinks it to a point, and the fit ended in NaN (or, with a safe root, a point)
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    with pytest.raises(InputError, match="every vertex is joined to every other"):
+        denoise((V, F), iterations=2)
+    square = denoise((np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]), np.array([[0, 1, 3], [0, 3, 2]])),
+                     iterations=2)                                   # two triangles, 4 of 6 pairs joined: fits
+    assert np.isfinite(square.mesh.V).all()

@@ -155,3 +155,29 @@ def test_bilateral_target_grad_flows_through_filter():
     m = n.detach().clone().requires_grad_(True)
     bilateral_loss(m, x, f, ei, iterations=1, target_grad=False).backward()
     torch.testing.assert_close(m.grad[0], 0.5 * s)
+
+
+def test_rmse_terms_at_zero_have_zero_gradient_not_nan(octa):
+    V, F = octa
+    x = torch.tensor(V, requires_grad=True)
+    position_loss(x, x.detach()).backward()                  # exactly zero: nothing to correct
+    assert torch.equal(x.grad, torch.zeros_like(x))
+    flat = torch.zeros(6, 3, dtype=torch.float64, requires_grad=True)   # all at one point: no Laplacian
+    laplacian_loss(flat, vertex_graph(F, 6).mean_t.double()).backward()
+    assert torch.equal(flat.grad, torch.zeros_like(flat))
+    # elsewhere the same value and gradient as the plain square root
+    y = torch.tensor(V + 0.1, requires_grad=True)
+    z = y.detach().clone().requires_grad_(True)
+    a, b = position_loss(y, x.detach()), (z - x.detach()).pow(2).sum(dim=1).mean().sqrt()
+    a.backward(), b.backward()
+    assert a.item() == b.item() and torch.equal(y.grad, z.grad)
+
+
+def test_bilateral_filter_of_coincident_centroids_has_a_finite_gradient():
+    # a closed mesh the initial smoothing shrank to a point: every centroid distance is 0, so the
+    # default sigma_c was 0 and 0/0 made a NaN gradient behind torch.where's finite forward value
+    n = torch.nn.functional.normalize(torch.randn(4, 3, dtype=torch.float64), dim=1).requires_grad_(True)
+    edge_index = torch.tensor([[0, 1, 1, 2, 2, 3, 3, 0], [1, 0, 2, 1, 3, 2, 0, 3]])
+    out = bilateral_filter(n, torch.zeros(4, 3, dtype=torch.float64), torch.ones(4, dtype=torch.float64), edge_index)
+    out.sum().backward()
+    assert torch.isfinite(out).all() and torch.isfinite(n.grad).all()
