@@ -387,7 +387,8 @@ def _ply_ascii(body: bytes, elements: list, header_lines: int):
                 over = (k < 0) | (k > c - off - 1)
                 if over.any():
                     i = int(np.argmax(over))
-                    raise ReadError(f"line {t.line[h[i]]}: face {i} announces {k[i]} {'corners' if name == face_prop else name} "
+                    what = "corners" if name == face_prop else name
+                    raise ReadError(f"line {t.line[h[i]]}: face {i} announces {k[i]} {what} "
                                     f"and has {max(c[i] - off[i] - 1, 0)}")
                 if name == face_prop:
                     _check_corners(k, t.line[h])
@@ -508,7 +509,8 @@ def _binary_lists(body: bytes, pos: int, e: dict, order: str):
     end, ok, face_at = walk(starts)
     if not (ok & (starts < R)).all():
         i = int(np.argmax(~(ok & (starts < R))))
-        raise ReadError(f"element {e['name']} {i}: the row does not fit in the file (file cut short, or a bad list count)")
+        raise ReadError(f"element {e['name']} {i}: the row does not fit in the file "
+                        "(file cut short, or a bad list count)")
     pos += int(end[-1])
     if face_prop is None:
         return np.zeros((0, 3), dtype=np.int64), pos
