@@ -424,10 +424,11 @@ def _ply_binary(body: bytes, elements: list, order: str):
 
 
 def _values_at_every_byte(buf: np.ndarray, dtype: np.dtype) -> np.ndarray:
-    """``int64 [len(buf) - size + 1]``: the ``dtype`` value that starts at each byte of ``buf``."""
+    """``[len(buf) - size + 1]``: the ``dtype`` value that starts at each byte of ``buf`` (in the
+    machine's byte order; ``size`` bytes per byte of the file)."""
     size = dtype.itemsize
     m = buf.size - size + 1
-    out = np.empty(max(m, 0), dtype=np.int64)
+    out = np.empty(max(m, 0), dtype=dtype.newbyteorder("="))
     for s in range(min(size, max(m, 0))):               # one strided read per alignment
         out[s::size] = np.frombuffer(buf, dtype=dtype, count=(m - 1 - s) // size + 1, offset=s)
     return out
@@ -467,7 +468,9 @@ def _binary_lists(body: bytes, pos: int, e: dict, order: str):
         dt = np.dtype(order + dtype)
         if dt not in values:
             values[dt] = _values_at_every_byte(buf, dt)
-        return values[dt][np.minimum(q, values[dt].size - 1)] if values[dt].size else np.zeros(q.size, np.int64)
+        if not values[dt].size:
+            return np.zeros(q.size, np.int64)
+        return values[dt][np.minimum(q, values[dt].size - 1)].astype(np.int64)
 
     def walk(q: np.ndarray):
         """For rows starting at bytes ``q``: where each ends, whether it fits, and where its face list starts."""
