@@ -138,9 +138,11 @@ class Job:
     config: Optional[str] = None
     overrides: dict = field(default_factory=dict)
     device: Optional[str] = None
+    memory_check: bool = True
 
 
-def folder_jobs(folder, out, preset=None, config=None, device=None, **overrides) -> list:
+def folder_jobs(folder, out, preset=None, config=None, device=None, memory_check: bool = True,
+                **overrides) -> list:
     """A :class:`Job` for every ``*_noise.<ext>`` in ``folder`` (sorted)."""
     folder = Path(folder)
     noisy = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.stem.endswith("_noise"))
@@ -154,7 +156,7 @@ def folder_jobs(folder, out, preset=None, config=None, device=None, **overrides)
         jobs.append(Job(name, str(p.resolve()), str(gt.resolve()) if gt.exists() else None,
                         str((Path(out) / name).resolve()), preset,
                         None if config is None else str(Path(config).resolve()),
-                        {k: v for k, v in overrides.items() if v is not None}, device))
+                        {k: v for k, v in overrides.items() if v is not None}, device, memory_check))
     return jobs
 
 
@@ -186,7 +188,8 @@ def denoise_job(job: Job, threads: int) -> dict:
     out = Path(job.out_dir)
     # a batch stopped part-way (a killed worker, a lost node) continues each mesh where it was
     result = denoise(noisy, gt=job.gt, preset=job.preset, config=job.config, device=job.device,
-                     log_path=out / "log.jsonl", checkpoint=out / CHECKPOINT, checkpoint_every=25, **job.overrides)
+                     log_path=out / "log.jsonl", checkpoint=out / CHECKPOINT, checkpoint_every=25,
+                     memory_check=job.memory_check, **job.overrides)
     result.save(out, stem=f"{noisy.stem}_ddmp", suffix=noisy.suffix.lower())
     (out / CHECKPOINT).unlink(missing_ok=True)
     return row_of(result.metrics, "ok", out)

@@ -46,6 +46,8 @@ def _add_fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--low-memory", action="store_true",
                    help="the large-mesh mode: activations recomputed instead of kept, the kept ones in bf16, "
                         "bf16 compute where the chip has it (overrides those fields of --config)")
+    p.add_argument("--no-memory-check", action="store_true",
+                   help="fit even where the expected peak memory exceeds what is available")
 
 
 def _add_ray_args(p: argparse.ArgumentParser, unit: str) -> None:
@@ -157,7 +159,8 @@ def _fit_kwargs(args) -> dict:
         raise InputError(f"--iters must be at least 1, got {args.iters}")
     from .config import LARGE_MESH
     return dict(preset=args.preset, config=args.config, device=args.device, progress=not args.quiet,
-                iterations=args.iters, seed=args.seed, **(LARGE_MESH if args.low_memory else {}))
+                iterations=args.iters, seed=args.seed, memory_check=not args.no_memory_check,
+                **(LARGE_MESH if args.low_memory else {}))
 
 
 def _summary(metrics: dict) -> str:

@@ -35,7 +35,14 @@ from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_los
 from .mesh import Mesh, Transform, face_areas, face_centroids, face_normals
 from .nets import NormNet, PosNet
 from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
-from .runtime import release_freed_memory_promptly, resolve_device, resolve_precision, set_precision, versions
+from .runtime import (
+    check_memory,
+    release_freed_memory_promptly,
+    resolve_device,
+    resolve_precision,
+    set_precision,
+    versions,
+)
 from .smoothing import smooth
 
 # --------------------------------------------------------------------------- what is fixed for a mesh
@@ -382,7 +389,8 @@ def read_checkpoint(path, device) -> dict:
 def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str] = None,
             config: Optional[Union[Config, str]] = None, *, device=None, hooks: Sequence = (),
             progress: bool = False, log_path=None, eval_every: int = 10, repair: bool = False,
-            checkpoint=None, checkpoint_every: int = 50, **overrides) -> DenoiseResult:
+            checkpoint=None, checkpoint_every: int = 50, memory_check: bool = True,
+            **overrides) -> DenoiseResult:
     """Denoise one mesh with DDMP.
 
     Args:
@@ -404,6 +412,9 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
             iterations and at the last; where it exists, the fit continues from it, bit for bit
             the same as a fit never stopped (an :class:`InputError` when it belongs to another mesh
             or config). It is left in place: delete it once the result is saved.
+        memory_check: on the CPU, refuse a fit whose expected peak memory
+            (:func:`ddmp.runtime.estimated_peak_bytes`) exceeds what is available, with the
+            estimate for the low-memory mode, instead of being killed part-way.
         overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1`` (``None`` ignored).
     """
     mesh = as_mesh(mesh, topology=not repair)
@@ -415,6 +426,8 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     requested = cfg.precision
     cfg = cfg.replace(precision=resolve_precision(cfg.precision, device))
     set_precision(cfg.precision, device)
+    if memory_check and device.type == "cpu":
+        check_memory(mesh.name, mesh.n_faces, cfg.low_memory, cfg.saved_precision)
     if cfg.low_memory:
         release_freed_memory_promptly()
 

@@ -102,3 +102,62 @@ def release_freed_memory_promptly() -> bool:
         return bool(libc.mallopt(-3, 1 << 20))     # M_MMAP_THRESHOLD
     except (OSError, AttributeError):
         return False
+
+
+#: Peak resident memory of a CPU fit, about ``BASE + per face x faces``, measured on this project's
+#: machine (bench/results.md: the default mode, 5k-50k faces; bench/NOTES.md and bench/scale.md: the
+#: low-memory mode with the block inputs kept in fp32, and in 16 bits, 50k-1M faces). The slopes are
+#: the largest measured between neighbouring sizes, so the estimate errs high by a little.
+MEMORY_BASE = 0.6e9
+MEMORY_PER_FACE = {"default": 50e3, "low_memory": 18e3, "low_memory_16bit": 11.5e3}
+
+
+def memory_mode(low_memory: bool, saved_precision: str) -> str:
+    if not low_memory:
+        return "default"
+    return "low_memory_16bit" if saved_precision in ("fp16", "bf16") else "low_memory"
+
+
+def estimated_peak_bytes(n_faces: int, low_memory: bool = False, saved_precision: str = "fp32") -> float:
+    """What a CPU fit of ``n_faces`` faces is expected to hold at its peak (see ``MEMORY_PER_FACE``)."""
+    return MEMORY_BASE + MEMORY_PER_FACE[memory_mode(low_memory, saved_precision)] * n_faces
+
+
+def available_memory_bytes(meminfo: str = "/proc/meminfo", cgroup: str = "/sys/fs/cgroup") -> Optional[float]:
+    """Memory a new allocation can still get: ``MemAvailable``, or less where a cgroup (v2) limit
+    leaves less (a container); ``None`` where neither can be read (not Linux)."""
+    found = []
+    try:
+        with open(meminfo) as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    found.append(float(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        with open(f"{cgroup}/memory.max") as f:
+            limit = f.read().strip()
+        with open(f"{cgroup}/memory.current") as f:
+            current = float(f.read().strip())
+        if limit != "max":
+            found.append(float(limit) - current)
+    except (OSError, ValueError):
+        pass
+    return min(found) if found else None
+
+
+def check_memory(name: str, n_faces: int, low_memory: bool, saved_precision: str) -> None:
+    """Refuse a CPU fit that cannot fit in the memory left, before it is killed for it part-way
+    (the kernel's out-of-memory kill ends a process with no message)."""
+    available = available_memory_bytes()
+    need = estimated_peak_bytes(n_faces, low_memory, saved_precision)
+    if available is None or need <= available:
+        return
+    gb = 1e9
+    if not low_memory:
+        low = estimated_peak_bytes(n_faces, True, "bf16")
+        hint = f"--low-memory needs about {low / gb:.1f} GB"
+    else:
+        hint = "this is the low-memory mode already: the mesh needs a machine with more memory"
+    raise InputError(f"{name}: {n_faces:,} faces need about {need / gb:.1f} GB in this mode and "
+                     f"{available / gb:.1f} GB are available; {hint} (--no-memory-check tries anyway)")

@@ -130,3 +130,33 @@ def test_console_entry_point_has_no_traceback(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert r.stderr.strip() == f"ddmp: error: {tmp_path / 'nope.obj'}: no such file"
+
+
+def test_a_fit_that_cannot_fit_in_memory_is_refused_before_it_starts(pair, tmp_path, cli, monkeypatch):
+    import ddmp.runtime
+    noisy, _ = pair
+    monkeypatch.setattr(ddmp.runtime, "available_memory_bytes", lambda: 0.5e9)   # below any fit's need
+    code, _, err = cli("denoise", noisy, "--iters", 2, "--quiet", "-o", tmp_path / "o")
+    assert code == 2 and "GB are available; --low-memory needs about" in err and "--no-memory-check" in err
+    assert not (tmp_path / "o" / "metrics.json").exists()
+    code, _, err = cli("denoise", noisy, "--iters", 2, "--quiet", "--low-memory", "-o", tmp_path / "o")
+    assert code == 2 and "low-memory mode already" in err
+    code, _, _ = cli("denoise", noisy, "--iters", 2, "--quiet", "--no-memory-check", "-o", tmp_path / "o")
+    assert code == 0 and (tmp_path / "o" / "metrics.json").exists()
+
+
+def test_available_memory_is_the_least_of_meminfo_and_the_cgroup_limit(tmp_path):
+    from ddmp.runtime import available_memory_bytes, estimated_peak_bytes
+    meminfo = tmp_path / "meminfo"
+    meminfo.write_text("MemTotal:       24000000 kB\nMemAvailable:   20000000 kB\n")
+    cg = tmp_path / "cg"
+    cg.mkdir()
+    assert available_memory_bytes(meminfo, cg) == 20000000 * 1024          # no cgroup files
+    (cg / "memory.max").write_text("max\n")
+    (cg / "memory.current").write_text("1000\n")
+    assert available_memory_bytes(meminfo, cg) == 20000000 * 1024          # no limit set
+    (cg / "memory.max").write_text(f"{8 * 2**30}\n")
+    assert available_memory_bytes(meminfo, cg) == 8 * 2**30 - 1000         # a container's limit
+    assert available_memory_bytes(tmp_path / "none", tmp_path / "none") is None
+    n = 1_000_000
+    assert estimated_peak_bytes(n) > estimated_peak_bytes(n, True) > estimated_peak_bytes(n, True, "bf16")
