@@ -55,12 +55,14 @@ def _ranges(n: int, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
 class Tokens:
     """The whitespace-separated tokens of a text, with the 1-based line of each.
 
-    ``text`` bytes; comments from ``comment`` to the end of the line are dropped.
-    ``tok``: ``S`` array ``[T]``; ``line``: ``int64 [T]``; ``first``: bool ``[T]``, the first token
-    of its line.
+    ``text`` bytes; comments from ``comment`` to the end of the line are dropped; with
+    ``continuation`` a backslash at the end of a line joins the next line to it (OBJ).
+    ``tok``: ``S`` array ``[T]``; ``line``: ``int64 [T]``, the line in the file; ``first``: bool
+    ``[T]``, the first token of its (joined) line.
     """
 
-    def __init__(self, text: bytes, comment: bytes = b"#", line_offset: int = 0, keywords=None):
+    def __init__(self, text: bytes, comment: bytes = b"#", line_offset: int = 0, keywords=None,
+                 continuation: bool = False):
         # Linear passes over the bytes, none of them a cumulative sum in 64 bits (those made
         # reading a 1M-face OBJ grow faster than the file); lines are found by binary search.
         b = np.frombuffer(text, dtype=np.uint8)
@@ -75,11 +77,20 @@ class Tokens:
                 firsts = hashes[np.r_[True, line_of[1:] != line_of[:-1]]]
                 line_end = np.r_[newlines, b.size][np.searchsorted(newlines, firsts)]
                 space |= _ranges(b.size, firsts, line_end)
+        joined_newlines = newlines
+        if continuation and newlines.size:
+            crlf = (newlines >= 1) & (b[np.maximum(newlines - 1, 0)] == 13) & (b[newlines] == 10)
+            slash = newlines - 1 - crlf                              # the byte before the line end
+            # (not in a comment: a comment ends its line)
+            joined = (slash >= 0) & (b[np.maximum(slash, 0)] == ord("\\")) & ~space[np.maximum(slash, 0)]
+            space[slash[joined]] = True
+            joined_newlines = newlines[~joined]
         flags = np.r_[True, space, True].astype(np.int8)
         d = np.diff(flags)
         starts, ends = np.flatnonzero(d == -1), np.flatnonzero(d == 1)
         line = np.searchsorted(newlines, starts)                # 0-based: the newlines before a token
-        first = np.r_[True, line[1:] != line[:-1]] if line.size else np.zeros(0, dtype=bool)
+        logical = np.searchsorted(joined_newlines, starts) if joined_newlines is not newlines else line
+        first = np.r_[True, logical[1:] != logical[:-1]] if line.size else np.zeros(0, dtype=bool)
         if keywords is not None and starts.size:
             # only the lines whose first token is a keyword (OBJ's v and f, STL's vertex): names,
             # groups and materials may be of any length and are never read
@@ -171,7 +182,7 @@ def _check_corners(counts: np.ndarray, lines: np.ndarray, what: str = "face") ->
 def read_obj(data: bytes):
     """Wavefront OBJ: ``v x y z [w]`` and ``f i[/t[/n]] ...`` lines (1-based, negative = relative);
     every other line is ignored."""
-    t = Tokens(_text(data), keywords=(b"v", b"f"))
+    t = Tokens(_text(data), keywords=(b"v", b"f"), continuation=True)
     vs, vc = t.lines_starting(b"v")
     short = vc < 3
     if short.any():

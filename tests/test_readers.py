@@ -194,3 +194,13 @@ def test_binary_ply_with_a_crlf_or_cr_header(mesh, newline):
     end = data.index(b"end_header\n") + len(b"end_header\n")
     _, F = read_ply(data[:end].replace(b"\n", newline) + data[end:])
     np.testing.assert_array_equal(F, expected(polys))
+
+
+@pytest.mark.parametrize("newline", [b"\n", b"\r\n", b"\r"])
+def test_obj_backslash_continues_a_line_and_errors_name_the_line_in_the_file(newline):
+    data = b"v 0 0 0\nv 1 0 \\\n 0\n# a comment ends its line \\\nv 0 1 0\nf 1 \\\n2 3\n"
+    V, F = read_obj(data.replace(b"\n", newline))
+    np.testing.assert_array_equal(V, [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    np.testing.assert_array_equal(F, [[0, 1, 2]])
+    with pytest.raises(ReadError, match="line 9: vertex index 'x'"):
+        read_obj((data + b"f 1 \\\n 2 x\n").replace(b"\n", newline))
