@@ -328,14 +328,17 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
     where a resumed fit stopped); after each, call every hook with ``(iteration, record, state)``.
     Returns the records of all steps (``state.history``).
 
-    Raises :class:`FitError` when the loss becomes non-finite; each hook's ``close(error)`` is
-    called in any case.
+    Raises :class:`FitError` when the loss becomes non-finite or memory runs out; each hook's
+    ``close(error)`` is called in any case.
     """
     names = [f"E_{n}" for n in active_terms(state.config)]
     error = None
     try:
         for it in range(state.iteration, state.config.iterations):
-            values = step(state, it).tolist()
+            try:
+                values = step(state, it).tolist()
+            except (MemoryError, torch.cuda.OutOfMemoryError) as exc:
+                raise FitError(_out_of_memory_message(it, state)) from exc
             record = {"iteration": it + 1, "loss": values[0], **dict(zip(names, values[1:]))}
             if not math.isfinite(values[0]):
                 raise FitError(_nonfinite_message(it, record, state))
@@ -353,6 +356,14 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
             if close is not None:
                 close(error)
     return state.history
+
+
+def _out_of_memory_message(it: int, state: FitState) -> str:
+    p, device = state.problem, state.problem.x_in.device
+    hint = ("--low-memory (low_memory: true) needs about a quarter of the memory" if not state.config.low_memory
+            else "this is the low-memory mode already: the mesh needs a machine with more memory")
+    return (f"out of memory at iteration {it} ({p.faces.shape[0]:,} faces on {device}); no mesh was written; "
+            f"{hint}")
 
 
 def _nonfinite_message(it: int, record: dict, state: FitState) -> str:

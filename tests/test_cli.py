@@ -160,3 +160,15 @@ def test_available_memory_is_the_least_of_meminfo_and_the_cgroup_limit(tmp_path)
     assert available_memory_bytes(tmp_path / "none", tmp_path / "none") is None
     n = 1_000_000
     assert estimated_peak_bytes(n) > estimated_peak_bytes(n, True) > estimated_peak_bytes(n, True, "bf16")
+
+
+def test_out_of_memory_during_the_fit_is_one_line_not_a_traceback(pair, tmp_path, cli, monkeypatch):
+    noisy, _ = pair
+
+    def no_memory(state, it):
+        raise MemoryError()
+    monkeypatch.setattr(ddmp.fit, "step", no_memory)
+    code, _, err = cli("denoise", noisy, "--iters", 3, "--quiet", "-o", tmp_path / "out")
+    assert code == 2 and "out of memory at iteration 0" in err and "--low-memory" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert [p.name for p in (tmp_path / "out").iterdir()] == ["log.jsonl"]
