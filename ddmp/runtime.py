@@ -105,11 +105,13 @@ def release_freed_memory_promptly() -> bool:
 
 
 #: Peak resident memory of a CPU fit, about ``BASE + per face x faces``, measured on this project's
-#: machine (bench/results.md: the default mode, 5k-50k faces; bench/NOTES.md and bench/scale.md: the
-#: low-memory mode with the block inputs kept in fp32, and in 16 bits, 50k-1M faces). The slopes are
-#: the largest measured between neighbouring sizes, so the estimate errs high by a little.
+#: machine: the default mode 0.81 / 1.72 / 3.06 GB at 5k / 20k / 50k faces (bench/results.md; 44 KB
+#: per face between the two largest, rounded up to 45), the low-memory mode with the block inputs
+#: in fp32 5.0 GB at 250k (bench/NOTES.md), and in 16 bits 1.05-11.4 GB over 50k-1M (bench/scale.md;
+#: 10.7-10.9 KB per face between neighbouring sizes, rounded up). Above 50k faces the default mode is
+#: extrapolated.
 MEMORY_BASE = 0.6e9
-MEMORY_PER_FACE = {"default": 50e3, "low_memory": 18e3, "low_memory_16bit": 11.5e3}
+MEMORY_PER_FACE = {"default": 45e3, "low_memory": 18e3, "low_memory_16bit": 11.5e3}
 
 
 def memory_mode(low_memory: bool, saved_precision: str) -> str:
