@@ -153,8 +153,7 @@ def check_topology(mesh: Mesh, hint: bool = True) -> None:
         raise InputError(f"{name}: {F.shape[0]} face(s): too small to fit; the networks' batch normalization "
                          f"needs at least {MIN_FACES} faces and {MIN_FACES} vertices")
     pairs = used.size * (used.size - 1) // 2
-    if pairs <= 3 * F.shape[0] and \
-            np.unique(np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0).shape[0] == pairs:
+    if pairs <= 3 * F.shape[0] and edge_face_counts(F)[0].shape[0] == pairs:
         # Â = 1/n everywhere: every GCN layer gives all vertices the same row, so PosNet cannot move
         # them apart, and the initial smoothing shrinks such a closed mesh to a point
         raise InputError(f"{name}: every vertex is joined to every other ({used.size} vertices, as in a "

@@ -157,13 +157,19 @@ def _first_bad(tokens: np.ndarray, kind) -> int:
     return lo
 
 
+def within(counts: np.ndarray) -> np.ndarray:
+    """``[sum(counts)]``: each item's index inside its group, groups of ``counts`` items in a row
+    (``[2, 3] -> [0, 1, 0, 1, 2]``)."""
+    return np.arange(counts.sum()) - np.repeat(np.r_[0, np.cumsum(counts)[:-1]], counts)
+
+
 def fan(counts: np.ndarray, flat: np.ndarray) -> np.ndarray:
     """Fan-triangulate polygons given as ``counts [P]`` (each >= 3) and their corners ``flat``
     concatenated: ``(c0, c1, c2), (c0, c2, c3), ...`` per polygon -> ``[sum(k - 2), 3]``."""
     offsets = np.r_[0, np.cumsum(counts)[:-1]]
     n_tri = counts - 2
     poly = np.repeat(np.arange(counts.size), n_tri)
-    j = np.arange(n_tri.sum()) - np.repeat(np.r_[0, np.cumsum(n_tri)[:-1]], n_tri) + 1
+    j = within(n_tri) + 1
     base = offsets[poly]
     return np.stack([flat[base], flat[base + j], flat[base + j + 1]], axis=1)
 
@@ -194,7 +200,7 @@ def read_obj(data: bytes):
     _check_corners(fc, t.line[fs - 1])
     if fs.size == 0:
         return V, np.zeros((0, 3), dtype=np.int64)
-    corner = np.repeat(fs, fc) + np.arange(fc.sum()) - np.repeat(np.r_[0, np.cumsum(fc)[:-1]], fc)
+    corner = np.repeat(fs, fc) + within(fc)
     raw = t.tok[corner]
     heads = np.char.partition(raw, b"/")[:, 0]                   # i/t/n -> i
     idx = to_index(heads, t.line[corner], "vertex index")
@@ -243,7 +249,7 @@ def read_off(data: bytes):
         i = int(np.argmax(over))
         raise ReadError(f"line {t.line[fh[i]]}: a face announces {k[i]} corners and has {avail[i]}")
     _check_corners(k, t.line[fh])
-    corner = np.repeat(fh + 1, k) + np.arange(k.sum()) - np.repeat(np.r_[0, np.cumsum(k)[:-1]], k)
+    corner = np.repeat(fh + 1, k) + within(k)
     idx = to_index(t.tok[corner], t.line[corner], "vertex index")
     return V, fan(k, idx)
 
@@ -403,8 +409,7 @@ def _ply_ascii(body: bytes, elements: list, header_lines: int):
                                     f"and has {max(c[i] - off[i] - 1, 0)}")
                 if name == face_prop:
                     _check_corners(k, t.line[h])
-                    first = np.repeat(h + off + 1, k)
-                    corner = first + np.arange(k.sum()) - np.repeat(np.r_[0, np.cumsum(k)[:-1]], k)
+                    corner = np.repeat(h + off + 1, k) + within(k)
                     F = fan(k, to_index(t.tok[corner], t.line[corner], "vertex index"))
                 off += 1 + k
     return V, F
@@ -534,9 +539,8 @@ def _binary_lists(body: bytes, pos: int, e: dict, order: str):
     if few.any():
         i = int(np.argmax(few))
         raise ReadError(f"element face {i}: a face with {counts[i]} corners (a face needs at least 3)")
-    first = np.repeat(face_at + np.dtype(ct).itemsize, counts)
-    j = np.arange(counts.sum()) - np.repeat(np.r_[0, np.cumsum(counts)[:-1]], counts)
-    return fan(counts, at(it, first + j * np.dtype(it).itemsize)), pos
+    corner = np.repeat(face_at + np.dtype(ct).itemsize, counts) + within(counts) * np.dtype(it).itemsize
+    return fan(counts, at(it, corner)), pos
 
 
 READERS = {".obj": read_obj, ".off": read_off, ".ply": read_ply, ".stl": read_stl}
