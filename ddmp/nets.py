@@ -11,7 +11,9 @@ passed as ``adj_t``; the layers run with ``normalize=False``.
 The fast path (``fast=True``, the default) evaluates the same formula with the layers' own
 parameters, but (1) multiplies ``Â`` on the narrower side, ``(Â H) W`` when the layer widens
 and ``Â (H W)`` when it narrows, and (2) uses ``Â``'s symmetry in the backward pass
-(``d/dH (Â H) = Â``), where torch would transpose the sparse matrix on every call.
+(``d/dH (Â H) = Â``), where torch would transpose the sparse matrix on every call, and (3)
+propagates with :func:`ddmp.propagation.csr_product` (a compiled kernel with torch's bits, in the
+activations' own dtype).
 ``fast=False`` calls ``GCNConv.forward`` itself; a test checks that both agree.
 
 Every GCNConv is followed by BatchNorm in training mode, which subtracts the per-channel batch
@@ -31,6 +33,7 @@ from torch import nn
 from torch_geometric.nn import GCNConv
 
 from .config import WIDTHS
+from .propagation import csr_product
 
 
 class SymmetricSpMM(torch.autograd.Function):
@@ -39,17 +42,11 @@ class SymmetricSpMM(torch.autograd.Function):
     @staticmethod
     def forward(ctx, adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         ctx.adj = adj
-        return SymmetricSpMM._mm(adj, x)
+        return csr_product(adj, x)
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
-        return None, SymmetricSpMM._mm(ctx.adj, grad)
-
-    @staticmethod
-    def _mm(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        # sparse kernels have no bf16 version: under autocast, propagate in the adjacency's dtype
-        with torch.autocast(device_type=x.device.type, enabled=False):
-            return (adj @ x.to(adj.dtype)).to(x.dtype)
+        return None, csr_product(ctx.adj, grad)
 
 
 def gcn_layer(conv: GCNConv, x: torch.Tensor, adj_t: torch.Tensor, bias: bool = True) -> torch.Tensor:

@@ -1,0 +1,99 @@
+"""Whole fitting iterations with the compiled propagation kernel against torch's sparse product.
+
+    python -m bench.kernels [--faces 20000] [--precision fp32 bf16] [--rounds 8] [--threads 1]
+                            [--preset cad] [--low-memory] [--out bench/kernels_20k.json]
+
+One process per precision; the two paths alternate step by step on one fit (:func:`ddmp.fit.step`,
+the kernel switched off with :func:`ddmp.propagation.torch_only`), so that both see the same load;
+the times are medians over ``--rounds`` steps each, after two warm-up steps each. The outputs are
+the same bits either way (tests/test_propagation.py), so the fit's own values do not matter here.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+
+def run_one(faces: int, precision: str, rounds: int, preset: str, low_memory: bool) -> dict:
+    import torch
+
+    from bench.bench import cpu_model, ring_for
+    from ddmp import Mesh, propagation
+    from ddmp.config import load_config
+    from ddmp.fit import setup, step
+    from ddmp.runtime import huge_pages_on, release_freed_memory_promptly
+
+    V, F = ring_for(faces)
+    cfg = load_config(preset, precision=precision, low_memory=low_memory)
+    if low_memory:
+        release_freed_memory_promptly()
+    state = setup(Mesh(V, F, "ring"), cfg, torch.device("cpu"))
+    t = time.perf_counter()
+    kernel = propagation.status()
+    rec = {"faces": int(F.shape[0]), "precision": precision, "preset": preset, "low_memory": low_memory,
+           "threads": torch.get_num_threads(), "cpu": cpu_model(), "kernel": kernel,
+           "kernel_load_s": round(time.perf_counter() - t, 3), "huge_pages": huge_pages_on(),
+           "load_before": os.getloadavg()}
+    times = {"compiled": [], "torch": []}
+    for i in range(2 * (rounds + 2)):
+        name = "compiled" if i % 2 == 0 else "torch"
+        ctx = propagation.torch_only() if name == "torch" else _nothing()
+        with ctx:
+            t = time.perf_counter()
+            step(state, 200).tolist()
+            if i >= 4:
+                times[name].append(time.perf_counter() - t)
+    rec["s_per_iteration"] = {k: round(statistics.median(v), 4) for k, v in times.items()}
+    rec["all_s"] = {k: [round(x, 4) for x in v] for k, v in times.items()}
+    rec["speedup"] = round(rec["s_per_iteration"]["torch"] / rec["s_per_iteration"]["compiled"], 3)
+    rec["load_after"] = os.getloadavg()
+    return rec
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--faces", type=int, default=20000)
+    ap.add_argument("--precision", nargs="+", default=["fp32", "bf16"], choices=("fp32", "bf16"))
+    ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--preset", default="cad")
+    ap.add_argument("--low-memory", action="store_true")
+    ap.add_argument("--out", default="bench/kernels_20k.json")
+    ap.add_argument("--one", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.one:
+        import torch
+        torch.set_num_threads(args.threads)
+        print(json.dumps(run_one(args.faces, args.one, args.rounds, args.preset, args.low_memory)))
+        return 0
+    rows = []
+    for precision in args.precision:
+        cmd = [sys.executable, "-m", "bench.kernels", "--one", precision, "--faces", str(args.faces),
+               "--rounds", str(args.rounds), "--threads", str(args.threads), "--preset", args.preset,
+               *(["--low-memory"] if args.low_memory else [])]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        rows.append(json.loads(out.strip().splitlines()[-1]))
+        r = rows[-1]
+        print(f"{r['faces']} faces {precision}: compiled {r['s_per_iteration']['compiled']} s, torch "
+              f"{r['s_per_iteration']['torch']} s per iteration, x{r['speedup']} ({r['cpu']}, {r['threads']} "
+              f"thread(s), load {r['load_before'][0]:.2f} -> {r['load_after'][0]:.2f})", file=sys.stderr)
+    with open(args.out, "w") as fh:
+        json.dump({"command": "python -m bench.kernels " + " ".join(argv or sys.argv[1:]), "rows": rows}, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

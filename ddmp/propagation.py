@@ -1,0 +1,159 @@
+"""Graph propagation ``Y = Â X``: the sparse product at the heart of every GCN layer.
+
+Two implementations of the same arithmetic:
+
+* torch's sparse CSR product (``Â @ X``); it has no bfloat16 kernel, so under bf16 ``X`` is
+  converted to float32 and the result back, two extra passes over every propagated activation;
+* ``torch.ops.ddmp.csr_spmm`` (``propagation.cpp``), a row-parallel loop compiled on this machine
+  on first use (about 20 s with ``c++``, then cached in ``~/.cache/ddmp``, or ``$DDMP_CACHE``). It
+  accumulates each row in float32 in the order of ``Â``'s entries, as torch's product does, and
+  reads and writes ``X`` in its own dtype (float32 or bfloat16).
+
+:func:`csr_product` uses the compiled kernel where it exists and, for the activation's dtype and
+width, gives the same bits as torch's product on a probe (:func:`_probe`, once per process and
+width), so switching it on changes no result.
+Otherwise, or with ``DDMP_KERNELS=0``, or off the CPU, it is torch's product. The measured gain is
+in bench/NOTES.md (session 13).
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Callable, Optional
+
+import torch
+
+SOURCE = Path(__file__).with_name("propagation.cpp")
+_KERNEL: dict = {}          # "op": the compiled product or None, "why": why not
+_SAME: dict = {}            # (dtype, width) -> whether the kernel gives torch's bits there
+
+
+def torch_product(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``adj @ x`` by torch, in ``adj``'s dtype (its sparse kernels have no bf16), ``x``'s dtype out."""
+    with torch.autocast(device_type=x.device.type, enabled=False):
+        return (adj @ x.to(adj.dtype)).to(x.dtype)
+
+
+def csr_product(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``adj @ x`` for a sparse CSR ``adj [n, m]`` (float32) and a dense ``x [m, c]`` -> ``[n, c]``
+    in ``x``'s dtype; by the compiled kernel where it gives torch's bits for ``x``'s dtype and width
+    (see the module's docstring)."""
+    if x.device.type == "cpu" and x.dim() == 2 and adj.dtype == torch.float32 and adj.layout == torch.sparse_csr \
+            and adj.crow_indices().dtype == torch.int64:
+        op = compiled()
+        if op is not None and _same_bits(op, x.dtype, x.shape[1]):
+            return op(adj.crow_indices(), adj.col_indices(), adj.values(), x)
+    return torch_product(adj, x)
+
+
+def compiled() -> Optional[Callable]:
+    """``torch.ops.ddmp.csr_spmm`` where it is built (or builds now), else ``None``."""
+    if "op" not in _KERNEL:
+        op, why = None, None
+        if os.environ.get("DDMP_KERNELS") == "0":
+            why = "DDMP_KERNELS=0"
+        else:
+            try:
+                torch.ops.load_library(str(_library()))
+                op = torch.ops.ddmp.csr_spmm
+            except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+                text = str(exc).strip()
+                why = f"it did not build or load ({text.splitlines()[-1] if text else repr(exc)})"
+                print(f"ddmp: propagating with torch's sparse product only: {why}", file=sys.stderr)
+        _KERNEL.update(op=op, why=why)
+    return _KERNEL["op"]
+
+
+def status() -> str:
+    """``compiled`` where the kernel is there (it is used at the widths that pass the probe), else ``torch``."""
+    return "compiled" if compiled() is not None else "torch"
+
+
+@contextlib.contextmanager
+def torch_only():
+    """Within this block every product is torch's (for comparisons; ``DDMP_KERNELS=0`` does it for a process)."""
+    compiled()
+    saved, _KERNEL["op"] = _KERNEL["op"], None
+    try:
+        yield
+    finally:
+        _KERNEL["op"] = saved
+
+
+def _cache_dir() -> Path:
+    return Path(os.environ.get("DDMP_CACHE") or Path.home() / ".cache" / "ddmp")
+
+
+def _flags() -> list:
+    from torch.utils.cpp_extension import include_paths, library_paths
+    return ["-O3", "-march=native", "-fopenmp", "-fPIC", "-shared", "-std=c++20",
+            *[f"-I{p}" for p in include_paths()], *[f"-L{p}" for p in library_paths()], "-lc10", "-ltorch_cpu"]
+
+
+def _library() -> Path:
+    """The kernel's shared library, built here first if this source, torch and chip have none yet.
+
+    ``-march=native`` makes the binary specific to the chip, so the chip's flags are in its name
+    (a home folder shared by different machines keeps one library per chip).
+    """
+    key = hashlib.sha256(b"\0".join([SOURCE.read_bytes(), torch.__version__.encode(), _cpu_flags().encode(),
+                                     " ".join(_flags()).encode()])).hexdigest()[:16]
+    target = _cache_dir() / f"propagation-{key}.so"
+    if target.is_file():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    print("ddmp: compiling the propagation kernel for this machine (once, about 20 s)", file=sys.stderr)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
+    os.close(fd)
+    try:
+        cxx = os.environ.get("CXX", "c++")
+        done = subprocess.run([cxx, str(SOURCE), "-o", tmp, *_flags()], capture_output=True, text=True, timeout=600)
+        if done.returncode != 0:
+            raise RuntimeError(f"{cxx} failed: {done.stderr.strip()[-400:]}")
+        os.replace(tmp, target)               # atomic: a second process sees the whole library or none
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return target
+
+
+def _cpu_flags() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            return next((line for line in fh if line.startswith(("flags", "Features"))), platform.processor())
+    except OSError:
+        return platform.processor()
+
+
+def _same_bits(op: Callable, dtype: torch.dtype, width: int) -> bool:
+    """Whether ``op`` gives torch's bits at this dtype and width, probed once per process.
+
+    torch's product (MKL on x86) has its own code for some narrow widths (on the Xeon of session 13:
+    multiples of 4 up to 24), with another order of summation; those stay with torch.
+    """
+    key = (dtype, width)
+    if key not in _SAME:
+        _SAME[key] = dtype in (torch.float32, torch.bfloat16) and _probe(op, dtype, width)
+    return _SAME[key]
+
+
+def _probe(op: Callable, dtype: torch.dtype, width: int) -> bool:
+    """``op`` against torch's product on a random graph of 400 nodes with rows of 0 to 12 entries."""
+    gen = torch.Generator().manual_seed(width)
+    n = 400
+    counts = torch.randint(0, 13, (n,), generator=gen)
+    rows = torch.repeat_interleave(torch.arange(n), counts)
+    cols = torch.randint(0, n, (len(rows),), generator=gen)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")            # torch's "beta" notices about sparse tensors
+        adj = torch.sparse_coo_tensor(torch.stack([rows, cols]), torch.rand(len(rows), generator=gen),
+                                      (n, n)).coalesce().to_sparse_csr()
+    x = torch.randn(n, width, generator=gen).to(dtype)
+    return torch.equal(op(adj.crow_indices(), adj.col_indices(), adj.values(), x), torch_product(adj, x))
