@@ -63,6 +63,9 @@ RENAMED = {"checkpoint": "low_memory"}
 # checkpointing, one network's activations at a time, the saved ones in bf16, and bf16 compute
 # where the chip has it.
 LARGE_MESH = {"low_memory": True, "saved_precision": "bf16", "precision": "auto"}
+# ``ddmp denoise --early-stop``: the stop chosen on the finished Table 1 fits
+# (experiments/results/time_to_result/early_stop.md)
+EARLY_STOP = {"stop_window": 200, "stop_tol": 0.02}
 
 
 @dataclass
@@ -93,6 +96,11 @@ class Config:
     #                                  this decay, started at the first positions (so no bias correction);
     #                                  0: the last positions (the paper)
     seed: int = 0
+    # early stop without ground truth (ddmp.stopping): every 10 iterations, stop when the mean loss of
+    # the last stop_window iterations fell by less than stop_tol (relative) against the window before;
+    # 0: off, the fixed count of the paper. The schedule is still that of `iterations`.
+    stop_window: Annotated[int, Min(0)] = 0
+    stop_tol: Unit = 0.02
     # PosNet's base shape S(x_in)
     smoothing: Smoothing = "uniform"
     smoothing_iterations: Count = 30
@@ -114,6 +122,9 @@ class Config:
         hints = get_type_hints(type(self), include_extras=True)
         for f in dataclasses.fields(self):
             setattr(self, f.name, check_field(f.name, getattr(self, f.name), hints[f.name]))
+        if self.stop_window % 10:
+            raise InputError(f"config: stop_window must be a multiple of 10 (the loss is sampled every 10 "
+                             f"iterations), got {self.stop_window}")
         if not self.widths:
             raise InputError("config: widths must not be empty")
         if self.output == "posnet" and self.networks == "normnet":

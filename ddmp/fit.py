@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch_geometric.data import Data
 
-from . import memory, objective
+from . import memory, objective, propagation, stopping
 from .config import Config, load_config
 from .errors import FitError, InputError
 from .filters import vertex_update
@@ -204,7 +204,8 @@ def check_fingerprint(mine: dict, theirs: dict, source: str) -> None:
     if theirs.get("input") != mine["input"]:
         raise InputError(f"{source} was written for another mesh ({theirs.get('input')}, this one is "
                          f"{mine['input']}); delete it to start afresh")
-    ours, old = mine["config"], theirs.get("config", {})
+    # a field added since the checkpoint was written counts as its default (which keeps the old behaviour)
+    ours, old = mine["config"], {**Config().to_dict(), **theirs.get("config", {})}
     changed = sorted(k for k in set(ours) | set(old) if ours.get(k) != old.get(k))
     if changed:
         diffs = ", ".join(f"{k}: {old.get(k)!r} -> {ours.get(k)!r}" for k in changed)
@@ -316,7 +317,8 @@ def _track(progress: Progress, x_out: torch.Tensor, n_out: Optional[torch.Tensor
 
 def fit(state: FitState, hooks: Sequence = ()) -> list:
     """Take steps until ``state.config.iterations`` are taken (from ``state.iteration``: 0, or
-    where a resumed fit stopped); after each, call every hook with ``(iteration, record, state)``.
+    where a resumed fit stopped), or until the early stop says so (``stop_window``,
+    :mod:`ddmp.stopping`); after each, call every hook with ``(iteration, record, state)``.
     Returns the records of all steps (``state.history``).
 
     Raises :class:`FitError` when the loss becomes non-finite or memory runs out; each hook's
@@ -339,6 +341,9 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
             pr.history.append(record)
             for hook in hooks:
                 hook(it + 1, record, state)
+            if stopping.should_stop(pr.history, state.config.stop_window, state.config.stop_tol,
+                                    state.config.bnf_warmup):
+                break
     except BaseException as exc:
         error = exc
         raise
@@ -482,10 +487,12 @@ def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], times: dict, r
     wall = times["wall_time_s"]
     metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,
                "precision": cfg.precision, **({"precision_requested": requested} if requested != cfg.precision else {}),
-               **times, "s_per_iteration": round(wall / max(cfg.iterations, 1), 4),
+               **times, "s_per_iteration": round(wall / max(pr.iteration, 1), 4),
+               **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
                **({"resumed_at": pr.resumed_at} if pr.resumed_at else {}),
                "device": str(device), "threads": torch.get_num_threads(),
                **({"huge_pages": huge_pages_on()} if cfg.low_memory else {}),
+               **({"propagation": propagation.status()} if device.type == "cpu" else {}),
                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
     input_map = frame.map
     if input_map.report:

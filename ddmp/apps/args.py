@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..config import LARGE_MESH, PRESETS
+from ..config import EARLY_STOP, LARGE_MESH, PRESETS
 from ..errors import InputError
 
 
@@ -19,6 +19,10 @@ def add_fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--low-memory", action="store_true",
                    help="the large-mesh mode: activations recomputed instead of kept, the kept ones in bf16, "
                         "bf16 compute where the chip has it (overrides those fields of --config)")
+    p.add_argument("--early-stop", action="store_true",
+                   help=f"stop once the loss has stopped falling, without ground truth (stop_window: "
+                        f"{EARLY_STOP['stop_window']}, stop_tol: {EARLY_STOP['stop_tol']}; measured in "
+                        "experiments/results/time_to_result/early_stop.md)")
     p.add_argument("--no-memory-check", action="store_true",
                    help="fit even where the expected peak memory exceeds what is available")
 
@@ -39,7 +43,7 @@ def fit_kwargs(args) -> dict:
         raise InputError(f"--iters must be at least 1, got {args.iters}")
     return dict(preset=args.preset, config=args.config, device=args.device, progress=not args.quiet,
                 iterations=args.iters, seed=args.seed, memory_check=not args.no_memory_check,
-                **(LARGE_MESH if args.low_memory else {}))
+                **(LARGE_MESH if args.low_memory else {}), **(EARLY_STOP if args.early_stop else {}))
 
 
 def summary(metrics: dict) -> str:
