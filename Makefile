@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result bench-kernels early-stop
 
 install: $(STAMP)
 
@@ -54,6 +54,11 @@ real-scans: install
 bench: install
 	$(BIN)/python -m bench.bench $(ARGS)
 
+# Whole iterations with the compiled propagation kernel against torch's sparse product, interleaved
+# (bench/kernels_20k.json; ARGS="--faces 250000 --preset real-scan --low-memory --threads 2 --out ...")
+bench-kernels: install
+	$(BIN)/python -m bench.kernels $(ARGS)
+
 # How load, set-up, s/iteration, peak RSS and evaluation grow from 50k to 1M faces (bench/scale.json, .md);
 # the 1M size needs about an hour and most of 24 GB here. ARGS="--faces 50000 100000" for a part of it.
 bench-scale: install
@@ -84,6 +89,12 @@ quality-preset: install
 # (experiments/results/time_to_result/time_to_result.md; about 2 h on one core here)
 time-to-result: install
 	$(BIN)/python -m experiments.time_to_result $(ARGS)
+
+# Where the finished fits first reach the paper's AAD, and the early stop replayed over their curves
+# (experiments/results/time_to_result/first_reach.md, early_stop.md; seconds, nothing is fitted)
+early-stop: install
+	$(BIN)/python -m experiments.first_reach
+	$(BIN)/python -m experiments.early_stop
 
 # The official meshes (astaka-pe/Dual-DMP); needs the internet. Nothing partial is left behind.
 data:

@@ -1,7 +1,8 @@
 """The low-memory mode with and without glibc's huge pages: user, system and wall time, minor page
 faults and peak RSS of ``ddmp denoise --low-memory`` (bench/NOTES.md, session 12).
 
-    python -m bench.huge_pages --faces 250000 --iters 2 --threads 1 [--repeats 1] [--out bench/huge_pages.json]
+    python -m bench.huge_pages --faces 250000 --iters 2 --threads 1 [--repeats 1] [--only huge|plain]
+                               [--out bench/huge_pages.json]
 
 Each run is a fresh process under ``/usr/bin/time -v`` on the same procedural part (Gaussian
 noise 0.3, seed 0), the real-scan preset; ``DDMP_HUGE_PAGES=0`` is the mode without them, the
@@ -39,7 +40,8 @@ def run(mesh: Path, out: Path, iters: int, threads: int, huge: bool) -> dict:
     row["peak_rss_mb"] = round(row["peak_rss_mb"] / 1024, 1)
     metrics = json.loads((out / "metrics.json").read_text())
     return {"huge_pages": metrics["huge_pages"], "wall_s": round(wall, 1), **row,
-            "s_per_iteration": metrics["s_per_iteration"], "faces": metrics["n_faces"],
+            "s_per_iteration": metrics["s_per_iteration"], "setup_s": metrics.get("setup_time_s"),
+            "faces": metrics["n_faces"], "propagation": metrics.get("propagation"),
             "load_before": load, "load_after": os.getloadavg()[0]}
 
 
@@ -49,6 +51,7 @@ def main(argv=None) -> int:
     ap.add_argument("--iters", type=int, default=2)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--only", choices=("huge", "plain"), help="run one variant only (the default mode is 'huge')")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "huge_pages.json")
     args = ap.parse_args(argv)
     from bench.bench import cpu_model, ring_for
@@ -59,7 +62,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         mesh = save(Path(tmp) / "part.ply", gaussian_noise(V, F, 0.3, seed=0), F)
         for k in range(args.repeats):
-            for huge in (False, True):
+            for huge in ((False, True) if args.only is None else (args.only == "huge",)):
                 row = run(mesh, Path(tmp) / f"out{k}{huge}", args.iters, args.threads, huge)
                 rows.append(row)
                 print(json.dumps(row), flush=True)

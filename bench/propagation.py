@@ -1,9 +1,11 @@
 """Graph propagation ``Â X`` (forward and backward) by each available path, on the face graph.
 
     python -m bench.propagation [--faces 20000] [--widths 32 256 512] [--threads 1] [--repeats 20]
-                                [--out bench/propagation.json]
+                                [--dtype fp32|bf16] [--out bench/propagation.json]
 
-Paths: ``csr`` (ours: ``Â`` as a torch CSR tensor, :class:`ddmp.nets.SymmetricSpMM`), ``pyg`` (PyG's
+Paths: ``csr`` (``Â`` as a torch CSR tensor and torch's product, :class:`ddmp.nets.SymmetricSpMM`
+under :func:`ddmp.propagation.torch_only`), ``compiled`` (the same with the compiled kernel, the
+default where it builds; a width it does not match torch's bits at stays with torch), ``pyg`` (PyG's
 message passing on ``edge_index`` with edge weights, its own scatter), ``torch_scatter`` (gather
 the neighbour rows, weight them, ``torch_scatter.segment_csr``; only where torch-scatter is
 installed, the ``scatter`` extra), and ``index_add`` (gather + ``index_add_``). Each time is the
@@ -38,16 +40,22 @@ def paths(adj_t):
     import torch
     from torch_geometric.nn import MessagePassing
 
+    from ddmp import propagation
     from ddmp.nets import SymmetricSpMM
+
+    def torchs(x):
+        with propagation.torch_only():
+            return SymmetricSpMM.apply(adj_t, x)
 
     crow, col, val = adj_t.crow_indices(), adj_t.col_indices(), adj_t.values()
     row = torch.repeat_interleave(torch.arange(adj_t.shape[0]), crow[1:] - crow[:-1])
     edge_index = torch.stack([col, row])          # PyG: messages flow source (col) -> target (row)
 
     pyg = _propagate_class(MessagePassing)()
-    out = {"csr": lambda x: SymmetricSpMM.apply(adj_t, x),
+    out = {"csr": torchs,
+           "compiled": lambda x: SymmetricSpMM.apply(adj_t, x),
            "pyg": lambda x: pyg(x, edge_index, val),
-           "index_add": lambda x: torch.zeros_like(x).index_add_(0, row, val[:, None] * x[col])}
+           "index_add": lambda x: torch.zeros_like(x).index_add_(0, row, val.to(x.dtype)[:, None] * x[col])}
     try:
         import torch_scatter
         out["torch_scatter"] = lambda x: torch_scatter.segment_csr(val[:, None] * x[col], crow, reduce="sum")
@@ -62,6 +70,7 @@ def main(argv=None) -> int:
     ap.add_argument("--widths", type=int, nargs="+", default=[32, 256, 512])
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--dtype", choices=("fp32", "bf16"), default="fp32")
     ap.add_argument("--out", default="bench/propagation.json")
     args = ap.parse_args(argv)
     import torch
@@ -72,14 +81,18 @@ def main(argv=None) -> int:
     V, F = ring_for(args.faces)
     adj_t = face_graph(F).adj_t
     fns = paths(adj_t)
-    rec = {"faces": int(F.shape[0]), "threads": args.threads, "repeats": args.repeats,
+    dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[args.dtype]
+    from bench.bench import cpu_model
+    rec = {"faces": int(F.shape[0]), "threads": args.threads, "repeats": args.repeats, "dtype": args.dtype,
+           "cpu": cpu_model(),
            "load_before": os.getloadavg(), "ms": {}}
     for width in args.widths:
-        x = torch.randn(F.shape[0], width, requires_grad=True)
-        g = torch.randn(F.shape[0], width)
+        x = torch.randn(F.shape[0], width).to(dtype).requires_grad_()
+        g = torch.randn(F.shape[0], width).to(dtype)
         ref = fns["csr"](x).detach()
         for name, fn in fns.items():
-            torch.testing.assert_close(fn(x).detach(), ref, rtol=1e-4, atol=1e-5)   # all compute Â X
+            tol = dict(rtol=1e-4, atol=1e-5) if dtype == torch.float32 else dict(rtol=2e-2, atol=2e-2)
+            torch.testing.assert_close(fn(x).detach().to(ref.dtype), ref, **tol)   # all compute Â X
 
             def step():
                 x.grad = None
