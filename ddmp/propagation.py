@@ -45,8 +45,11 @@ def csr_product(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """``adj @ x`` for a sparse CSR ``adj [n, m]`` (float32) and a dense ``x [m, c]`` -> ``[n, c]``
     in ``x``'s dtype; by the compiled kernel where it gives torch's bits for ``x``'s dtype and width
     (see the module's docstring)."""
+    # the compiled op has no autograd formula of its own: a product that autograd must see is torch's
+    # (ddmp.nets.SymmetricSpMM calls this inside its own forward and backward, where it sees none)
+    differentiable = torch.is_grad_enabled() and x.requires_grad
     if x.device.type == "cpu" and x.dim() == 2 and adj.dtype == torch.float32 and adj.layout == torch.sparse_csr \
-            and adj.crow_indices().dtype == torch.int64:
+            and adj.crow_indices().dtype == torch.int64 and not differentiable:
         op = compiled()
         if op is not None and _same_bits(op, x.dtype, x.shape[1]):
             return op(adj.crow_indices(), adj.col_indices(), adj.values(), x)

@@ -116,3 +116,10 @@ def test_switched_off_by_the_environment():
     done = _run(PRODUCT, DDMP_KERNELS="0")
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "torch" and "propagating with torch" not in done.stderr
+
+
+def test_a_product_autograd_must_see_stays_differentiable(graphs):
+    adj = graphs["face"]
+    x = torch.randn(adj.shape[0], 32, requires_grad=True)
+    propagation.csr_product(adj, x).sum().backward()
+    torch.testing.assert_close(x.grad, adj.to_dense().sum(0)[:, None].expand(-1, 32))
