@@ -49,7 +49,7 @@ def csr_product(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     # (ddmp.nets.SymmetricSpMM calls this inside its own forward and backward, where it sees none)
     differentiable = torch.is_grad_enabled() and x.requires_grad
     if x.device.type == "cpu" and x.dim() == 2 and adj.dtype == torch.float32 and adj.layout == torch.sparse_csr \
-            and adj.crow_indices().dtype == torch.int64 and not differentiable:
+            and adj.crow_indices().dtype == torch.int64 and x.shape[0] == adj.shape[1] and not differentiable:
         op = compiled()
         if op is not None and _same_bits(op, x.dtype, x.shape[1]):
             return op(adj.crow_indices(), adj.col_indices(), adj.values(), x)

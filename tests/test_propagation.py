@@ -123,3 +123,9 @@ def test_a_product_autograd_must_see_stays_differentiable(graphs):
     x = torch.randn(adj.shape[0], 32, requires_grad=True)
     propagation.csr_product(adj, x).sum().backward()
     torch.testing.assert_close(x.grad, adj.to_dense().sum(0)[:, None].expand(-1, 32))
+
+
+def test_a_shape_mismatch_is_torchs_error_not_a_stray_read(graphs):
+    adj = graphs["face"]
+    with pytest.raises(RuntimeError):
+        propagation.csr_product(adj, torch.randn(adj.shape[0] - 1, 8))
