@@ -11,6 +11,7 @@ the same bits either way (tests/test_propagation.py), so the fit's own values do
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -42,7 +43,7 @@ def run_one(faces: int, precision: str, rounds: int, preset: str, low_memory: bo
     times = {"compiled": [], "torch": []}
     for i in range(2 * (rounds + 2)):
         name = "compiled" if i % 2 == 0 else "torch"
-        ctx = propagation.torch_only() if name == "torch" else _nothing()
+        ctx = propagation.torch_only() if name == "torch" else contextlib.nullcontext()
         with ctx:
             t = time.perf_counter()
             step(state, 200).tolist()
@@ -53,14 +54,6 @@ def run_one(faces: int, precision: str, rounds: int, preset: str, low_memory: bo
     rec["speedup"] = round(rec["s_per_iteration"]["torch"] / rec["s_per_iteration"]["compiled"], 3)
     rec["load_after"] = os.getloadavg()
     return rec
-
-
-class _nothing:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def main(argv=None) -> int:

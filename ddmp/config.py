@@ -66,6 +66,8 @@ LARGE_MESH = {"low_memory": True, "saved_precision": "bf16", "precision": "auto"
 # ``ddmp denoise --early-stop``: the stop chosen on the finished Table 1 fits
 # (experiments/results/time_to_result/early_stop.md)
 EARLY_STOP = {"stop_window": 200, "stop_tol": 0.02}
+#: the early stop samples the loss every STOP_SAMPLE iterations (a saved curve's spacing; ddmp.stopping)
+STOP_SAMPLE = 10
 
 
 @dataclass
@@ -122,9 +124,9 @@ class Config:
         hints = get_type_hints(type(self), include_extras=True)
         for f in dataclasses.fields(self):
             setattr(self, f.name, check_field(f.name, getattr(self, f.name), hints[f.name]))
-        if self.stop_window % 10:
-            raise InputError(f"config: stop_window must be a multiple of 10 (the loss is sampled every 10 "
-                             f"iterations), got {self.stop_window}")
+        if self.stop_window % STOP_SAMPLE:
+            raise InputError(f"config: stop_window must be a multiple of {STOP_SAMPLE} (the loss is sampled every "
+                             f"{STOP_SAMPLE} iterations), got {self.stop_window}")
         if not self.widths:
             raise InputError("config: widths must not be empty")
         if self.output == "posnet" and self.networks == "normnet":

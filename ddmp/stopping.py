@@ -16,8 +16,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-#: the stop looks at the loss every SAMPLE iterations (a saved curve's spacing)
-SAMPLE = 10
+from .config import STOP_SAMPLE as SAMPLE
 
 
 def plateau(losses: Sequence[float], window: int, tol: float) -> bool:
