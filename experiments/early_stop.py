@@ -52,19 +52,15 @@ def stop_iteration(records: list, window: int, tol: float, warmup: int) -> int:
 
 def the_fits(results: Path) -> list:
     """``(mesh, kind of fit, seed, paper AAD, warm-up, records)`` of every full-length fit with a curve."""
-    out, seen = [], set()
-    for cfg in rows.configs(1, variant="ddmp") + rows.configs(3, variant="ddmp"):
+    out = []
+    for cfg in rows.reference_rows():
         paper = rows.paper_aad(cfg)
-        if cfg["input"] == "no data" or paper is None or cfg["mesh"] in seen:
-            continue
-        seen.add(cfg["mesh"])
         warm = load_config(cfg["preset"]).bnf_warmup
-        for f in sorted((results / "quality" / cfg["mesh"]).glob(f"{rows.PRESET_CANDIDATE}-s*")):
-            if (f / "curve.jsonl").is_file() and (f / "metrics.json").is_file():
-                seed = int(f.name.rsplit("-s", 1)[1])
-                out.append((cfg["mesh"], rows.HQ_PRESET[cfg["preset"]], seed, paper, warm, read_log(f / "curve.jsonl")))
-        ref = rows.run_dir(cfg, results=results)
-        if (ref / "curve.jsonl").is_file() and (ref / "metrics.json").is_file():
+        quality, ref = rows.curve_runs(cfg, results)
+        for f in quality:
+            seed = int(f.name.rsplit("-s", 1)[1])
+            out.append((cfg["mesh"], rows.HQ_PRESET[cfg["preset"]], seed, paper, warm, read_log(f / "curve.jsonl")))
+        if ref is not None:
             seed = json.loads((ref / "metrics.json").read_text()).get("seed", 0)
             out.append((cfg["mesh"], f"{cfg['preset']} (paper settings)", seed, paper, warm,
                         read_log(ref / "curve.jsonl")))

@@ -41,12 +41,8 @@ def first_reach(curves: list, paper: float):
 
 def fits_of(cfg: dict, results: Path) -> list:
     """``(label, [run folders])`` of the row's fits that have a curve."""
-    out = []
-    ref = rows.run_dir(cfg, results=results)
-    if (ref / "curve.jsonl").is_file() and (ref / "metrics.json").is_file():
-        out.append((f"paper settings ({cfg['preset']})", [ref]))
-    quality = sorted(p.parent for p in (results / "quality" / cfg["mesh"]).glob(
-        f"{rows.PRESET_CANDIDATE}-s*/curve.jsonl"))
+    quality, ref = rows.curve_runs(cfg, results)
+    out = [(f"paper settings ({cfg['preset']})", [ref])] if ref is not None else []
     if quality:
         out.append((f"quality ({rows.HQ_PRESET[cfg['preset']]})", quality))
     return out
@@ -73,11 +69,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--results", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
-    cells, seen = [], set()
-    for cfg in rows.configs(1, variant="ddmp") + rows.configs(3, variant="ddmp"):
-        if cfg["input"] == "no data" or rows.paper_aad(cfg) is None or cfg["mesh"] in seen:
-            continue
-        seen.add(cfg["mesh"])
+    cells = []
+    for cfg in rows.reference_rows():
         for label, folders in fits_of(cfg, args.results):
             cells.append(row(cfg, label, folders))
     head = ("mesh", "paper DDMP deg", "fit", "seeds", "iterations", "first at or below the paper",

@@ -206,3 +206,26 @@ def preset_aads(cfg: dict, results: Path):
     if _fit_key(cfg) not in _confirmed_fits():
         return None
     return {seed: m["output_aad_deg"] for seed, m in quality_fits(cfg, PRESET_CANDIDATE, results).items()}
+
+
+def reference_rows() -> list:
+    """The DDMP row of every mesh with data and a paper AAD, one per mesh: Table 1's, else Table 3's.
+    The rows whose finished curves the time-to-result studies read."""
+    out, seen = [], set()
+    for cfg in configs(1, variant="ddmp") + configs(3, variant="ddmp"):
+        if cfg["input"] == "no data" or paper_aad(cfg) is None or cfg["mesh"] in seen:
+            continue
+        seen.add(cfg["mesh"])
+        out.append(cfg)
+    return out
+
+
+def curve_runs(cfg: dict, results: Path = RESULTS) -> tuple:
+    """``(quality, reference)``: the run folders of the quality preset's finished fits on the row
+    that kept a curve (by seed), and the row's own run at the paper's settings (``None`` without
+    a finished curve)."""
+    def finished(f: Path) -> bool:
+        return (f / "curve.jsonl").is_file() and (f / "metrics.json").is_file()
+    quality = [f for f in sorted((results / "quality" / cfg["mesh"]).glob(f"{PRESET_CANDIDATE}-s*")) if finished(f)]
+    ref = run_dir(cfg, results=results)
+    return quality, (ref if finished(ref) else None)
