@@ -31,6 +31,8 @@ from typing import Callable, Optional
 import torch
 
 SOURCE = Path(__file__).with_name("propagation.cpp")
+#: the dtypes of X the kernel reads and writes; any other goes to torch without building it
+KERNEL_DTYPES = (torch.float32, torch.bfloat16)
 _KERNEL: dict = {}          # "op": the compiled product or None, "why": why not
 _SAME: dict = {}            # (dtype, width) -> whether the kernel gives torch's bits there
 
@@ -49,7 +51,8 @@ def csr_product(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     # (ddmp.nets.SymmetricSpMM calls this inside its own forward and backward, where it sees none)
     differentiable = torch.is_grad_enabled() and x.requires_grad
     if x.device.type == "cpu" and x.dim() == 2 and adj.dtype == torch.float32 and adj.layout == torch.sparse_csr \
-            and adj.crow_indices().dtype == torch.int64 and x.shape[0] == adj.shape[1] and not differentiable:
+            and adj.crow_indices().dtype == torch.int64 and x.shape[0] == adj.shape[1] and not differentiable \
+            and x.dtype in KERNEL_DTYPES:
         op = compiled()
         if op is not None and _same_bits(op, x.dtype, x.shape[1]):
             return op(adj.crow_indices(), adj.col_indices(), adj.values(), x)
@@ -143,7 +146,7 @@ def _same_bits(op: Callable, dtype: torch.dtype, width: int) -> bool:
     """
     key = (dtype, width)
     if key not in _SAME:
-        _SAME[key] = dtype in (torch.float32, torch.bfloat16) and _probe(op, dtype, width)
+        _SAME[key] = dtype in KERNEL_DTYPES and _probe(op, dtype, width)
     return _SAME[key]
 
 

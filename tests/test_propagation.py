@@ -129,3 +129,12 @@ def test_a_shape_mismatch_is_torchs_error_not_a_stray_read(graphs):
     adj = graphs["face"]
     with pytest.raises(RuntimeError):
         propagation.csr_product(adj, torch.randn(adj.shape[0] - 1, 8))
+
+
+def test_a_dtype_the_kernel_does_not_handle_neither_builds_nor_probes(graphs, monkeypatch):
+    monkeypatch.setattr(propagation, "_KERNEL", {})
+    monkeypatch.setattr(propagation, "_SAME", {})
+    adj = graphs["face"]
+    x = torch.randn(adj.shape[0], 32, dtype=torch.float64)
+    torch.testing.assert_close(propagation.csr_product(adj, x), adj.to_dense().double() @ x)
+    assert propagation._KERNEL == {} and propagation._SAME == {}
