@@ -114,6 +114,7 @@ class Config:
     low_memory: bool = False         # activation checkpointing, freed memory returned at once
     saved_precision: SavedPrecision = "fp32"  # low_memory: the dtype block inputs are kept in for the backward pass
     precision: Precision = "fp32"    # tf32: CUDA matmuls; bf16: autocast; auto: bf16 where the chip has it
+    fused_norm: bool = False         # batch norm + LeakyReLU as one compiled operator each way (CPU; other rounding)
     # networks
     code_dim: Count = 16
     widths: Tuple[Annotated[int, Min(1)], ...] = WIDTHS

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch_geometric.data import Data
 
-from . import memory, objective, propagation, stopping
+from . import fused_norm, memory, objective, propagation, stopping
 from .config import Config, load_config
 from .errors import FitError, InputError
 from .filters import vertex_update
@@ -219,8 +219,10 @@ def init_state(p: Problem, cfg: Config, frame: InputFrame) -> FitState:
     reproducible: the networks' initial weights come from the global generator.
     """
     device = p.x_in.device
-    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope).to(device) if cfg.networks != "normnet" else None
-    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope).to(device) \
+    fused = {"fused_norm": cfg.fused_norm}
+    posnet = PosNet(cfg.code_dim, cfg.widths, cfg.negative_slope, **fused).to(device) \
+        if cfg.networks != "normnet" else None
+    normnet = NormNet(p.features.shape[1], cfg.widths, cfg.negative_slope, **fused).to(device) \
         if cfg.networks != "posnet" else None
     nets = [n for n in (posnet, normnet) if n is not None]
     if cfg.low_memory:
@@ -493,6 +495,8 @@ def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], times: dict, r
                "device": str(device), "threads": torch.get_num_threads(),
                **({"huge_pages": huge_pages_on()} if cfg.low_memory else {}),
                **({"propagation": propagation.status()} if device.type == "cpu" else {}),
+               **({"fused_norm": "compiled" if fused_norm.available() else "torch"}
+                  if cfg.fused_norm and device.type == "cpu" else {}),
                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
     input_map = frame.map
     if input_map.report:

@@ -33,6 +33,7 @@ from torch import nn
 from torch_geometric.nn import GCNConv
 
 from .config import WIDTHS
+from .fused_norm import batch_norm_leaky_relu
 from .propagation import csr_product
 
 
@@ -86,6 +87,8 @@ class GCNStack(nn.Module):
         out_channels: output size per node (3).
         negative_slope: LeakyReLU slope (PyTorch's default 0.01).
         fast: use :func:`gcn_layer` (needs a symmetric ``adj_t``) instead of ``GCNConv.forward``.
+        fused_norm: batch norm + LeakyReLU by :func:`ddmp.fused_norm.batch_norm_leaky_relu` (one
+            compiled operator each way; the same formula with another rounding).
 
     Shapes: ``x [n, in_channels]``, ``adj_t`` sparse ``[n, n]`` -> ``[n, out_channels]``.
 
@@ -94,9 +97,9 @@ class GCNStack(nn.Module):
     """
 
     def __init__(self, in_channels: int, widths: Sequence[int] = WIDTHS, out_channels: int = 3,
-                 negative_slope: float = 0.01, fast: bool = True):
+                 negative_slope: float = 0.01, fast: bool = True, fused_norm: bool = False):
         super().__init__()
-        self.fast, self.run_block = fast, plain_run
+        self.fast, self.fused_norm, self.run_block = fast, fused_norm, plain_run
         dims = [in_channels, *widths]
         self.convs = nn.ModuleList(GCNConv(a, b, normalize=False) for a, b in zip(dims[:-1], dims[1:]))
         self.norms = nn.ModuleList(nn.BatchNorm1d(b) for b in widths)
@@ -123,6 +126,8 @@ class GCNStack(nn.Module):
         """Block ``i``: ``LeakyReLU(BN(Â x W))`` (the bias cancels in BN; see the module's docstring)."""
         conv, norm = self.convs[i], self.norms[i]
         h = gcn_layer(conv, x, adj_t, bias=False) if self.fast else conv(x, adj_t)
+        if self.fused_norm:
+            return batch_norm_leaky_relu(h, norm, self.act.negative_slope, update_stats)
         h = norm(h) if update_stats else nn.functional.batch_norm(h, norm.running_mean, norm.running_var, norm.weight,
                                                                     norm.bias, True, 0.0, norm.eps)
         # In place: BatchNorm's backward needs its input, not its output, and LeakyReLU's (slope > 0)

@@ -18,17 +18,15 @@ in bench/NOTES.md (session 13).
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
-import platform
-import subprocess
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Callable, Optional
 
 import torch
+
+from . import build
 
 SOURCE = Path(__file__).with_name("propagation.cpp")
 #: the dtypes of X the kernel reads and writes; any other goes to torch without building it
@@ -66,12 +64,10 @@ def compiled() -> Optional[Callable]:
         if os.environ.get("DDMP_KERNELS") == "0":
             why = "DDMP_KERNELS=0"
         else:
-            try:
-                torch.ops.load_library(str(_library()))
+            why = build.load(SOURCE, "propagation kernel")
+            if why is None:
                 op = torch.ops.ddmp.csr_spmm
-            except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-                text = str(exc).strip()
-                why = f"it did not build or load ({text.splitlines()[-1] if text else repr(exc)})"
+            else:
                 print(f"ddmp: propagating with torch's sparse product only: {why}", file=sys.stderr)
         _KERNEL.update(op=op, why=why)
     return _KERNEL["op"]
@@ -91,51 +87,6 @@ def torch_only():
         yield
     finally:
         _KERNEL["op"] = saved
-
-
-def _cache_dir() -> Path:
-    return Path(os.environ.get("DDMP_CACHE") or Path.home() / ".cache" / "ddmp")
-
-
-def _flags() -> list:
-    from torch.utils.cpp_extension import include_paths, library_paths
-    return ["-O3", "-march=native", "-fopenmp", "-fPIC", "-shared", "-std=c++20",
-            *[f"-I{p}" for p in include_paths()], *[f"-L{p}" for p in library_paths()], "-lc10", "-ltorch_cpu"]
-
-
-def _library() -> Path:
-    """The kernel's shared library, built here first if this source, torch and chip have none yet.
-
-    ``-march=native`` makes the binary specific to the chip, so the chip's flags are in its name
-    (a home folder shared by different machines keeps one library per chip).
-    """
-    key = hashlib.sha256(b"\0".join([SOURCE.read_bytes(), torch.__version__.encode(), _cpu_flags().encode(),
-                                     " ".join(_flags()).encode()])).hexdigest()[:16]
-    target = _cache_dir() / f"propagation-{key}.so"
-    if target.is_file():
-        return target
-    target.parent.mkdir(parents=True, exist_ok=True)
-    print("ddmp: compiling the propagation kernel for this machine (once, about 20 s)", file=sys.stderr)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
-    os.close(fd)
-    try:
-        cxx = os.environ.get("CXX", "c++")
-        done = subprocess.run([cxx, str(SOURCE), "-o", tmp, *_flags()], capture_output=True, text=True, timeout=600)
-        if done.returncode != 0:
-            raise RuntimeError(f"{cxx} failed: {done.stderr.strip()[-400:]}")
-        os.replace(tmp, target)               # atomic: a second process sees the whole library or none
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return target
-
-
-def _cpu_flags() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            return next((line for line in fh if line.startswith(("flags", "Features"))), platform.processor())
-    except OSError:
-        return platform.processor()
 
 
 def _same_bits(op: Callable, dtype: torch.dtype, width: int) -> bool:
