@@ -80,6 +80,8 @@ def test_a_built_wheel_carries_the_presets_and_runs_from_a_fresh_venv(tmp_path):
     packages (torch etc.; a path line, so the checkout's editable install is not active there) runs
     ``ddmp denoise --preset cad-fast`` with the wheel's own copy of ddmp."""
     import site
+
+    from ddmp.build import cache_dir
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "-v", "--no-deps", "--no-build-isolation", "-w",
                             str(tmp_path / "dist"), str(ROOT)], capture_output=True, text=True, cwd=tmp_path)
     assert build.returncode == 0, build.stderr[-2000:]
@@ -90,6 +92,7 @@ def test_a_built_wheel_carries_the_presets_and_runs_from_a_fresh_venv(tmp_path):
     from ddmp.config import PRESETS
     assert {n for n in names if n.startswith("ddmp/presets/")} == {f"ddmp/presets/{p}.yaml" for p in PRESETS}
     assert any(n.endswith("/LICENSE") for n in names)
+    assert {"ddmp/propagation.cpp", "ddmp/fused_norm.cpp"} <= set(names)     # the kernels build from the wheel
     env = tmp_path / "env"
     venv.create(env, with_pip=False)
     py = env / "bin" / "python"
@@ -103,9 +106,16 @@ def test_a_built_wheel_carries_the_presets_and_runs_from_a_fresh_venv(tmp_path):
     save(tmp_path / "part.obj", V, F)
     run = subprocess.run([str(env / "bin" / "ddmp"), "denoise", "part.obj", "--preset", "cad-fast", "--iters", "2",
                           "--quiet", "-o", "out"], capture_output=True, text=True, cwd=tmp_path,
-                         env={"PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1", "HOME": str(tmp_path)})
+                         env={"PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1", "HOME": str(tmp_path),
+                              # the kernels' cache of this machine: a library is found there by its
+                              # source's hash, so the wheel's copy of the source is what is read
+                              "DDMP_CACHE": str(cache_dir())})
     assert run.returncode == 0, run.stderr[-2000:]
     where = subprocess.run([str(py), "-c", "import ddmp; print(ddmp.__file__)"], capture_output=True, text=True,
                            cwd=tmp_path, check=True).stdout
     assert str(env) in where                                  # the wheel's copy ran, not the checkout's
     assert "preset: cad-fast" in (tmp_path / "out" / "config.yaml").read_text()
+    from ddmp import propagation
+    if propagation.compiled() is not None:                    # the wheel's kernel source found and loaded
+        import json
+        assert json.loads((tmp_path / "out" / "metrics.json").read_text())["propagation"] == "compiled"

@@ -23,6 +23,9 @@ def add_fit_args(p: argparse.ArgumentParser) -> None:
                    help=f"stop once the loss has stopped falling, without ground truth (stop_window: "
                         f"{EARLY_STOP['stop_window']}, stop_tol: {EARLY_STOP['stop_tol']}; measured in "
                         "experiments/results/time_to_result/early_stop.md)")
+    p.add_argument("--fused-norm", action="store_true",
+                   help="batch norm + LeakyReLU as one compiled operator (CPU; faster, another rounding: "
+                        "fused_norm: true, measured in bench/NOTES.md)")
     p.add_argument("--no-memory-check", action="store_true",
                    help="fit even where the expected peak memory exceeds what is available")
 
@@ -43,7 +46,8 @@ def fit_kwargs(args) -> dict:
         raise InputError(f"--iters must be at least 1, got {args.iters}")
     return dict(preset=args.preset, config=args.config, device=args.device, progress=not args.quiet,
                 iterations=args.iters, seed=args.seed, memory_check=not args.no_memory_check,
-                **(LARGE_MESH if args.low_memory else {}), **(EARLY_STOP if args.early_stop else {}))
+                **(LARGE_MESH if args.low_memory else {}), **(EARLY_STOP if args.early_stop else {}),
+                **({"fused_norm": True} if args.fused_norm else {}))
 
 
 def summary(metrics: dict) -> str:
