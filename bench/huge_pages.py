@@ -2,13 +2,14 @@
 faults and peak RSS of ``ddmp denoise --low-memory`` (bench/NOTES.md, session 12).
 
     python -m bench.huge_pages --faces 250000 --iters 2 --threads 1 [--repeats 1] [--only huge|plain]
-                               [--fused-norm off|on|both] [--out bench/huge_pages.json]
+                               [--fused-norm on|off|both] [--out bench/huge_pages.json]
 
 Each run is a fresh process under ``/usr/bin/time -v`` on the same procedural part (Gaussian
 noise 0.3, seed 0), the real-scan preset; ``DDMP_HUGE_PAGES=0`` is the mode without them, the
 default the one with them (the CLI runs itself again with ``GLIBC_TUNABLES=glibc.malloc.hugetlb=1``).
-``--fused-norm`` runs the fits with ``fused_norm: true`` (:mod:`ddmp.fused_norm`; ``both``: with
-and without). The variants alternate, so that a change of load hits all of them.
+``--fused-norm`` runs the fits with batch norm fused (``on``, the default: part of ``--low-memory``
+since session 14; :mod:`ddmp.fused_norm`) or without it (``off``: ``--no-fused-norm``), or each
+(``both``). The variants alternate, so that a change of load hits all of them.
 """
 from __future__ import annotations
 
@@ -28,15 +29,12 @@ FIELDS = {"user_s": r"User time \(seconds\): ([0-9.]+)", "system_s": r"System ti
           "peak_rss_mb": r"Maximum resident set size \(kbytes\): (\d+)"}
 
 
-def run(mesh: Path, out: Path, iters: int, threads: int, huge: bool, fused: bool = False) -> dict:
+def run(mesh: Path, out: Path, iters: int, threads: int, huge: bool, fused: bool = True) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "DDMP_HUGE_PAGES")}
     env.update({"OMP_NUM_THREADS": str(threads), **({} if huge else {"DDMP_HUGE_PAGES": "0"})})
     cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "ddmp", "denoise", str(mesh), "--preset", "real-scan",
            "--low-memory", "--iters", str(iters), "--threads", str(threads), "--quiet", "-o", str(out)]
-    if fused:
-        config = out.parent / "fused_norm.yaml"
-        config.write_text("fused_norm: true\n")
-        cmd += ["--config", str(config)]
+    cmd.append("--fused-norm" if fused else "--no-fused-norm")
     load, start = os.getloadavg()[0], time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - start
@@ -59,7 +57,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--only", choices=("huge", "plain"), help="run one variant only (the default mode is 'huge')")
-    ap.add_argument("--fused-norm", choices=("off", "on", "both"), default="off")
+    ap.add_argument("--fused-norm", choices=("on", "off", "both"), default="on")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "huge_pages.json")
     args = ap.parse_args(argv)
     from bench.bench import cpu_model, ring_for
@@ -71,7 +69,8 @@ def main(argv=None) -> int:
         mesh = save(Path(tmp) / "part.ply", gaussian_noise(V, F, 0.3, seed=0), F)
         for k in range(args.repeats):
             fused = {"off": (False,), "on": (True,), "both": (False, True)}[args.fused_norm]
-            for huge, fuse in itertools.product((False, True) if args.only is None else (args.only == "huge",), fused):
+            modes = (False, True) if args.only is None else (args.only == "huge",)
+            for huge, fuse in itertools.product(modes, fused):
                 row = run(mesh, Path(tmp) / f"out{k}{huge}{fuse}", args.iters, args.threads, huge, fuse)
                 rows.append(row)
                 print(json.dumps(row), flush=True)

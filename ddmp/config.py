@@ -60,9 +60,10 @@ SMOOTHING_METHODS = get_args(Smoothing)
 #: old field name -> new one; the old name is still read, with a warning
 RENAMED = {"checkpoint": "low_memory"}
 # The large-mesh mode (``ddmp denoise --low-memory``; measured in bench/scale.md): activation
-# checkpointing, one network's activations at a time, the saved ones in bf16, and bf16 compute
-# where the chip has it.
-LARGE_MESH = {"low_memory": True, "saved_precision": "bf16", "precision": "auto"}
+# checkpointing, one network's activations at a time, the saved ones in bf16, bf16 compute where
+# the chip has it, and batch norm + LeakyReLU fused (1.3x per iteration and 15 % less peak memory at
+# 250k and 1M faces; bench/NOTES.md, session 14).
+LARGE_MESH = {"low_memory": True, "saved_precision": "bf16", "precision": "auto", "fused_norm": True}
 # ``ddmp denoise --early-stop``: the stop chosen on the finished Table 1 fits
 # (experiments/results/time_to_result/early_stop.md)
 EARLY_STOP = {"stop_window": 200, "stop_tol": 0.02}

@@ -63,9 +63,11 @@ def test_low_memory_flag_sets_the_large_mesh_mode(pair, tmp_path, cli):
     assert code == 0
     used = yaml.safe_load((tmp_path / "o" / "config.yaml").read_text())
     assert used["preset"] == "cad" and used["low_memory"] is True and used["saved_precision"] == "bf16"
-    assert used["precision"] == resolve_precision(LARGE_MESH["precision"], "cpu")
+    assert used["precision"] == resolve_precision(LARGE_MESH["precision"], "cpu") and used["fused_norm"] is True
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["precision"] == used["precision"] and np.isfinite(metrics["wall_time_s"])
+    code, _, _ = cli("denoise", noisy, "--low-memory", "--no-fused-norm", "--iters", 1, "--quiet", "-o", tmp_path / "p")
+    assert code == 0 and yaml.safe_load((tmp_path / "p" / "config.yaml").read_text())["fused_norm"] is False
 
 
 def write_bad(tmp_path, case):

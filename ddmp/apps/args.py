@@ -18,14 +18,16 @@ def add_fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--low-memory", action="store_true",
                    help="the large-mesh mode: activations recomputed instead of kept, the kept ones in bf16, "
-                        "bf16 compute where the chip has it (overrides those fields of --config)")
+                        "bf16 compute where the chip has it, batch norm fused (--fused-norm; overrides those "
+                        "fields of --config)")
     p.add_argument("--early-stop", action="store_true",
                    help=f"stop once the loss has stopped falling, without ground truth (stop_window: "
                         f"{EARLY_STOP['stop_window']}, stop_tol: {EARLY_STOP['stop_tol']}; measured in "
                         "experiments/results/time_to_result/early_stop.md)")
-    p.add_argument("--fused-norm", action="store_true",
+    p.add_argument("--fused-norm", action=argparse.BooleanOptionalAction, default=None,
                    help="batch norm + LeakyReLU as one compiled operator (CPU; faster, another rounding: "
-                        "fused_norm: true, measured in bench/NOTES.md)")
+                        "fused_norm: true, measured in bench/NOTES.md); --no-fused-norm turns it off, "
+                        "also in --low-memory")
     p.add_argument("--no-memory-check", action="store_true",
                    help="fit even where the expected peak memory exceeds what is available")
 
@@ -46,8 +48,8 @@ def fit_kwargs(args) -> dict:
         raise InputError(f"--iters must be at least 1, got {args.iters}")
     return dict(preset=args.preset, config=args.config, device=args.device, progress=not args.quiet,
                 iterations=args.iters, seed=args.seed, memory_check=not args.no_memory_check,
-                **(LARGE_MESH if args.low_memory else {}), **(EARLY_STOP if args.early_stop else {}),
-                **({"fused_norm": True} if args.fused_norm else {}))
+                **{**(LARGE_MESH if args.low_memory else {}), **(EARLY_STOP if args.early_stop else {}),
+                   **({} if args.fused_norm is None else {"fused_norm": args.fused_norm})})
 
 
 def summary(metrics: dict) -> str:
