@@ -135,14 +135,9 @@ def test_a_network_with_it_is_the_network_in_float64_to_float32_rounding():
     assert all(torch.equal(a, b) for a, b in zip(recomputed, got))
 
 
-def test_the_command_line_fits_with_it_and_says_so(cli, tmp_path):
+def test_the_command_line_fits_with_it_and_says_so(cli, pair, tmp_path):
     import json
-
-    from ddmp.io.meshfile import save
-    from ddmp.noise import gaussian_noise
-    V, F = shapes.flanged_ring(8)
-    path = save(tmp_path / "part.obj", gaussian_noise(V, F, 0.3, seed=0), F)
-    code, out, err = cli("denoise", path, "-o", tmp_path / "out.obj", "--preset", "cad", "--iters", "3",
+    code, out, err = cli("denoise", pair[0], "-o", tmp_path / "out.obj", "--preset", "cad", "--iters", "3",
                          "--fused-norm", "--quiet")
     assert code == 0, err
     assert "fused_norm: true" in (tmp_path / "out_run" / "config.yaml").read_text()
