@@ -1,11 +1,12 @@
 """Building this package's C++ kernels (``ddmp/*.cpp``) for this machine, on first use.
 
 Each source is compiled once with ``$CXX`` (``c++``) against the installed torch, with
-``-march=native``, into ``~/.cache/ddmp`` (or ``$DDMP_CACHE``) under a name made of the source, the
-torch version, the chip's flags and the compiler flags, so a change of any of them builds anew and
-a home folder shared by different machines keeps one library per chip. The library is written
-under a temporary name and renamed, so a second process sees the whole library or none. Whoever
-loads a library falls back to torch's own operators when this raises (no compiler, a failed build).
+``-march=native``, into ``~/.cache/ddmp`` (or ``$DDMP_CACHE``) under a name made of the source (and
+the headers beside it), the torch version, the chip's flags and the compiler flags, so a change of
+any of them builds anew and a home folder shared by different machines keeps one library per chip.
+The library is written under a temporary name and renamed, so a second process sees the whole
+library or none. Whoever loads a library falls back to torch's own operators when this raises (no
+compiler, a failed build).
 """
 from __future__ import annotations
 
@@ -34,8 +35,9 @@ def library(source: Path, what: str) -> Path:
     """The shared library of ``source`` (``<stem>-<key>.so`` in :func:`cache_dir`), built now if
     there is none yet; ``what`` names it in the one line said while it builds. Raises
     ``RuntimeError`` / ``OSError`` / ``subprocess.SubprocessError`` where it cannot be built."""
-    key = hashlib.sha256(b"\0".join([source.read_bytes(), torch.__version__.encode(), cpu_flags().encode(),
-                                     " ".join(flags()).encode()])).hexdigest()[:16]
+    headers = [h.read_bytes() for h in sorted(source.parent.glob("*.h"))]      # what the sources include
+    key = hashlib.sha256(b"\0".join([source.read_bytes(), *headers, torch.__version__.encode(),
+                                     cpu_flags().encode(), " ".join(flags()).encode()])).hexdigest()[:16]
     target = cache_dir() / f"{source.stem}-{key}.so"
     if target.is_file():
         return target

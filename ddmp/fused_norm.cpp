@@ -7,10 +7,10 @@
 //
 // Each is two passes over the activation (column sums, then the elementwise pass) where torch's
 // batch norm and LeakyReLU make four to five, and z is never stored: the backward pass recomputes
-// it from x, so only x is kept for it. Column sums are accumulated in double over fixed blocks of
-// CHUNK rows (float within a block, double across) and the blocks added in order, so the result does
-// not depend on the thread count; it
-// is not torch's summation order, so the bits differ from torch's (ddmp/fused_norm.py: opt-in).
+// it from x, so only x is kept for it. Column sums are taken over fixed blocks of CHUNK rows, in
+// float within a block and in double across blocks, added in order, so the result does not depend
+// on the thread count; it is not torch's summation order, so the bits differ from torch's
+// (ddmp/fused_norm.py: opt-in).
 #include <ATen/Parallel.h>
 #include <ATen/core/Tensor.h>
 #include <ATen/ops/empty.h>
@@ -20,34 +20,24 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <cstring>
 #include <tuple>
 #include <vector>
+
+#include "bf16.h"
 
 namespace {
 
 constexpr int64_t CHUNK = 256;
 
 inline float load(float v) { return v; }
-inline float load(uint16_t h) {
-  const uint32_t u = uint32_t(h) << 16;
-  float f;
-  std::memcpy(&f, &u, 4);
-  return f;
-}
+inline float load(uint16_t h) { return ddmp_bf16::to_float(h); }
 
 template <typename T>
 inline T store(float f);
 template <>
 inline float store<float>(float f) { return f; }
 template <>
-inline uint16_t store<uint16_t>(float f) {  // round to nearest even, as torch does; NaN stays NaN
-  uint32_t u;
-  std::memcpy(&u, &f, 4);
-  const uint32_t rounded = (u + 0x7fffu + ((u >> 16) & 1u)) >> 16;
-  const uint32_t quiet_nan = (u >> 16) | 0x40u;
-  return uint16_t((u & 0x7fffffffu) > 0x7f800000u ? quiet_nan : rounded);
-}
+inline uint16_t store<uint16_t>(float f) { return ddmp_bf16::from_float(f); }
 
 // s1[k] = sum_i a(i, k), s2[k] = sum_i b(i, k) over all rows: float within each block of CHUNK
 // rows (what vectorizes), the blocks added in double and in order.
@@ -192,7 +182,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> bn_leaky_relu_forward
   check(x, w, b);
   const int64_t n = x.size(0), c = x.size(1);
   at::Tensor y = at::empty_like(x);
-  at::Tensor mean = at::empty({c}, w.options()), invstd = at::empty({c}, w.options()), var = at::empty({c}, w.options());
+  at::Tensor mean = at::empty({c}, w.options()), invstd = at::empty({c}, w.options());
+  at::Tensor var = at::empty({c}, w.options());
   if (x.scalar_type() == at::kFloat) {
     forward(x.data_ptr<float>(), w.data_ptr<float>(), b.data_ptr<float>(), n, c, eps, float(slope),
             y.data_ptr<float>(), mean.data_ptr<float>(), invstd.data_ptr<float>(), var.data_ptr<float>());

@@ -9,8 +9,8 @@ does not keep the normalized ``z`` for the backward pass (it recomputes it from 
 
 and the running statistics are updated as ``nn.BatchNorm1d`` does (momentum, unbiased var).
 
-It is **opt-in**: the column sums are accumulated in double in a fixed order of row blocks, not in
-torch's order, so the fit's bits differ from the default path (same math; tested against torch's
+It is **opt-in**: the column sums are taken in a fixed order of row blocks (float within a block,
+double across), not in torch's order, so the fit's bits differ from the default path (same math; tested against torch's
 operators to rounding, the gradients included). Off the CPU, without a compiler, or with
 ``DDMP_KERNELS=0``, :func:`batch_norm_leaky_relu` is torch's two operators. The measured effect is in
 bench/NOTES.md (session 14).
@@ -33,9 +33,12 @@ _KERNEL: dict = {}          # "ok": whether the operators are loaded, "why": why
 def available() -> bool:
     """Whether ``torch.ops.ddmp_norm`` is loaded (built now if needed)."""
     if "ok" not in _KERNEL:
-        why = "DDMP_KERNELS=0" if os.environ.get("DDMP_KERNELS") == "0" else build.load(SOURCE, "fused batch norm")
-        if why is not None and why != "DDMP_KERNELS=0":
-            print(f"ddmp: fused_norm: batch norm and LeakyReLU by torch: {why}", file=sys.stderr)
+        if os.environ.get("DDMP_KERNELS") == "0":
+            why = "DDMP_KERNELS=0"
+        else:
+            why = build.load(SOURCE, "fused batch norm")
+            if why is not None:
+                print(f"ddmp: fused_norm: batch norm and LeakyReLU by torch: {why}", file=sys.stderr)
         _KERNEL.update(ok=why is None, why=why)
     return _KERNEL["ok"]
 

@@ -10,25 +10,11 @@
 
 #include <algorithm>
 #include <cstdint>
-#include <cstring>
 #include <vector>
 
+#include "bf16.h"
+
 namespace {
-
-inline float bf16_to_float(uint16_t h) {
-  const uint32_t u = uint32_t(h) << 16;
-  float f;
-  std::memcpy(&f, &u, 4);
-  return f;
-}
-
-inline uint16_t float_to_bf16(float f) {  // round to nearest even, as torch does; NaN stays NaN
-  uint32_t u;
-  std::memcpy(&u, &f, 4);
-  const uint32_t rounded = (u + 0x7fffu + ((u >> 16) & 1u)) >> 16;
-  const uint32_t quiet_nan = (u >> 16) | 0x40u;
-  return uint16_t((u & 0x7fffffffu) > 0x7f800000u ? quiet_nan : rounded);
-}
 
 template <typename T, typename Load, typename Store>
 void csr_rows(const int64_t* crow, const int64_t* col, const float* val, const T* x, T* y, int64_t n, int64_t c,
@@ -65,7 +51,8 @@ at::Tensor csr_spmm(const at::Tensor& crow, const at::Tensor& col, const at::Ten
     TORCH_CHECK(x.scalar_type() == at::kBFloat16, "csr_spmm: X in float32 or bfloat16");
     csr_rows<uint16_t>(crow.data_ptr<int64_t>(), col.data_ptr<int64_t>(), val.data_ptr<float>(),
                        static_cast<const uint16_t*>(x.data_ptr()), static_cast<uint16_t*>(y.data_ptr()), n, c,
-                       [](uint16_t h) { return bf16_to_float(h); }, [](float f) { return float_to_bf16(f); });
+                       [](uint16_t h) { return ddmp_bf16::to_float(h); },
+                       [](float f) { return ddmp_bf16::from_float(f); });
   }
   return y;
 }
