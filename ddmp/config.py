@@ -52,6 +52,7 @@ Schedule = Literal["constant", "cosine"]
 Precision = Literal["fp32", "tf32", "bf16", "auto"]
 SavedPrecision = Literal["fp32", "fp16", "bf16"]
 BnfSource = Literal["normnet", "posnet"]
+StopRule = Literal["loss", "movement"]
 
 #: GCNConv output widths of the official code's 12 blocks (both networks)
 WIDTHS = (32, 64, 128, 256, 256, 512, 512, 256, 256, 128, 64, 32)
@@ -99,11 +100,14 @@ class Config:
     #                                  this decay, started at the first positions (so no bias correction);
     #                                  0: the last positions (the paper)
     seed: int = 0
-    # early stop without ground truth (ddmp.stopping): every 10 iterations, stop when the mean loss of
-    # the last stop_window iterations fell by less than stop_tol (relative) against the window before;
-    # 0: off, the fixed count of the paper. The schedule is still that of `iterations`.
+    # early stop without ground truth (ddmp.stopping), decided every 10 iterations. loss: stop when the
+    # mean loss of the last stop_window iterations fell by less than stop_tol (relative) against the
+    # window before; movement: when the output moved less than stop_tol mean edge lengths per iteration
+    # over the last stop_window. 0: off, the fixed count of the paper. The schedule is still that of
+    # `iterations`.
     stop_window: Annotated[int, Min(0)] = 0
     stop_tol: Unit = 0.02
+    stop_rule: StopRule = "loss"
     # PosNet's base shape S(x_in)
     smoothing: Smoothing = "uniform"
     smoothing_iterations: Count = 30
@@ -129,6 +133,9 @@ class Config:
         if self.stop_window % STOP_SAMPLE:
             raise InputError(f"config: stop_window must be a multiple of {STOP_SAMPLE} (the loss is sampled every "
                              f"{STOP_SAMPLE} iterations), got {self.stop_window}")
+        if self.stop_window and self.stop_rule == "movement" and self.networks == "normnet":
+            raise InputError("config: stop_rule: movement needs PosNet (networks: both or posnet): it watches "
+                             "PosNet's positions")
         if not self.widths:
             raise InputError("config: widths must not be empty")
         if self.output == "posnet" and self.networks == "normnet":

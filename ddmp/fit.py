@@ -117,12 +117,13 @@ class Progress:
     x_out: torch.Tensor                               # [N_v, 3] PosNet's positions (detached)
     n_out: Optional[torch.Tensor] = None              # [N_f, 3] NormNet's normals (detached)
     x_avg: Optional[torch.Tensor] = None              # [N_v, 3] their moving average (config.output_ema)
+    x_sampled: Optional[torch.Tensor] = None          # [N_v, 3] the output positions at the last stop sample
     iteration: int = 0                                # steps taken
     history: list = field(default_factory=list)       # their records
     elapsed_s: float = 0.0                            # fitting wall time before this process (resumed)
     resumed_at: list = field(default_factory=list)    # the step counts it was resumed at
 
-    TENSORS = ("x_out", "n_out", "x_avg")
+    TENSORS = ("x_out", "n_out", "x_avg", "x_sampled")
 
 
 @dataclass
@@ -161,7 +162,8 @@ class FitState:
             opt.load_state_dict(sd)
         for sched, sd in zip(m.schedulers, d["schedulers"]):
             sched.load_state_dict(sd)
-        tensors = {k: None if d[k] is None else d[k].to(device) for k in Progress.TENSORS}
+        # .get: a checkpoint from before a tensor was added to Progress
+        tensors = {k: None if d.get(k) is None else d[k].to(device) for k in Progress.TENSORS}
         self.progress = Progress(**tensors, iteration=d["iteration"], history=list(d["history"]),
                                  elapsed_s=d["elapsed_s"], resumed_at=[*d["resumed_at"], d["iteration"]])
         self._cache.clear()
@@ -191,6 +193,14 @@ class FitState:
                                   pr.n_out.cpu().double().numpy(), self.config.vertex_update_iterations)
                 self._cache["x"] = torch.as_tensor(V, device=pr.x_out.device)
         return self._cache["x"]
+
+    def mean_edge(self) -> float:
+        """The input's mean edge length in the fit's frame (the unit of :func:`ddmp.stopping.movement`)."""
+        if "edge" not in self._cache:
+            i, j = self.problem.vertex_graph.edge_index
+            x = self.problem.x_in
+            self._cache["edge"] = float((x[i] - x[j]).norm(dim=1).mean())
+        return self._cache["edge"]
 
     def output_in_input_frame(self) -> np.ndarray:
         """:meth:`output` as ``[N, 3]`` float64 positions of the input mesh, in its own frame."""
@@ -338,13 +348,15 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
             record = {"iteration": it + 1, "loss": values[0], **dict(zip(names, values[1:]))}
             if not math.isfinite(values[0]):
                 raise FitError(_nonfinite_message(it, record, state))
+            if state.model.posnet is not None and (it + 1) % stopping.SAMPLE == 0:
+                _sample_movement(state, record)
             # counted before the hooks run, so that a checkpoint written by one includes this step
             pr.iteration = it + 1
             pr.history.append(record)
             for hook in hooks:
                 hook(it + 1, record, state)
-            if stopping.should_stop(pr.history, state.config.stop_window, state.config.stop_tol,
-                                    state.config.bnf_warmup):
+            cfg = state.config
+            if stopping.should_stop(pr.history, cfg.stop_window, cfg.stop_tol, cfg.bnf_warmup, cfg.stop_rule):
                 break
     except BaseException as exc:
         error = exc
@@ -355,6 +367,17 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
             if close is not None:
                 close(error)
     return pr.history
+
+
+def _sample_movement(state: FitState, record: dict) -> None:
+    """Add ``move`` to the record, how far PosNet's positions (their average where ``output_ema``
+    is on) moved per iteration since the last sample (:func:`ddmp.stopping.movement`), and keep
+    this sample's positions for the next."""
+    pr = state.progress
+    x = pr.x_avg if pr.x_avg is not None else pr.x_out
+    if pr.x_sampled is not None:
+        record["move"] = stopping.movement(x, pr.x_sampled, state.mean_edge(), stopping.SAMPLE)
+    pr.x_sampled = x.clone()
 
 
 def _out_of_memory_message(it: int, state: FitState) -> str:

@@ -1,22 +1,34 @@
-"""An early stop without ground truth: stop once the loss has stopped falling (``stop_window > 0``).
+"""Early stops without ground truth (``stop_window > 0``), by one of two rules (``stop_rule``).
 
-Every ``SAMPLE`` iterations the loss ``E`` of Eq. (10) is sampled (the iterations a saved curve
-keeps, so that a finished fit's ``curve.jsonl`` tells where the stop would have come). With ``w``
-samples per window (``stop_window / SAMPLE``), at sample ``j`` the fit stops when
+Every ``SAMPLE`` iterations (the iterations a saved curve keeps, so that a finished fit's
+``curve.jsonl`` tells where a stop would have come) the fit records its loss ``E`` of Eq. (10)
+and, where PosNet is fitted, how far its output moved since the last sample (``"move"``,
+:func:`movement`). With ``w = stop_window / SAMPLE`` samples per window, at sample ``j``:
 
-    (mean(E_{j-2w+1..j-w}) - mean(E_{j-w+1..j})) / mean(E_{j-2w+1..j-w})  <  stop_tol,
+* ``loss``: stop when the last window's mean loss is less than ``stop_tol`` (relative) below the
+  window before it,
 
-i.e. when the last window's mean loss is less than ``stop_tol`` (relative) below the window
-before it. Only windows after E_bnf's warm-up count (the term's arrival moves the loss). The
+      (mean(E_{j-2w+1..j-w}) - mean(E_{j-w+1..j})) / mean(E_{j-2w+1..j-w})  <  stop_tol;
+
+* ``movement``: stop when the output moved less than ``stop_tol`` mean edge lengths per iteration
+  over the last window, ``mean(move_{j-w+1..j}) < stop_tol``.
+
+Only windows after E_bnf's warm-up count (the term's arrival moves the loss and the output). A
 stop only cuts the run short: the schedule is still that of ``iterations``, so a stopped fit is
-the first part of the fixed-length one, bit for bit. Measured on the finished Table 1 fits in
-``experiments/results/time_to_result/early_stop.md`` (``python -m experiments.early_stop``).
+the first part of the fixed-length one, bit for bit. Measured on finished fits in
+``experiments/results/time_to_result/early_stop.md`` (``python -m experiments.early_stop``) and
+``movement_stop.md`` (``python -m experiments.movement_stop``).
 """
 from __future__ import annotations
 
 from typing import Sequence
 
+import torch
+
 from .config import STOP_SAMPLE as SAMPLE
+
+#: the record field each rule reads
+KEYS = {"loss": "loss", "movement": "move"}
 
 
 def plateau(losses: Sequence[float], window: int, tol: float) -> bool:
@@ -29,16 +41,37 @@ def plateau(losses: Sequence[float], window: int, tol: float) -> bool:
     return (b - a) / abs(b) < tol if b else True
 
 
-def should_stop(history: Sequence[dict], stop_window: int, stop_tol: float, warmup: int) -> bool:
-    """The rule of the module's docstring, after the record ``history[-1]`` (records are 1-based
-    ``{"iteration", "loss", ...}``, one per step, as :func:`ddmp.fit.fit` keeps them)."""
+def settled(moves: Sequence[float], window: int, tol: float) -> bool:
+    """Whether the mean of the last ``window`` values of ``moves`` is below ``tol``; ``False`` while
+    there are fewer than ``window``."""
+    if window < 1 or len(moves) < window:
+        return False
+    return sum(moves[-window:]) / window < tol
+
+
+def movement(now: torch.Tensor, then: torch.Tensor, mean_edge: float, steps: int) -> float:
+    """How far the output moved per iteration, in mean edge lengths:
+
+        mean_v ||now_v - then_v|| / (steps * mean_edge)
+
+    for positions ``now, then [N_v, 3]`` ``steps`` iterations apart (so independent of the mesh's
+    scale and resolution)."""
+    return float((now - then).norm(dim=1).mean()) / (steps * mean_edge)
+
+
+def should_stop(history: Sequence[dict], stop_window: int, stop_tol: float, warmup: int,
+                rule: str = "loss") -> bool:
+    """The rule ``rule`` of the module's docstring, after the record ``history[-1]`` (records are
+    1-based ``{"iteration", "loss", "move", ...}``, one per step, as :func:`ddmp.fit.fit` keeps them)."""
     if stop_window <= 0 or not history or history[-1]["iteration"] % SAMPLE:
         return False
+    key, span = KEYS[rule], 2 * stop_window if rule == "loss" else stop_window
     last = history[-1]["iteration"]
-    if last - 2 * stop_window < warmup:
+    if last - span < warmup:
         return False
-    loss = {r["iteration"]: r["loss"] for r in history[-2 * stop_window:]}
-    wanted = range(last - 2 * stop_window + SAMPLE, last + 1, SAMPLE)
-    if any(i not in loss for i in wanted):
+    value = {r["iteration"]: r[key] for r in history[-span:] if key in r}
+    wanted = range(last - span + SAMPLE, last + 1, SAMPLE)
+    if any(i not in value for i in wanted):
         return False
-    return plateau([loss[i] for i in wanted], stop_window // SAMPLE, stop_tol)
+    values, w = [value[i] for i in wanted], stop_window // SAMPLE
+    return plateau(values, w, stop_tol) if rule == "loss" else settled(values, w, stop_tol)

@@ -40,12 +40,12 @@ WORST = 0.15           # deg: how much worse than its own full length a stopped 
 SELECT = rows.SELECT
 
 
-def stop_iteration(records: list, window: int, tol: float, warmup: int) -> int:
-    """Where a fit with this curve stops (its last iteration where it does not)."""
+def stop_iteration(records: list, window: int, tol: float, warmup: int, rule: str = "loss") -> int:
+    """Where a fit with this curve stops by ``rule`` (its last iteration where it does not)."""
     seen = []
     for r in records:
         seen.append(r)
-        if should_stop(seen, window, tol, warmup):
+        if should_stop(seen, window, tol, warmup, rule):
             return r["iteration"]
     return records[-1]["iteration"]
 
@@ -67,11 +67,11 @@ def the_fits(results: Path) -> list:
     return out
 
 
-def outcome(fit, window: int, tol: float) -> dict:
+def outcome(fit, window: int, tol: float, rule: str = "loss") -> dict:
     mesh, kind, seed, paper, warm, records = fit
     aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
     last = records[-1]["iteration"]
-    it = stop_iteration(records, window, tol, warm)
+    it = stop_iteration(records, window, tol, warm, rule)
     return {"mesh": mesh, "kind": kind, "seed": seed, "paper": paper, "stop": it, "iterations": last,
             "aad": aad[it], "full": aad[last], "saved": 1 - it / last}
 

@@ -1,0 +1,158 @@
+"""The output-movement early stop (``stop_rule: movement``, :mod:`ddmp.stopping`) measured on new fits.
+
+    python -m experiments.movement_stop fit [--mesh twelve] [--threads 1]
+    python -m experiments.movement_stop collect
+
+The loss rule could be replayed over the curves the quality study had saved; the movement rule
+cannot, since those curves do not say how far the output moved. ``fit`` therefore fits the
+quality preset (``cad-hq`` / ``non-cad-hq``, 1000 iterations, seed 0, the stop off) on each
+mesh again, now with ``move`` in every sampled record, into
+``experiments/results/time_to_result/movement/<mesh>-s0/`` (checkpointed every 25 iterations:
+a stopped fit continues when rerun, a finished one is kept). Selection meshes first (sharp-sphere,
+twelve), then the other Table 1 meshes, smallest first.
+
+A stop only cuts a fit short, so the replay of a rule over such a curve is the stopped fit, and
+the same curve gives the full-length fit it is compared with (the AAD every 10 iterations).
+``collect`` replays the movement rule for every (window, tol) of the grid and the shipped loss
+rule (:data:`ddmp.config.EARLY_STOP`) on the same curves, chooses the movement setting on the
+selection meshes by :func:`experiments.early_stop.choose` (most saved, none above the paper that
+was not, none more than ``WORST`` deg worse than its own full length), and writes
+``time_to_result/movement_stop.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+from pathlib import Path
+
+from ddmp.config import EARLY_STOP, load_config
+from ddmp.io.files import markdown_table, write_text_atomic
+from ddmp.runs import finished, fit_into, read_log
+
+from . import rows
+from .common import add_run_args, apply_run_args
+from .early_stop import WORST, choose, outcome, summary
+
+WINDOWS = (50, 100, 200)
+TOLS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3)     # mean edge lengths per iteration
+SELECT = rows.SELECT
+SEED = 0
+
+
+#: the order of the fits: the selection meshes, then the others by size (the cheapest first)
+ORDER = ("twelve", "sharp-sphere", "part-lp", "trim-star", "fandisk", "block", "fertility", "ankylosaurus",
+         "grayloc", "nicolo", "carter")
+
+
+def the_rows(mesh=None) -> list:
+    """One DDMP row per mesh of Tables 1 and 3 with data, in the order of :data:`ORDER`."""
+    found = {}
+    for cfg in rows.quality_rows("confirm", mesh):
+        found.setdefault(cfg["mesh"], cfg)
+    rank = {m: i for i, m in enumerate(ORDER)}
+    return sorted(found.values(), key=lambda c: rank.get(c["mesh"], len(ORDER)))
+
+
+def run_dir(cfg: dict, results: Path) -> Path:
+    return results / "time_to_result" / "movement" / f"{cfg['mesh']}-s{SEED}"
+
+
+def fit_one(cfg: dict, results: Path, device=None, progress=True, iters=None) -> dict:
+    preset = rows.HQ_PRESET[cfg["preset"]]
+    settings = {"iterations": iters or rows.COMMON["iterations"], "seed": SEED}
+
+    def run(checkpoint):
+        return rows.fit_row(cfg, preset=preset, device=device, progress=progress, results=results,
+                            checkpoint=checkpoint, checkpoint_every=25, **settings)
+    folder = run_dir(cfg, results) if iters is None else run_dir(cfg, results).with_name(f"{cfg['mesh']}-it{iters}")
+    metrics, _ = fit_into(folder, run, stem=f"{cfg['mesh']}_movement", reuse=True, keep_mesh=False)
+    return metrics
+
+
+def the_fits(results: Path) -> list:
+    """``(mesh, preset, seed, paper AAD, warm-up, records)`` of every finished fit with moves."""
+    out = []
+    for cfg in the_rows():
+        folder = run_dir(cfg, results)
+        if finished(folder) is None or not (folder / "curve.jsonl").is_file():
+            continue
+        records = read_log(folder / "curve.jsonl")
+        if not any("move" in r for r in records):
+            continue
+        preset = rows.HQ_PRESET[cfg["preset"]]
+        out.append((cfg["mesh"], preset, SEED, rows.paper_aad(cfg), load_config(preset).bnf_warmup, records))
+    return out
+
+
+def collect(results: Path) -> str:
+    fits = the_fits(results)
+    sel = [f for f in fits if f[0] in SELECT]
+    conf = [f for f in fits if f[0] not in SELECT]
+    grid, cells = {}, []
+    for window, tol in itertools.product(WINDOWS, TOLS):
+        s = summary([outcome(f, window, tol, "movement") for f in sel])
+        c = summary([outcome(f, window, tol, "movement") for f in conf])
+        grid[(window, tol)] = s
+        cells.append([window, f"{tol:g}", f"{100 * s['saved']:.0f} %", f"{s['worst']:+.2f}", s["misses"],
+                      f"{100 * c['saved']:.0f} %", f"{c['worst']:+.2f}", f"{c['mean']:+.2f}", c["misses"]])
+    chosen = choose(grid) if sel else None
+    loss = (EARLY_STOP["stop_window"], EARLY_STOP["stop_tol"], "loss")
+    per_fit = []
+    for f in fits:
+        last = f[5][-1]["iteration"]
+        cols = [f[0], "select" if f[0] in SELECT else "confirm", f"{f[3]:.2f}", last,
+                f"{outcome(f, 10, 0.0, 'movement')['full']:.2f}"]
+        for setting in ([(*chosen, "movement")] if chosen else []) + [loss]:
+            o = outcome(f, *setting)
+            cols += [o["stop"], f"{o['aad']:.2f}", f"{o['aad'] - o['full']:+.2f}"]
+        per_fit.append(cols)
+    head = ["mesh", "split", "paper", "iterations", "AAD full"]
+    if chosen:
+        head += ["movement: stops at", "AAD", "vs full"]
+    head += ["loss (shipped): stops at", "AAD", "vs full"]
+    said = ""
+    if chosen:
+        for name, group in (("selection", sel), ("confirmation", conf)):
+            m = summary([outcome(f, *chosen, "movement") for f in group])
+            lo = summary([outcome(f, *loss) for f in group])
+            said += (f"On the {name} fits ({m['fits']}), the chosen movement stop saves {100 * m['saved']:.0f} % of "
+                     f"the iterations, AAD {m['mean']:+.2f} deg on average against full length (worst "
+                     f"{m['worst']:+.2f}), {m['misses']} newly above the paper; the shipped loss stop "
+                     f"{100 * lo['saved']:.0f} %, {lo['mean']:+.2f} (worst {lo['worst']:+.2f}), {lo['misses']}. ")
+    text = (f"# The output-movement early stop\n\nGenerated by `python -m experiments.movement_stop collect` from "
+            f"{len(fits)} fits (the quality preset, 1000 iterations, seed {SEED}, fitted by `movement_stop fit` "
+            f"with the output's movement recorded; see the script's docstring). *move* is the mean distance the "
+            f"output (the EMA of PosNet's positions) moved per iteration, in mean edge lengths of the input; "
+            f"a stop at window *w*, tol *t* comes at the first sample after E_bnf's warm-up where the mean move "
+            f"over the last *w* iterations is below *t*. AAD in degrees; columns as in `early_stop.md`.\n\n"
+            f"## Settings (select: {', '.join(SELECT)})\n\n"
+            + markdown_table(("window", "tol", "select: saved", "worst vs full", "new above paper",
+                              "confirm: saved", "worst vs full", "mean vs full", "new above paper"), cells)
+            + "\n\n"
+            + (f"Chosen on the selection fits (most saved, none newly above the paper, none more than {WORST} deg "
+               f"worse than full length): window {chosen[0]}, tol {chosen[1]:g}. " if chosen else
+               "No selection fit is finished yet: nothing is chosen. ")
+            + said + "\n\n## Every fit\n\n" + markdown_table(head, per_fit) + "\n")
+    write_text_atomic(results / "time_to_result" / "movement_stop.md", text)
+    return text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("stage", choices=("fit", "collect"))
+    ap.add_argument("--mesh", help="only this mesh (fit)")
+    add_run_args(ap)          # --iters: shorter fits for a smoke test, into their own folders, left out
+    args = apply_run_args(ap.parse_args(argv))
+    results = args.results
+    if args.stage == "fit":
+        for cfg in the_rows(args.mesh):
+            m = fit_one(cfg, results, device=args.device, progress=not args.quiet, iters=args.iters)
+            print(f"{cfg['mesh']}: AAD {m.get('output_aad_deg', float('nan')):.2f} deg, "
+                  f"{m.get('s_per_iteration')} s per iteration", flush=True)
+    print(collect(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
