@@ -4,13 +4,14 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from ddmp import denoise, shapes
 from ddmp.config import EARLY_STOP, load_config
 from ddmp.errors import InputError
 from ddmp.mesh import Mesh
 from ddmp.noise import gaussian_noise
-from ddmp.stopping import plateau, should_stop
+from ddmp.stopping import movement, plateau, settled, should_stop
 
 
 def history(losses, every=10):
@@ -40,11 +41,46 @@ def test_should_stop_samples_every_tenth_iteration_after_the_warmup():
     assert not should_stop(gap, 20, 0.02, warmup=0)                 # a missing sample: no decision
 
 
+def test_movement_by_hand():
+    then = torch.zeros(4, 3)
+    now = torch.tensor([[3.0, 4.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    # distances 5, 1, 0, 2: mean 2, over 10 steps of edge 0.5 -> 0.4 edges per iteration
+    assert movement(now, then, 0.5, 10) == pytest.approx(0.4)
+    assert settled([9.0, 1e-3, 1e-3], 2, 2e-3) and not settled([9.0, 1e-3, 3e-3], 2, 2e-3)
+    assert not settled([1e-4], 2, 1.0)                                # fewer than one window
+
+
+def moves(values, every=10, first=20):
+    """Records 1..N with ``move`` at every sample from ``first`` on (as ddmp.fit records them)."""
+    last = first + every * (len(values) - 1)
+    out = [{"iteration": i, "loss": 1.0} for i in range(1, last + 1)]
+    for k, v in enumerate(values):
+        out[first + every * k - 1]["move"] = v
+    return out
+
+
+def test_the_movement_rule_by_hand():
+    h = moves([0.1, 0.01, 1e-3, 1e-3])                              # samples 20, 30, 40, 50
+    assert should_stop(h, 20, 2e-3, warmup=0, rule="movement")       # mean(1e-3, 1e-3) at 50
+    assert not should_stop(h[:40], 20, 2e-3, warmup=0, rule="movement")  # mean(0.01, 1e-3) at 40
+    assert not should_stop(h, 20, 2e-3, warmup=31, rule="movement")  # the window would start in the warm-up
+    assert should_stop(h, 20, 2e-3, warmup=30, rule="movement")
+    assert not should_stop(h, 20, 1e-3, warmup=0, rule="movement")   # not below
+    assert not should_stop(h[:-1], 20, 2e-3, warmup=0, rule="movement")  # 49: no sample
+    assert not should_stop(h, 0, 2e-3, warmup=0, rule="movement")    # off
+    # the loss rule on the same records: a flat loss stops it (two windows of 20 back from 50)
+    assert should_stop(h, 20, 2e-3, warmup=0)
+
+
 def test_stop_window_is_validated():
     with pytest.raises(InputError, match="stop_window must be a multiple of 10"):
         load_config("cad", stop_window=25)
     with pytest.raises(InputError, match="stop_tol"):
         load_config("cad", stop_window=20, stop_tol=2.0)
+    with pytest.raises(InputError, match="stop_rule must be one of loss, movement"):
+        load_config("cad", stop_rule="moves")
+    with pytest.raises(InputError, match="stop_rule: movement needs PosNet"):
+        load_config("cad", stop_window=20, stop_rule="movement", networks="normnet", output="vertex_update")
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +107,52 @@ def test_a_stopped_fit_is_the_first_part_of_the_full_one(noisy, tmp_path):
     stopped.save(tmp_path)
     curve = [json.loads(line) for line in (tmp_path / "curve.jsonl").read_text().splitlines()]
     assert stop_iteration(curve, 10, 0.5, 5) == first
+
+
+class Positions:
+    """Keeps a copy of the output positions (fit frame) of every tenth iteration."""
+
+    def __init__(self):
+        self.x = {}
+
+    def __call__(self, iteration, record, state):
+        if iteration % 10 == 0:
+            self.x[iteration] = state.output().clone()
+        self.problem = state.problem
+
+
+class StopAt:
+    def __init__(self, iteration):
+        self.iteration = iteration
+
+    def __call__(self, iteration, record, state):
+        if iteration == self.iteration:
+            raise KeyboardInterrupt
+
+
+def test_a_fit_records_how_far_its_output_moved(noisy, tmp_path):
+    mesh, gt = noisy
+    kw = dict(preset="cad", seed=0, bnf_warmup=5, iterations=40, output_ema=0.8)
+    seen = Positions()
+    full = denoise(mesh, hooks=[seen], **kw)
+    # against the positions themselves: mean vertex distance per iteration over the mean edge length
+    edges, x_in = seen.problem.vertex_graph.edge_index, seen.problem.x_in
+    edge = (x_in[edges[0]] - x_in[edges[1]]).norm(dim=1).mean()
+    for it in (20, 30, 40):
+        want = (seen.x[it] - seen.x[it - 10]).norm(dim=1).mean() / (10 * edge)
+        assert full.history[it - 1]["move"] == pytest.approx(float(want), rel=1e-5)
+    assert [r["iteration"] for r in full.history if "move" in r] == [20, 30, 40]
+    # a fit resumed between two samples records the same moves (the last sample's positions are checkpointed)
+    ckpt = tmp_path / "checkpoint.pt"
+    with pytest.raises(KeyboardInterrupt):
+        denoise(mesh, checkpoint=ckpt, checkpoint_every=25, hooks=[StopAt(28)], **kw)
+    resumed = denoise(mesh, checkpoint=ckpt, checkpoint_every=25, **kw)
+    assert resumed.history == full.history
+    # the movement stop: with a tolerance no fit is above, at the first sample whose window misses the warm-up
+    stopped = denoise(mesh, stop_window=10, stop_tol=0.99, stop_rule="movement", **kw)
+    assert stopped.metrics["stopped_at"] == 20 and stopped.history == full.history[:20]
+    never = denoise(mesh, stop_window=10, stop_tol=1e-9, stop_rule="movement", **kw)
+    assert "stopped_at" not in never.metrics
 
 
 def test_early_stop_flag(cli, tmp_path):
@@ -104,3 +186,24 @@ def test_the_two_studies_read_the_curves(tmp_path):
     table = (tmp_path / "time_to_result" / "early_stop.md").read_text()
     # window 200, tol 0.02: at 720 the windows' means are 6.14 and 6.0 (2.3 %), at 730 6.105 and 6.0 (1.7 %)
     assert "| fandisk | cad-hq | 0 | 1.93 | 730 | 27 % | 1.00 | 1.00 | +0.00 |" in table
+
+
+def test_the_movement_study_reads_its_fits(tmp_path):
+    """experiments.movement_stop on made-up twelve and fandisk fits: the output moves 1e-3 edges per
+    iteration to iteration 500, then 1e-4; the AAD falls by 0.01 from 5.0 to 1.0 at 400."""
+    from experiments import movement_stop
+    its = [1] + list(range(10, 1001, 10))
+    for mesh in ("twelve", "fandisk"):
+        run = tmp_path / "time_to_result" / "movement" / f"{mesh}-s0"
+        run.mkdir(parents=True)
+        (run / "curve.jsonl").write_text("".join(json.dumps(
+            {"iteration": i, "loss": max(10 - 0.01 * i, 6.0), "aad_deg": round(max(5 - 0.01 * i, 1.0), 4),
+             **({"move": 1e-3 if i <= 500 else 1e-4} if i >= 20 else {})}) + "\n" for i in its))
+        (run / "metrics.json").write_text(json.dumps({"iterations": 1000, "output_aad_deg": 1.0}))
+    assert movement_stop.main(["collect", "--results", str(tmp_path)]) == 0
+    table = (tmp_path / "time_to_result" / "movement_stop.md").read_text()
+    # tol 1e-3 stops every window at 510, the first sample of 1e-4 (window 200: 19 moves of 1e-3 and one
+    # of 1e-4, mean 9.55e-4); a smaller tol stops later (5e-4 with window 200 at 620), so 510 is the most
+    # saved; ties go to the smallest tol, then the largest window. The loss rule stops at 730 (test above).
+    assert "window 200, tol 0.001" in table
+    assert "| fandisk | confirm | 1.93 | 1000 | 1.00 | 510 | 1.00 | +0.00 | 730 | 1.00 | +0.00 |" in table
