@@ -102,7 +102,11 @@ def release_freed_memory_promptly() -> bool:
     A fixed threshold turns the adjustment off: each activation gets its own mapping, unmapped when
     freed. The price is a page fault on every first touch (10-20 % per iteration), so this is part
     of the opt-in low-memory mode (``low_memory: true``). Process-wide, and not undone.
+    ``DDMP_MALLOC=glibc`` leaves glibc's settings alone (those of ``GLIBC_TUNABLES``: for
+    ``bench.huge_pages --malloc``, which compares them).
     """
+    if os.environ.get("DDMP_MALLOC") == "glibc":
+        return False
     import ctypes
     try:
         libc = ctypes.CDLL(None)

@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 import textwrap
@@ -213,15 +214,15 @@ def test_output_ema_is_the_moving_average_of_posnets_positions(noisy_ring):
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_low_memory_mode_returns_freed_memory():
     """low_memory: true also fixes glibc's mmap threshold: a freed 16 MiB activation leaves the
-    process at once; by default the second one of that size stays resident (in a subprocess,
-    since the setting is process-wide)."""
+    process at once; by default, or with DDMP_MALLOC=glibc, the second one of that size stays
+    resident (in a subprocess, since the setting is process-wide)."""
     script = textwrap.dedent("""
         import sys, torch
         from ddmp.runtime import release_freed_memory_promptly
         def rss():
             return int(open("/proc/self/statm").read().split()[1]) * 4096 / 2 ** 20
-        if sys.argv[1] == "on":
-            assert release_freed_memory_promptly()
+        if sys.argv[1] != "off":
+            assert release_freed_memory_promptly() == (sys.argv[1] == "on")
         for _ in range(2):
             before = rss()
             t = torch.ones(4 * 2 ** 20)
@@ -229,9 +230,12 @@ def test_low_memory_mode_returns_freed_memory():
             kept = rss() - before
         print(kept)
     """)
+    env = {k: v for k, v in os.environ.items() if k != "DDMP_MALLOC"}
     kept = {mode: float(subprocess.run([sys.executable, "-c", script, mode], capture_output=True, text=True,
-                                       check=True).stdout) for mode in ("off", "on")}
-    assert kept["off"] > 8 and kept["on"] < 2, kept
+                                       check=True, env={**env, **({"DDMP_MALLOC": "glibc"} if mode == "glibc" else {})}
+                                       ).stdout) for mode in ("off", "on", "glibc")}
+    # DDMP_MALLOC=glibc (bench.huge_pages --malloc) leaves glibc's own behaviour
+    assert kept["off"] > 8 and kept["on"] < 2 and kept["glibc"] > 8, kept
 
 
 @pytest.mark.parametrize("saved,tol", [(torch.float16, 2e-3), (torch.bfloat16, 2e-2)])
