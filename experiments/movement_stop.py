@@ -35,7 +35,7 @@ from .common import add_run_args, apply_run_args
 from .early_stop import WORST, choose, outcome, summary
 
 WINDOWS = (50, 100, 200)
-TOLS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3)     # mean edge lengths per iteration
+TOLS = (2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3)     # mean edge lengths per iteration
 SELECT = rows.SELECT
 SEED = 0
 
