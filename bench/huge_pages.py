@@ -2,7 +2,7 @@
 faults and peak RSS of ``ddmp denoise --low-memory`` (bench/NOTES.md, session 12).
 
     python -m bench.huge_pages --faces 250000 --iters 2 --threads 1 [--repeats 1] [--only huge|plain]
-                               [--fused-norm on|off|both] [--malloc prompt heap adaptive]
+                               [--fused-norm on|off|both] [--malloc cache prompt heap adaptive]
                                [--out bench/huge_pages.json]
 
 Each run is a fresh process under ``/usr/bin/time -v`` on the same procedural part (Gaussian
@@ -11,11 +11,13 @@ default the one with them (the CLI runs itself again with ``GLIBC_TUNABLES=glibc
 ``--fused-norm`` runs the fits with batch norm fused (``on``, the default: part of ``--low-memory``
 since session 14; :mod:`ddmp.fused_norm`) or without it (``off``: ``--no-fused-norm``), or each
 (``both``). ``--malloc`` compares glibc settings (issue 25 item 2, session 15): ``prompt``, the
-mode as shipped (every freed block of 1 MiB or more unmapped at once,
+mode as it was (every freed block of 1 MiB or more unmapped at once,
 :func:`ddmp.runtime.release_freed_memory_promptly`); ``heap``, no mappings at all (``mmap_max=0``:
 every block from the heap, whose freed space is reused without faulting it in again) and the heap's
 top returned only beyond ``--trim-mb``; ``adaptive``, glibc's defaults (its mmap threshold rises as
-blocks are freed). The variants alternate, so that a change of load hits all of them.
+blocks are freed); ``cache``, the mode as shipped since then: ``prompt`` with the large freed blocks kept
+for reuse (:mod:`ddmp.allocator`; ``prompt`` is it with ``DDMP_ALLOC_CACHE=0``). The variants
+alternate, so that a change of load hits all of them.
 """
 from __future__ import annotations
 
@@ -38,6 +40,8 @@ FIELDS = {"user_s": r"User time \(seconds\): ([0-9.]+)", "system_s": r"System ti
 def malloc_env(malloc: str, trim_mb: int) -> dict:
     """The environment of a ``--malloc`` variant (the CLI adds the huge-page tunable to it)."""
     if malloc == "prompt":
+        return {"DDMP_ALLOC_CACHE": "0"}
+    if malloc == "cache":
         return {}
     if malloc == "adaptive":
         return {"DDMP_MALLOC": "glibc"}
@@ -47,7 +51,8 @@ def malloc_env(malloc: str, trim_mb: int) -> dict:
 
 def run(mesh: Path, out: Path, iters: int, threads: int, huge: bool, fused: bool = True,
         malloc: str = "prompt", trim_mb: int = 256) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "DDMP_HUGE_PAGES", "DDMP_MALLOC")}
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("GLIBC_TUNABLES", "DDMP_HUGE_PAGES", "DDMP_MALLOC", "DDMP_ALLOC_CACHE")}
     env.update({"OMP_NUM_THREADS": str(threads), **({} if huge else {"DDMP_HUGE_PAGES": "0"}),
                 **malloc_env(malloc, trim_mb)})
     cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "ddmp", "denoise", str(mesh), "--preset", "real-scan",
@@ -63,6 +68,7 @@ def run(mesh: Path, out: Path, iters: int, threads: int, huge: bool, fused: bool
     metrics = json.loads((out / "metrics.json").read_text())
     return {"huge_pages": metrics["huge_pages"], "fused_norm": metrics.get("fused_norm", "off"),
             "malloc": malloc, **({"trim_mb": trim_mb} if malloc == "heap" else {}),
+            "alloc_cache": metrics.get("alloc_cache"),
             "wall_s": round(wall, 1), **row,
             "s_per_iteration": metrics["s_per_iteration"], "setup_s": metrics.get("setup_time_s"),
             "faces": metrics["n_faces"], "propagation": metrics.get("propagation"),
@@ -77,7 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--only", choices=("huge", "plain"), help="run one variant only (the default mode is 'huge')")
     ap.add_argument("--fused-norm", choices=("on", "off", "both"), default="on")
-    ap.add_argument("--malloc", nargs="+", choices=("prompt", "heap", "adaptive"), default=["prompt"])
+    ap.add_argument("--malloc", nargs="+", choices=("cache", "prompt", "heap", "adaptive"),
+                    default=["cache"])
     ap.add_argument("--trim-mb", type=int, default=256, help="heap: return the heap's top beyond this")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "huge_pages.json")
     args = ap.parse_args(argv)

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch_geometric.data import Data
 
-from . import fused_norm, memory, objective, propagation, stopping
+from . import allocator, fused_norm, memory, objective, propagation, stopping
 from .config import Config, load_config
 from .errors import FitError, InputError
 from .filters import vertex_update
@@ -458,7 +458,9 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     if memory_check and device.type == "cpu":
         check_memory(mesh.name, mesh.n_faces, cfg.low_memory, cfg.saved_precision)
     if cfg.low_memory:
-        release_freed_memory_promptly()
+        # freed blocks go back to the OS at once (the peak is what is live), and the large ones are
+        # first kept for the next allocation of their size (no page faults; the same peak)
+        release_freed_memory_promptly() and allocator.enable()
 
     setup_start = time.perf_counter()
     state = setup(mesh, cfg, device, repair)
@@ -474,7 +476,10 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     # last, after the hooks that add to a record
     last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
     start = time.perf_counter()
-    history = fit(state, [*own, *hooks, *last])
+    try:
+        history = fit(state, [*own, *hooks, *last])
+    finally:
+        allocator.disable()          # what it keeps is not live: free it before the output is made
     wall = pr.elapsed_s + time.perf_counter() - start
     return _result(state, mesh, gt_mesh, {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3)},
                    requested, history)
@@ -516,7 +521,7 @@ def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], times: dict, r
                **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
                **({"resumed_at": pr.resumed_at} if pr.resumed_at else {}),
                "device": str(device), "threads": torch.get_num_threads(),
-               **({"huge_pages": huge_pages_on()} if cfg.low_memory else {}),
+               **({"huge_pages": huge_pages_on(), "alloc_cache": allocator.stats() or "off"} if cfg.low_memory else {}),
                **({"propagation": propagation.status()} if device.type == "cpu" else {}),
                **({"fused_norm": "compiled" if fused_norm.available() else "torch"}
                   if cfg.fused_norm and device.type == "cpu" else {}),
