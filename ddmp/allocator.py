@@ -8,12 +8,13 @@ kernel's (bench/NOTES.md, session 15). A fit allocates the same sizes in every i
 size, and frees kept blocks before it takes a new one, so the resident memory rises only where
 nothing is kept, and then to what is live: the peak stays that of the mode without it (tested).
 Blocks under 1 MiB go to torch's allocator. It changes where tensors live, not what is computed
-(the same bits). Installed process-wide at the first :func:`enable`; :func:`disable` (the fit's
-last step) frees what is kept and keeps nothing more, so after a fit a freed block goes back to the
-OS as before. ``DDMP_ALLOC_CACHE=0`` leaves torch's allocator in place.
+(the same bits). Installed process-wide at the first :func:`enable`; :func:`disable` frees what is
+kept and keeps nothing more, so after a fit (:func:`keeping`) a freed block goes back to the OS as
+before. ``DDMP_ALLOC_CACHE=0`` leaves torch's allocator in place.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from pathlib import Path
@@ -67,3 +68,15 @@ def stats() -> dict:
     if not enabled():
         return {}
     return dict(zip(("hits", "misses", "evicted", "kept_bytes", "bytes"), torch.ops.ddmp_alloc.stats()))
+
+
+@contextlib.contextmanager
+def keeping(on: bool, cap: int = CAP):
+    """Within, keep freed large blocks for reuse where ``on`` (:func:`enable`); at the end (also on
+    an error), free them and keep no more (:func:`disable`)."""
+    if on:
+        enable(cap)
+    try:
+        yield
+    finally:
+        disable()

@@ -457,10 +457,8 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     cfg, requested = _resolve_config(preset, config, overrides, device)
     if memory_check and device.type == "cpu":
         check_memory(mesh.name, mesh.n_faces, cfg.low_memory, cfg.saved_precision)
-    if cfg.low_memory:
-        # freed blocks go back to the OS at once (the peak is what is live), and the large ones are
-        # first kept for the next allocation of their size (no page faults; the same peak)
-        release_freed_memory_promptly() and allocator.enable()
+    # freed blocks go back to the OS at once: the peak is what is live
+    prompt = cfg.low_memory and release_freed_memory_promptly()
 
     setup_start = time.perf_counter()
     state = setup(mesh, cfg, device, repair)
@@ -476,10 +474,8 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     # last, after the hooks that add to a record
     last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
     start = time.perf_counter()
-    try:
+    with allocator.keeping(prompt):     # and the large ones are first kept for reuse: no page faults
         history = fit(state, [*own, *hooks, *last])
-    finally:
-        allocator.disable()          # what it keeps is not live: free it before the output is made
     wall = pr.elapsed_s + time.perf_counter() - start
     return _result(state, mesh, gt_mesh, {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3)},
                    requested, history)

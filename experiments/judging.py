@@ -5,6 +5,8 @@
   on inputs synthesized here), else ``miss``; an AHD above :data:`AHD_FLAG` times the paper's is
   flagged, not failed.
 * The quality preset ``beats`` the paper where its median is at most the paper's value.
+* An early stop replayed over a finished fit's curve (:func:`stop_outcome`), and the setting chosen
+  from a grid of them (:func:`choose_stop`): ``experiments.early_stop`` and ``experiments.movement_stop``.
 """
 from __future__ import annotations
 
@@ -13,6 +15,8 @@ import statistics
 from pathlib import Path
 
 import numpy as np
+
+from ddmp.stopping import should_stop
 
 from . import rows
 
@@ -74,3 +78,45 @@ def choose(results: Path):
             margins[cand] = (max(m), statistics.mean(m))
     name = min(margins, key=margins.get) if len(margins) == len(rows.CANDIDATES) else None
     return name, margins
+
+
+# --------------------------------------------------------------------------- early stops on curves
+
+STOP_WORST = 0.15      # deg: how much worse than its own full length a stopped fit may be
+
+
+def stop_iteration(records: list, window: int, tol: float, warmup: int, rule: str = "loss") -> int:
+    """Where a fit with this curve stops by ``rule`` (its last iteration where it does not)."""
+    seen = []
+    for r in records:
+        seen.append(r)
+        if should_stop(seen, window, tol, warmup, rule):
+            return r["iteration"]
+    return records[-1]["iteration"]
+
+
+def stop_outcome(fit, window: int, tol: float, rule: str = "loss") -> dict:
+    """Where a fit ``(mesh, kind, seed, paper AAD, warm-up, records)`` stops, and its AAD there and at full length."""
+    mesh, kind, seed, paper, warm, records = fit
+    aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
+    last = records[-1]["iteration"]
+    it = stop_iteration(records, window, tol, warm, rule)
+    return {"mesh": mesh, "kind": kind, "seed": seed, "paper": paper, "stop": it, "iterations": last,
+            "aad": aad[it], "full": aad[last], "saved": 1 - it / last}
+
+
+def stop_summary(outcomes: list) -> dict:
+    """Over :func:`stop_outcome`'s: the mean share saved, the worst and mean AAD change, the new misses."""
+    if not outcomes:
+        return {"fits": 0, "saved": 0.0, "worst": 0.0, "mean": 0.0, "misses": 0}
+    return {"fits": len(outcomes), "saved": statistics.mean(o["saved"] for o in outcomes),
+            "worst": max(o["aad"] - o["full"] for o in outcomes),
+            "mean": statistics.mean(o["aad"] - o["full"] for o in outcomes),
+            # stops that leave a fit above the paper's AAD which its full length was not above
+            "misses": sum(o["aad"] > o["paper"] >= o["full"] for o in outcomes)}
+
+
+def choose_stop(grid: dict):
+    """The setting with the most saved over the quality fits, no miss and worst <= STOP_WORST."""
+    ok = [(s["saved"], -k[1], k) for k, s in grid.items() if s["misses"] == 0 and s["worst"] <= STOP_WORST]
+    return max(ok)[2] if ok else None

@@ -15,8 +15,8 @@ A stop only cuts a fit short, so the replay of a rule over such a curve is the s
 the same curve gives the full-length fit it is compared with (the AAD every 10 iterations).
 ``collect`` replays the movement rule for every (window, tol) of the grid and the shipped loss
 rule (:data:`ddmp.config.EARLY_STOP`) on the same curves, chooses the movement setting on the
-selection meshes by :func:`experiments.early_stop.choose` (most saved, none above the paper that
-was not, none more than ``WORST`` deg worse than its own full length), and writes
+selection meshes by :func:`experiments.judging.choose_stop` (most saved, none above the paper that
+was not, none more than ``STOP_WORST`` deg worse than its own full length), and writes
 ``time_to_result/movement_stop.md``.
 """
 from __future__ import annotations
@@ -32,7 +32,7 @@ from ddmp.runs import finished, fit_into, read_log
 
 from . import rows
 from .common import add_run_args, apply_run_args
-from .early_stop import WORST, choose, outcome, summary
+from .judging import STOP_WORST, choose_stop, stop_outcome, stop_summary
 
 WINDOWS = (50, 100, 200)
 TOLS = (2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3)     # mean edge lengths per iteration
@@ -91,20 +91,20 @@ def collect(results: Path) -> str:
     conf = [f for f in fits if f[0] not in SELECT]
     grid, cells = {}, []
     for window, tol in itertools.product(WINDOWS, TOLS):
-        s = summary([outcome(f, window, tol, "movement") for f in sel])
-        c = summary([outcome(f, window, tol, "movement") for f in conf])
+        s = stop_summary([stop_outcome(f, window, tol, "movement") for f in sel])
+        c = stop_summary([stop_outcome(f, window, tol, "movement") for f in conf])
         grid[(window, tol)] = s
         cells.append([window, f"{tol:g}", f"{100 * s['saved']:.0f} %", f"{s['worst']:+.2f}", s["misses"],
                       f"{100 * c['saved']:.0f} %", f"{c['worst']:+.2f}", f"{c['mean']:+.2f}", c["misses"]])
-    chosen = choose(grid) if sel else None
+    chosen = choose_stop(grid) if sel else None
     loss = (EARLY_STOP["stop_window"], EARLY_STOP["stop_tol"], "loss")
     per_fit = []
     for f in fits:
         last = f[5][-1]["iteration"]
         cols = [f[0], "select" if f[0] in SELECT else "confirm", f"{f[3]:.2f}", last,
-                f"{outcome(f, 10, 0.0, 'movement')['full']:.2f}"]
+                f"{stop_outcome(f, 10, 0.0, 'movement')['full']:.2f}"]
         for setting in ([(*chosen, "movement")] if chosen else []) + [loss]:
-            o = outcome(f, *setting)
+            o = stop_outcome(f, *setting)
             cols += [o["stop"], f"{o['aad']:.2f}", f"{o['aad'] - o['full']:+.2f}"]
         per_fit.append(cols)
     head = ["mesh", "split", "paper", "iterations", "AAD full"]
@@ -114,8 +114,8 @@ def collect(results: Path) -> str:
     said = ""
     if chosen:
         for name, group in (("selection", sel), ("confirmation", conf)):
-            m = summary([outcome(f, *chosen, "movement") for f in group])
-            lo = summary([outcome(f, *loss) for f in group])
+            m = stop_summary([stop_outcome(f, *chosen, "movement") for f in group])
+            lo = stop_summary([stop_outcome(f, *loss) for f in group])
             said += (f"On the {name} fits ({m['fits']}), the chosen movement stop saves {100 * m['saved']:.0f} % of "
                      f"the iterations, AAD {m['mean']:+.2f} deg on average against full length (worst "
                      f"{m['worst']:+.2f}), {m['misses']} newly above the paper; the shipped loss stop "
@@ -130,7 +130,7 @@ def collect(results: Path) -> str:
             + markdown_table(("window", "tol", "select: saved", "worst vs full", "new above paper",
                               "confirm: saved", "worst vs full", "mean vs full", "new above paper"), cells)
             + "\n\n"
-            + (f"Chosen on the selection fits (most saved, none newly above the paper, none more than {WORST} deg "
+            + (f"Chosen on the selection fits (most saved, none newly above the paper, none more than {STOP_WORST} deg "
                f"worse than full length): window {chosen[0]}, tol {chosen[1]:g}. " if chosen else
                "No selection fit is finished yet: nothing is chosen. ")
             + said + "\n\n## Every fit\n\n" + markdown_table(head, per_fit) + "\n")

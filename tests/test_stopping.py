@@ -103,7 +103,7 @@ def test_a_stopped_fit_is_the_first_part_of_the_full_one(noisy, tmp_path):
     assert np.array_equal(stopped.mesh.V, short.mesh.V)
     assert "stopped_at" not in full.metrics
     # the saved curve replays to the same stop (what experiments.early_stop relies on)
-    from experiments.early_stop import stop_iteration
+    from experiments.judging import stop_iteration
     stopped.save(tmp_path)
     curve = [json.loads(line) for line in (tmp_path / "curve.jsonl").read_text().splitlines()]
     assert stop_iteration(curve, 10, 0.5, 5) == first
