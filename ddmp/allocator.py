@@ -73,10 +73,14 @@ def stats() -> dict:
 @contextlib.contextmanager
 def keeping(on: bool, cap: int = CAP):
     """Within, keep freed large blocks for reuse where ``on`` (:func:`enable`); at the end (also on
-    an error), free them and keep no more (:func:`disable`)."""
-    if on:
-        enable(cap)
+    an error), free them and keep no more (:func:`disable`). Yields a dict that is then given the
+    ``hits``, ``misses`` and ``evicted`` of what ran within (empty where nothing was kept)."""
+    counts: dict = {}
+    before = stats() if on and enable(cap) is None else None
     try:
-        yield
+        yield counts
     finally:
+        if before is not None:
+            after = stats()
+            counts.update({k: after[k] - before[k] for k in ("hits", "misses", "evicted")})
         disable()

@@ -474,11 +474,11 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     # last, after the hooks that add to a record
     last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
     start = time.perf_counter()
-    with allocator.keeping(prompt):     # and the large ones are first kept for reuse: no page faults
+    with allocator.keeping(prompt) as kept:     # and the large ones are first kept for reuse: no page faults
         history = fit(state, [*own, *hooks, *last])
     wall = pr.elapsed_s + time.perf_counter() - start
-    return _result(state, mesh, gt_mesh, {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3)},
-                   requested, history)
+    run = {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3), "alloc_cache": kept or "off"}
+    return _result(state, mesh, gt_mesh, run, requested, history)
 
 
 def _resolve_config(preset, config, overrides: dict, device: torch.device) -> tuple:
@@ -502,14 +502,16 @@ def setup(mesh: Mesh, cfg: Config, device: torch.device, repair: bool = False) -
     return init_state(p, cfg, InputFrame(input_map, transform))
 
 
-def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], times: dict, requested: str,
+def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, requested: str,
             history: list) -> DenoiseResult:
-    """The :class:`DenoiseResult` of a finished fit, in the input's frame, with its metrics."""
+    """The :class:`DenoiseResult` of a finished fit, in the input's frame, with its metrics; ``run``
+    is what the loop measured (``setup_time_s``, ``wall_time_s``, ``alloc_cache``)."""
     cfg, pr, frame, device = state.config, state.progress, state.frame, state.problem.x_in.device
     out = Mesh(state.output_in_input_frame(), frame.faces.copy(), name=f"{mesh.name} (denoised)",
                info=frame.map.carried(mesh.info))
     normals = None if pr.n_out is None else pr.n_out.cpu().double().numpy()
     positions = None if state.model.posnet is None else frame.to_input(pr.x_out)
+    times = {k: run[k] for k in ("setup_time_s", "wall_time_s")}
     wall = times["wall_time_s"]
     metrics = {"input": mesh.name, "preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed,
                "precision": cfg.precision, **({"precision_requested": requested} if requested != cfg.precision else {}),
@@ -517,7 +519,7 @@ def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], times: dict, r
                **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
                **({"resumed_at": pr.resumed_at} if pr.resumed_at else {}),
                "device": str(device), "threads": torch.get_num_threads(),
-               **({"huge_pages": huge_pages_on(), "alloc_cache": allocator.stats() or "off"} if cfg.low_memory else {}),
+               **({"huge_pages": huge_pages_on(), "alloc_cache": run["alloc_cache"]} if cfg.low_memory else {}),
                **({"propagation": propagation.status()} if device.type == "cpu" else {}),
                **({"fused_norm": "compiled" if fused_norm.available() else "torch"}
                   if cfg.fused_norm and device.type == "cpu" else {}),

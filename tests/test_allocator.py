@@ -88,9 +88,11 @@ PEAK_AND_FIT = """
     V, F = shapes.flanged_ring(40)
     r = denoise((gaussian_noise(V, F, 0.3, seed=0), F), preset="cad", iterations=3, low_memory=True,
                 saved_precision="bf16", fused_norm=True, memory_check=False)
-    t = torch.ones(4 << 20); del t                                # after the fit: nothing kept
+    before = allocator.stats()
+    t = torch.ones(4 << 20); del t                                # after the fit: nothing kept,
+    t = torch.ones(4 << 20)                                       # so no block is reused
     print(json.dumps({"rise_mib": rise, "V": hashlib.sha256(r.mesh.V.tobytes()).hexdigest(),
-                      "cache": r.metrics["alloc_cache"], "after": allocator.stats()}))
+                      "cache": r.metrics["alloc_cache"], "before": before, "after": allocator.stats()}))
 """
 
 
@@ -102,6 +104,6 @@ def test_the_same_peak_and_the_same_bits_as_without_it():
     assert off["cache"] == "off"
     if on["cache"] == "off":
         pytest.skip("the allocator is not in place here")
-    assert on["cache"]["hits"] > on["cache"]["misses"] > 0     # most large blocks were reused
-    assert on["cache"]["kept_bytes"] == 0                       # freed at the end of the fit
-    assert on["after"]["kept_bytes"] == 0 and on["after"]["hits"] == on["cache"]["hits"]
+    assert on["cache"]["hits"] > on["cache"]["misses"] > 0     # the fit's own: most large blocks were reused
+    assert on["before"]["kept_bytes"] == 0                      # freed at the end of the fit
+    assert on["after"]["kept_bytes"] == 0 and on["after"]["hits"] == on["before"]["hits"]
