@@ -9,7 +9,7 @@ quality preset (``cad-hq`` / ``non-cad-hq``, 1000 iterations, seed 0, the stop o
 mesh again, now with ``move`` in every sampled record, into
 ``experiments/results/time_to_result/movement/<mesh>-s0/`` (checkpointed every 25 iterations:
 a stopped fit continues when rerun, a finished one is kept). Selection meshes first (sharp-sphere,
-twelve), then the other Table 1 meshes, smallest first.
+twelve), then the other meshes with data, CAD parts and organic shapes in turn (:data:`ORDER`).
 
 A stop only cuts a fit short, so the replay of a rule over such a curve is the stopped fit, and
 the same curve gives the full-length fit it is compared with (the AAD every 10 iterations).
@@ -40,9 +40,10 @@ SELECT = rows.SELECT
 SEED = 0
 
 
-#: the order of the fits: the selection meshes, then the others by size (the cheapest first)
-ORDER = ("twelve", "sharp-sphere", "part-lp", "trim-star", "fandisk", "block", "fertility", "ankylosaurus",
-         "grayloc", "nicolo", "carter")
+#: the order of the fits: the selection meshes, then CAD parts and organic shapes in turn (the stop
+#: matters most on organic shapes, whose AAD can rise late), the cheapest of each first
+ORDER = ("twelve", "sharp-sphere", "part-lp", "fertility", "trim-star", "ankylosaurus", "fandisk", "grayloc",
+         "block", "nicolo", "carter")
 
 
 def the_rows(mesh=None) -> list:
