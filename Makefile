@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result bench-kernels early-stop
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result bench-kernels early-stop bench-memory movement-stop
 
 install: $(STAMP)
 
@@ -59,6 +59,11 @@ bench: install
 bench-kernels: install
 	$(BIN)/python -m bench.kernels $(ARGS)
 
+# The low-memory mode's allocator and glibc settings: user/system time, page faults, peak RSS of fresh
+# processes (bench/alloc_cache_250k.json; ARGS="--faces 1000000 --iters 1 --out ..." for 1M, about 20 min)
+bench-memory: install
+	$(BIN)/python -m bench.huge_pages --only huge --malloc cache prompt --out bench/alloc_cache_250k.json $(ARGS)
+
 # How load, set-up, s/iteration, peak RSS and evaluation grow from 50k to 1M faces (bench/scale.json, .md);
 # the 1M size needs about an hour and most of 24 GB here. ARGS="--faces 50000 100000" for a part of it.
 bench-scale: install
@@ -95,6 +100,12 @@ time-to-result: install
 early-stop: install
 	$(BIN)/python -m experiments.first_reach
 	$(BIN)/python -m experiments.early_stop
+
+# The output-movement early stop: the quality preset fitted again with the output's movement recorded, then
+# the rule replayed (experiments/results/time_to_result/movement_stop.md; 0.5-2 h per mesh on one core here;
+# finished fits are reused, a stopped one continues). STAGE=collect only replays.
+movement-stop: install
+	$(BIN)/python -m experiments.movement_stop $(if $(filter collect,$(STAGE)),collect,fit) $(ARGS)
 
 # The official meshes (astaka-pe/Dual-DMP); needs the internet. Nothing partial is left behind.
 data:
