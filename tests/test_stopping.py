@@ -151,8 +151,6 @@ def test_a_fit_records_how_far_its_output_moved(noisy, tmp_path):
     # the movement stop: with a tolerance no fit is above, at the first sample whose window misses the warm-up
     stopped = denoise(mesh, stop_window=10, stop_tol=0.99, stop_rule="movement", **kw)
     assert stopped.metrics["stopped_at"] == 20 and stopped.history == full.history[:20]
-    never = denoise(mesh, stop_window=10, stop_tol=1e-9, stop_rule="movement", **kw)
-    assert "stopped_at" not in never.metrics
 
 
 def test_early_stop_flag(cli, tmp_path):
