@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from test_resume import StopAt
 
 from ddmp import denoise, shapes
 from ddmp.config import EARLY_STOP, load_config
@@ -119,15 +120,6 @@ class Positions:
         if iteration % 10 == 0:
             self.x[iteration] = state.output().clone()
         self.problem = state.problem
-
-
-class StopAt:
-    def __init__(self, iteration):
-        self.iteration = iteration
-
-    def __call__(self, iteration, record, state):
-        if iteration == self.iteration:
-            raise KeyboardInterrupt
 
 
 def test_a_fit_records_how_far_its_output_moved(noisy, tmp_path):
