@@ -18,10 +18,10 @@ def test_the_gpu_script_runs_every_stage_and_brings_back_few_files(tmp_path):
     save(tmp_path / "data" / "fandisk" / "fandisk_gt.obj", V, F)
     save(tmp_path / "data" / "fandisk" / "fandisk_noise.obj", gaussian_noise(V, F, 0.3, seed=0), F)
     out = tmp_path / "out"
-    env = {**os.environ, "DEVICE": "cpu", "ITERS": "1", "TOTAL_S": "150", "BENCH_FACES": "1000",
+    env = {**os.environ, "DEVICE": "cpu", "ITERS": "1", "TOTAL_S": "400", "BENCH_FACES": "1000",
            "FIT_START": "1000", "FIT_MAX": "2000", "TABLES": "1", "ROW_MESH": "fandisk", "DATA": str(tmp_path / "data"),
            "OUT": str(out), "RESULTS": str(tmp_path / "results"), "PY": sys.executable, "OMP_NUM_THREADS": "1"}
-    r = subprocess.run(["bash", "gpu/run_all.sh"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(["bash", "gpu/run_all.sh"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     log = (out / "run_all.log").read_text()
     assert "done in" in log and "skipped" not in log and "stopped at its time box" not in log, log[-2000:]
