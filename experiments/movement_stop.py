@@ -115,6 +115,9 @@ def collect(results: Path) -> str:
     said = ""
     if chosen:
         for name, group in (("selection", sel), ("confirmation", conf)):
+            if not group:
+                said += f"No {name} fit is finished yet. "
+                continue
             m = stop_summary([stop_outcome(f, *chosen, "movement") for f in group])
             lo = stop_summary([stop_outcome(f, *loss) for f in group])
             said += (f"On the {name} fits ({m['fits']}), the chosen movement stop saves {100 * m['saved']:.0f} % of "
