@@ -107,6 +107,10 @@ class CachingAllocator final : public c10::Allocator {
     for (void* p : drop) std::free(p);
     void* p = nullptr;
     if (posix_memalign(&p, ROUND, s) != 0 || p == nullptr) {
+      {
+        std::lock_guard<std::mutex> lock(c.mu);
+        c.live_bytes -= s;                  // counted above: the block never came
+      }
       TORCH_CHECK_WITH(OutOfMemoryError, false, "DefaultCPUAllocator: can't allocate memory: you tried to allocate ",
                        s, " bytes (ddmp's caching allocator)");
     }

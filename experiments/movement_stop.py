@@ -101,11 +101,10 @@ def collect(results: Path) -> str:
     loss = (EARLY_STOP["stop_window"], EARLY_STOP["stop_tol"], "loss")
     per_fit = []
     for f in fits:
-        last = f[5][-1]["iteration"]
-        cols = [f[0], "select" if f[0] in SELECT else "confirm", f"{f[3]:.2f}", last,
-                f"{stop_outcome(f, 10, 0.0, 'movement')['full']:.2f}"]
-        for setting in ([(*chosen, "movement")] if chosen else []) + [loss]:
-            o = stop_outcome(f, *setting)
+        outcomes = [stop_outcome(f, *setting) for setting in ([(*chosen, "movement")] if chosen else []) + [loss]]
+        cols = [f[0], "select" if f[0] in SELECT else "confirm", f"{f[3]:.2f}", outcomes[0]["iterations"],
+                f"{outcomes[0]['full']:.2f}"]
+        for o in outcomes:
             cols += [o["stop"], f"{o['aad']:.2f}", f"{o['aad'] - o['full']:+.2f}"]
         per_fit.append(cols)
     head = ["mesh", "split", "paper", "iterations", "AAD full"]
