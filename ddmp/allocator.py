@@ -16,8 +16,6 @@ before. ``DDMP_ALLOC_CACHE=0`` leaves torch's allocator in place.
 from __future__ import annotations
 
 import contextlib
-import os
-import sys
 from pathlib import Path
 from typing import Optional
 
@@ -34,12 +32,7 @@ _STATE: dict = {}
 def enable(cap: int = CAP) -> Optional[str]:
     """Keep up to ``cap`` bytes of freed blocks (the allocator installed at the first call):
     ``None`` where it is in place, else why not (one line; torch's allocator stays)."""
-    if os.environ.get("DDMP_ALLOC_CACHE") == "0":
-        return "DDMP_ALLOC_CACHE=0"
-    if "why" not in _STATE:
-        _STATE["why"] = build.load(SOURCE, "caching allocator")
-        if _STATE["why"] is not None:
-            print(f"ddmp: allocator: torch's: {_STATE['why']}", file=sys.stderr)
+    _STATE["why"] = build.load_once(SOURCE, "caching allocator", "allocator: torch's", switch="DDMP_ALLOC_CACHE")
     if _STATE["why"] is None and not torch.ops.ddmp_alloc.enable(int(cap)):
         _STATE["why"] = "another CPU allocator has the slot"
     return _STATE["why"]

@@ -5,8 +5,8 @@ Each source is compiled once with ``$CXX`` (``c++``) against the installed torch
 the headers beside it), the torch version, the chip's flags and the compiler flags, so a change of
 any of them builds anew and a home folder shared by different machines keeps one library per chip.
 The library is written under a temporary name and renamed, so a second process sees the whole
-library or none. Whoever loads a library falls back to torch's own operators when this raises (no
-compiler, a failed build).
+library or none. Whoever loads a library (through :func:`load_once`) falls back to torch's own operators when it
+cannot be built or loaded (no compiler, a failed build).
 """
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Optional
 
 import torch
 
@@ -65,6 +66,23 @@ def load(source: Path, what: str):
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
         text = str(exc).strip()
         return f"it did not build or load ({text.splitlines()[-1] if text else repr(exc)})"
+
+
+_LOADED: dict = {}         # source path -> None (loaded) or why not, once per process
+
+
+def load_once(source: Path, what: str, instead: str, switch: str = "DDMP_KERNELS") -> Optional[str]:
+    """:func:`load` at the first call per process, remembered: ``None`` where ``source``'s operators
+    are in place, else why not. ``$switch=0`` says no without building (asked at every call); a
+    failed build or load says so once on stderr, after ``instead`` (what runs in their place)."""
+    if os.environ.get(switch) == "0":
+        return f"{switch}=0"
+    key = str(source)
+    if key not in _LOADED:
+        _LOADED[key] = load(source, what)
+        if _LOADED[key] is not None:
+            print(f"ddmp: {instead}: {_LOADED[key]}", file=sys.stderr)
+    return _LOADED[key]
 
 
 def cpu_flags() -> str:

@@ -17,8 +17,6 @@ bench/NOTES.md (session 14).
 """
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
 
 import torch
@@ -33,12 +31,7 @@ _KERNEL: dict = {}          # "ok": whether the operators are loaded, "why": why
 def available() -> bool:
     """Whether ``torch.ops.ddmp_norm`` is loaded (built now if needed)."""
     if "ok" not in _KERNEL:
-        if os.environ.get("DDMP_KERNELS") == "0":
-            why = "DDMP_KERNELS=0"
-        else:
-            why = build.load(SOURCE, "fused batch norm")
-            if why is not None:
-                print(f"ddmp: fused_norm: batch norm and LeakyReLU by torch: {why}", file=sys.stderr)
+        why = build.load_once(SOURCE, "fused batch norm", "fused_norm: batch norm and LeakyReLU by torch")
         _KERNEL.update(ok=why is None, why=why)
     return _KERNEL["ok"]
 

@@ -18,8 +18,6 @@ in bench/NOTES.md (session 13).
 from __future__ import annotations
 
 import contextlib
-import os
-import sys
 import warnings
 from pathlib import Path
 from typing import Callable, Optional
@@ -60,16 +58,8 @@ def csr_product(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
 def compiled() -> Optional[Callable]:
     """``torch.ops.ddmp.csr_spmm`` where it is built (or builds now), else ``None``."""
     if "op" not in _KERNEL:
-        op, why = None, None
-        if os.environ.get("DDMP_KERNELS") == "0":
-            why = "DDMP_KERNELS=0"
-        else:
-            why = build.load(SOURCE, "propagation kernel")
-            if why is None:
-                op = torch.ops.ddmp.csr_spmm
-            else:
-                print(f"ddmp: propagating with torch's sparse product only: {why}", file=sys.stderr)
-        _KERNEL.update(op=op, why=why)
+        why = build.load_once(SOURCE, "propagation kernel", "propagating with torch's sparse product only")
+        _KERNEL.update(op=torch.ops.ddmp.csr_spmm if why is None else None, why=why)
     return _KERNEL["op"]
 
 
