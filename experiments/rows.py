@@ -166,6 +166,20 @@ HQ_PRESET = {"cad": "cad-hq", "non-cad": "non-cad-hq"}
 FAST_PRESET = {"cad": "cad-fast", "non-cad": "non-cad-fast"}
 
 
+# The shortest-fit study (experiments.fewest): overrides on a CAD row's preset, the quality preset's
+# schedule and average compressed into fewer iterations, some at half the official widths.
+_SHORT = {"lr_schedule": "cosine", "lr_final": 0.1, "output_ema": 0.98, "precision": "auto"}
+HALF_WIDTHS = (16, 32, 64, 128, 128, 256, 256, 128, 128, 64, 32, 16)
+FEWEST = {
+    "it300": {**_SHORT, "iterations": 300},
+    "it200": {**_SHORT, "iterations": 200, "bnf_warmup": 50},
+    "narrow-it300": {**_SHORT, "iterations": 300, "widths": HALF_WIDTHS},
+    "narrow-it450": {**_SHORT, "iterations": 450, "widths": HALF_WIDTHS},
+}
+#: the candidate a shipped preset is made of, once ``select`` has chosen (None: not yet)
+FEWEST_PRESET = None
+
+
 def quality_rows(stage: str, mesh=None) -> list:
     """The DDMP rows a stage of the quality study fits: Table 3's on the selection meshes
     (``select``), or every row of Tables 1 and 3 with data (``confirm``)."""

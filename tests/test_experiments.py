@@ -286,3 +286,37 @@ def test_the_quality_presets_are_the_chosen_candidate_on_the_paper_presets():
     if not (runner.RESULTS / "quality" / "twelve").is_dir():
         pytest.skip("no committed select fits")
     assert judging.choose(runner.RESULTS)[0] == table_rows.PRESET_CANDIDATE
+
+
+def test_fewest_fits_a_narrow_candidate_and_chooses_the_quickest_that_meets_the_paper(results, data):
+    """experiments.fewest: the candidate's widths and length reach the fit; the choice is the least
+    wall time of the two select fits among the candidates at or below the paper on both."""
+    import experiments.fewest as fewest
+    assert fewest.main(["select", "--mesh", "twelve", "--candidates", "narrow-it300", "--iters", "2",
+                        "--results", str(results)]) == 0
+    out = results / "fewest" / "twelve" / "narrow-it300-it2-s0"
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["iterations"] == 2 and tuple(m["candidate"]["widths"]) == table_rows.HALF_WIDTHS
+    assert "- 16" in (out / "config.yaml").read_text() and not (out / "checkpoint.pt").exists()
+    assert fewest.choose(results) == (None, {})                  # the 2-iteration fit is not a select fit
+    assert fewest.main(["confirm", "--results", str(results)]) == 2   # nothing chosen to confirm yet
+
+    def fake(mesh, cand, aad, wall):
+        d = results / "fewest" / mesh / f"{cand}-s0"
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "metrics.json").write_text(json.dumps({"output_aad_deg": aad, "wall_time_s": wall,
+                                                    "s_per_iteration": wall / 300, "precision": "fp32"}))
+    # paper DDMP: sharp-sphere 4.90, twelve 1.20
+    fits = {"it300": ((4.80, 500), (1.10, 200)), "it200": ((4.95, 300), (1.00, 100)),
+            "narrow-it300": ((4.90, 250), (1.20, 150))}
+    for cand, ((sphere, ws), (twelve, wt)) in fits.items():
+        fake("sharp-sphere", cand, sphere, ws)
+        fake("twelve", cand, twelve, wt)
+    assert fewest.choose(results)[0] is None                     # narrow-it450 has not run
+    fake("sharp-sphere", "narrow-it450", 4.00, 400)
+    fake("twelve", "narrow-it450", 0.90, 200)
+    name, judged = fewest.choose(results)
+    assert name == "narrow-it300"                                # it200 is quicker but misses sharp-sphere
+    assert judged["it200"] == (False, 400) and judged["narrow-it300"] == (True, 400)
+    text = fewest.collect(results)
+    assert "4.95 (missed), 300 s" in text and "1.20, 150 s (0.50 s/it, fp32)" in text

@@ -1,0 +1,140 @@
+"""The shortest CAD fit that still reaches the paper's AAD: fewer iterations, narrower networks.
+
+    python -m experiments.fewest select  [--candidates NAME ...] [--seeds 0] [--threads 1]
+    python -m experiments.fewest confirm [--candidates NAME] [--seeds 0] [--mesh fandisk]
+    python -m experiments.fewest collect
+
+Every candidate (:data:`experiments.rows.FEWEST`) is a set of config overrides on a CAD row's own
+preset (``cad``: the paper's weights stay): a run length under the paper's 1000 iterations with
+the quality preset's cosine decay and output average, and for some the networks at half width
+(``widths``). ``select`` fits them on sharp-sphere and twelve (Table 3's DDMP rows, the meshes the
+paper tuned its weights on); ``confirm`` fits one, unchanged, on every CAD row of Table 1 with
+data. Fits go to ``experiments/results/fewest/<mesh>/<candidate>-s<seed>/`` (metrics and curve;
+checkpointed every 25 iterations, so a stopped fit continues when rerun; a finished one is
+reused). ``collect`` (also run after the others) writes ``experiments/results/fewest/fewest.md``.
+
+The choice (:func:`choose`): among the candidates that reach the paper's AAD on both selection
+meshes (seed 0, at the paper's two decimals), the one whose two fits took the least wall time in
+all; the fits of a ``select`` run go one after the other under the same load, so their times
+compare, but a time is not a benchmark (it is the fit's own wall clock, set-up included).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ddmp.io.files import markdown_table, write_text_atomic
+from ddmp.runs import finished, fit_into
+
+from . import judging, rows
+from .common import add_run_args, apply_run_args
+from .rows import FEWEST, FEWEST_PRESET, SELECT
+
+
+def folder(cfg: dict, candidate: str, seed: int, results: Path, iters=None) -> Path:
+    """``fewest/<mesh>/<candidate>-s<seed>``; a smoke test (``--iters``) ``<candidate>-it<N>-s<seed>``."""
+    short = f"-it{iters}" if iters is not None and iters != FEWEST[candidate]["iterations"] else ""
+    return results / "fewest" / cfg["mesh"] / f"{candidate}{short}-s{seed}"
+
+
+def study_rows(stage: str, mesh=None) -> list:
+    """Table 3's DDMP rows of the selection meshes, or Table 1's CAD DDMP rows with data."""
+    if stage == "select":
+        found = [c for c in rows.configs(3, None, "ddmp") if c["mesh"] in SELECT]
+    else:
+        found = [c for c in rows.configs(1, None, "ddmp") if c["input"] != "no data" and c["preset"] == "cad"]
+    return [c for c in found if mesh is None or c["mesh"] == mesh]
+
+
+def fit_candidate(cfg: dict, candidate: str, seed: int, results: Path, device=None, progress=True, iters=None):
+    settings = {**FEWEST[candidate], **({"iterations": iters} if iters else {})}
+
+    def run(checkpoint):
+        result = rows.fit_row(cfg, device=device, progress=progress, results=results, seed=seed,
+                              checkpoint=checkpoint, checkpoint_every=25, **settings)
+        result.metrics["candidate"] = {"name": candidate, **settings}
+        return result
+    metrics, _ = fit_into(folder(cfg, candidate, seed, results, iters), run, stem=f"{cfg['mesh']}_{candidate}",
+                          reuse=True, keep_mesh=False)
+    return metrics
+
+
+def fits(cfg: dict, candidate: str, seed: int, results: Path):
+    """The finished fit's metrics, or ``None``."""
+    return finished(folder(cfg, candidate, seed, results))
+
+
+def choose(results: Path, seed: int = 0):
+    """``(name or None, {candidate: (met on both, wall s of both)})`` over the candidates with both select fits."""
+    out = {}
+    for cand in FEWEST:
+        got = [fits(cfg, cand, seed, results) for cfg in study_rows("select")]
+        if len(got) == len(SELECT) and all(got):
+            met = all(judging.beats(m["output_aad_deg"], rows.paper_aad(cfg))
+                      for cfg, m in zip(study_rows("select"), got))
+            out[cand] = (met, sum(m["wall_time_s"] for m in got))
+    complete = len(out) == len(FEWEST)
+    meeting = sorted((wall, cand) for cand, (met, wall) in out.items() if met)
+    return (meeting[0][1] if complete and meeting else None), out
+
+
+def collect(results: Path, seed: int = 0) -> str:
+    head = ["mesh", "split", "paper DDMP", *FEWEST]
+    lines = []
+    for stage in ("select", "confirm"):
+        for cfg in study_rows(stage):
+            want = rows.paper_aad(cfg)
+            cells = [cfg["mesh"], stage, f"{want:.2f}"]
+            for cand in FEWEST:
+                m = fits(cfg, cand, seed, results)
+                if m is None:
+                    cells.append("")
+                    continue
+                mark = "" if judging.beats(m["output_aad_deg"], want) else " (missed)"
+                cells.append(f"{m['output_aad_deg']:.2f}{mark}, {m['wall_time_s']:.0f} s "
+                             f"({m['s_per_iteration']:.2f} s/it, {m['precision']})")
+            lines.append(cells)
+    return markdown_table(head, lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("stage", choices=("select", "confirm", "collect"))
+    ap.add_argument("--candidates", nargs="+", choices=list(FEWEST), metavar="NAME",
+                    help="default: every candidate for select, the shipped one (FEWEST_PRESET) for confirm")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--mesh")
+    args = apply_run_args(add_run_args(ap).parse_args(argv))
+    if args.candidates is None:
+        args.candidates = list(FEWEST) if args.stage == "select" else [FEWEST_PRESET]
+    if None in args.candidates:
+        print("nothing chosen yet (rows.FEWEST_PRESET): name --candidates", file=sys.stderr)
+        return 2
+    if args.stage != "collect":
+        todo = study_rows(args.stage, args.mesh)
+        if not todo:
+            print(f"no row with data for {args.mesh!r} in stage {args.stage}", file=sys.stderr)
+            return 2
+        for seed in args.seeds:
+            for cand in args.candidates:
+                for cfg in todo:
+                    m = fit_candidate(cfg, cand, seed, args.results, args.device, not args.quiet, args.iters)
+                    print(f"{cfg['mesh']} {cand} seed {seed}: AAD {m['output_aad_deg']:.2f} deg, "
+                          f"{m['wall_time_s']:.0f} s ({m['precision']})", flush=True)
+    name, judged = choose(args.results)
+    rule = ("\nSelection (seed 0 on " + " and ".join(SELECT) + "; of the candidates at or below the paper on "
+            "both, the least wall time of the two fits): "
+            + ", ".join(f"`{k}` {'met' if met else 'missed'}, {wall:.0f} s" for k, (met, wall) in judged.items())
+            + (f"; chosen: **`{name}`**" if name else "; not all candidates have finished, or none met both")
+            + (f"; the shipped preset is made of `{FEWEST_PRESET}`" if FEWEST_PRESET else "") + ".\n")
+    text = ("# The shortest CAD fit that reaches the paper\n\nGenerated by `python -m experiments.fewest collect` "
+            "(seed 0; each cell: AAD in degrees, the fit's wall time, s/iteration and precision; the machine "
+            "and load are in each fit's metrics.json). Candidates (overrides on the row's `cad` preset):\n\n"
+            + "".join(f"- `{k}`: {v}\n" for k, v in FEWEST.items()) + rule + "\n" + collect(args.results))
+    print(write_text_atomic(args.results / "fewest" / "fewest.md", text))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
