@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result bench-kernels early-stop bench-memory movement-stop
+.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result bench-kernels early-stop bench-memory movement-stop fewest
 
 install: $(STAMP)
 
@@ -106,6 +106,12 @@ early-stop: install
 # finished fits are reused, a stopped one continues). STAGE=collect only replays.
 movement-stop: install
 	$(BIN)/python -m experiments.movement_stop $(if $(filter collect,$(STAGE)),collect,fit) $(ARGS)
+
+# The shortest CAD fit that still reaches the paper (experiments/results/fewest/fewest.md): four candidates
+# (fewer iterations, half-width networks) on sharp-sphere and twelve, about 1 h on one core here;
+# STAGE=confirm ARGS="--candidates NAME" the chosen one on Table 1's CAD rows, STAGE=collect the table only.
+fewest: install
+	$(BIN)/python -m experiments.fewest $(if $(filter confirm collect,$(STAGE)),$(STAGE),select) $(ARGS)
 
 # The official meshes (astaka-pe/Dual-DMP); needs the internet. Nothing partial is left behind.
 data:
