@@ -1,4 +1,4 @@
-"""The shortest CAD fit that still reaches the paper's AAD: fewer iterations, narrower networks.
+"""The shortest CAD fit that still reaches the paper's AAD: fewer, larger steps, narrower networks.
 
     python -m experiments.fewest select  [--candidates NAME ...] [--seeds 0] [--threads 1]
     python -m experiments.fewest confirm [--candidates NAME] [--seeds 0] [--mesh fandisk]
@@ -6,16 +6,18 @@
 
 Every candidate (:data:`experiments.rows.FEWEST`) is a set of config overrides on a CAD row's own
 preset (``cad``: the paper's weights stay): a run length under the paper's 1000 iterations with
-the quality preset's cosine decay and output average, and for some the networks at half width
-(``widths``). ``select`` fits them on sharp-sphere and twelve (Table 3's DDMP rows, the meshes the
-paper tuned its weights on); ``confirm`` fits one, unchanged, on every CAD row of Table 1 with
+the quality preset's cosine decay and output average, a higher learning rate, and for some the
+networks at half width (``widths``). ``select`` fits them on sharp-sphere and twelve (Table 3's
+DDMP rows, the meshes the paper tuned its weights on); ``confirm`` fits one, unchanged, on every CAD row of Table 1 with
 data. Fits go to ``experiments/results/fewest/<mesh>/<candidate>-s<seed>/`` (metrics and curve;
 checkpointed every 25 iterations, so a stopped fit continues when rerun; a finished one is
 reused). ``collect`` (also run after the others) writes ``experiments/results/fewest/fewest.md``.
 
 The choice (:func:`choose`): among the candidates that reach the paper's AAD on both selection
 meshes (seed 0, at the paper's two decimals), the one whose two fits took the least wall time in
-all; the fits of a ``select`` run go one after the other under the same load, so their times
+all. ``select`` fits twelve first and leaves out the second fit of a candidate that missed the
+paper on the first (it cannot be chosen); a candidate with no fit is "not run" and out of the
+choice. The fits of a ``select`` run go one after the other under the same load, so their times
 compare, but a time is not a benchmark (it is the fit's own wall clock, set-up included).
 """
 from __future__ import annotations
@@ -65,18 +67,29 @@ def fits(cfg: dict, candidate: str, seed: int, results: Path):
     return finished(folder(cfg, candidate, seed, results))
 
 
-def choose(results: Path, seed: int = 0):
-    """``(name or None, {candidate: (met on both, wall s of both)})`` over the candidates with both select fits."""
+def judge(results: Path, seed: int = 0) -> dict:
+    """``{candidate: (verdict, wall s of its select fits)}``: ``missed`` where a finished select fit
+    is above the paper, ``met`` where both are at or below it, ``not run`` where none has finished,
+    else ``pending``."""
     out = {}
     for cand in FEWEST:
-        got = [fits(cfg, cand, seed, results) for cfg in study_rows("select")]
-        if len(got) == len(SELECT) and all(got):
-            met = all(judging.beats(m["output_aad_deg"], rows.paper_aad(cfg))
-                      for cfg, m in zip(study_rows("select"), got))
-            out[cand] = (met, sum(m["wall_time_s"] for m in got))
-    complete = len(out) == len(FEWEST)
-    meeting = sorted((wall, cand) for cand, (met, wall) in out.items() if met)
-    return (meeting[0][1] if complete and meeting else None), out
+        got = [(cfg, fits(cfg, cand, seed, results)) for cfg in study_rows("select")]
+        done = [(cfg, m) for cfg, m in got if m is not None]
+        wall = sum(m["wall_time_s"] for _, m in done)
+        if any(not judging.beats(m["output_aad_deg"], rows.paper_aad(cfg)) for cfg, m in done):
+            out[cand] = ("missed", wall)
+        else:
+            out[cand] = ("met" if len(done) == len(got) else "pending" if done else "not run", wall)
+    return out
+
+
+def choose(results: Path, seed: int = 0):
+    """``(name or None, judge(...))``: the ``met`` candidate of least wall time, once none is pending."""
+    judged = judge(results, seed)
+    if any(verdict == "pending" for verdict, _ in judged.values()):
+        return None, judged
+    meeting = sorted((wall, cand) for cand, (verdict, wall) in judged.items() if verdict == "met")
+    return (meeting[0][1] if meeting else None), judged
 
 
 def collect(results: Path, seed: int = 0) -> str:
@@ -116,17 +129,23 @@ def main(argv=None) -> int:
         if not todo:
             print(f"no row with data for {args.mesh!r} in stage {args.stage}", file=sys.stderr)
             return 2
+        # the cheaper mesh first; a candidate above the paper on one selection mesh is out, so
+        # its other fit is not made (it cannot be chosen)
+        todo = sorted(todo, key=lambda c: c["mesh"] != "twelve")
         for seed in args.seeds:
             for cand in args.candidates:
                 for cfg in todo:
+                    if args.stage == "select" and not args.iters and judge(args.results, seed)[cand][0] == "missed":
+                        print(f"{cfg['mesh']} {cand} seed {seed}: skipped (above the paper on a selection mesh)")
+                        continue
                     m = fit_candidate(cfg, cand, seed, args.results, args.device, not args.quiet, args.iters)
                     print(f"{cfg['mesh']} {cand} seed {seed}: AAD {m['output_aad_deg']:.2f} deg, "
                           f"{m['wall_time_s']:.0f} s ({m['precision']})", flush=True)
     name, judged = choose(args.results)
     rule = ("\nSelection (seed 0 on " + " and ".join(SELECT) + "; of the candidates at or below the paper on "
             "both, the least wall time of the two fits): "
-            + ", ".join(f"`{k}` {'met' if met else 'missed'}, {wall:.0f} s" for k, (met, wall) in judged.items())
-            + (f"; chosen: **`{name}`**" if name else "; not all candidates have finished, or none met both")
+            + ", ".join(f"`{k}` {verdict}, {wall:.0f} s" for k, (verdict, wall) in judged.items())
+            + (f"; chosen: **`{name}`**" if name else "; nothing chosen (a candidate is pending, or none met both)")
             + (f"; the shipped preset is made of `{FEWEST_PRESET}`" if FEWEST_PRESET else "") + ".\n")
     text = ("# The shortest CAD fit that reaches the paper\n\nGenerated by `python -m experiments.fewest collect` "
             "(seed 0; each cell: AAD in degrees, the fit's wall time, s/iteration and precision; the machine "

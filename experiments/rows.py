@@ -167,14 +167,17 @@ FAST_PRESET = {"cad": "cad-fast", "non-cad": "non-cad-fast"}
 
 
 # The shortest-fit study (experiments.fewest): overrides on a CAD row's preset, the quality preset's
-# schedule and average compressed into fewer iterations, some at half the official widths.
+# schedule and average over fewer iterations. it300 (the schedule compressed) ended where the
+# 1000-iteration fit is at its 300th (sharp-sphere 5.78 against 5.81): the AAD follows the steps
+# taken, so the others take larger ones (a higher rate), some with half the official widths.
 _SHORT = {"lr_schedule": "cosine", "lr_final": 0.1, "output_ema": 0.98, "precision": "auto"}
 HALF_WIDTHS = (16, 32, 64, 128, 128, 256, 256, 128, 128, 64, 32, 16)
-FEWEST = {
+FEWEST = {                                  # the order select fits them in: the cheapest first
     "it300": {**_SHORT, "iterations": 300},
-    "it200": {**_SHORT, "iterations": 200, "bnf_warmup": 50},
-    "narrow-it300": {**_SHORT, "iterations": 300, "widths": HALF_WIDTHS},
-    "narrow-it450": {**_SHORT, "iterations": 450, "widths": HALF_WIDTHS},
+    "narrow-lr3-it400": {**_SHORT, "iterations": 400, "lr_pos": 0.03, "lr_nrm": 0.03, "widths": HALF_WIDTHS},
+    "narrow-lr2-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.02, "lr_nrm": 0.02, "widths": HALF_WIDTHS},
+    "lr3-it400": {**_SHORT, "iterations": 400, "lr_pos": 0.03, "lr_nrm": 0.03},
+    "lr2-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.02, "lr_nrm": 0.02},
 }
 #: the candidate a shipped preset is made of, once ``select`` has chosen (None: not yet)
 FEWEST_PRESET = None

@@ -289,16 +289,18 @@ def test_the_quality_presets_are_the_chosen_candidate_on_the_paper_presets():
 
 
 def test_fewest_fits_a_narrow_candidate_and_chooses_the_quickest_that_meets_the_paper(results, data):
-    """experiments.fewest: the candidate's widths and length reach the fit; the choice is the least
-    wall time of the two select fits among the candidates at or below the paper on both."""
+    """experiments.fewest: the candidate's widths, rates and length reach the fit; the choice is the
+    least wall time of the two select fits among the candidates at or below the paper on both."""
     import experiments.fewest as fewest
-    assert fewest.main(["select", "--mesh", "twelve", "--candidates", "narrow-it300", "--iters", "2",
+    assert fewest.main(["select", "--mesh", "twelve", "--candidates", "narrow-lr3-it400", "--iters", "2",
                         "--results", str(results)]) == 0
-    out = results / "fewest" / "twelve" / "narrow-it300-it2-s0"
+    out = results / "fewest" / "twelve" / "narrow-lr3-it400-it2-s0"
     m = json.loads((out / "metrics.json").read_text())
     assert m["iterations"] == 2 and tuple(m["candidate"]["widths"]) == table_rows.HALF_WIDTHS
-    assert "- 16" in (out / "config.yaml").read_text() and not (out / "checkpoint.pt").exists()
-    assert fewest.choose(results) == (None, {})                  # the 2-iteration fit is not a select fit
+    config = (out / "config.yaml").read_text()
+    assert "- 16" in config and "lr_pos: 0.03" in config and not (out / "checkpoint.pt").exists()
+    assert fewest.choose(results)[0] is None                     # the 2-iteration fit is not a select fit
+    assert set(v for v, _ in fewest.judge(results).values()) == {"not run"}
     assert fewest.main(["confirm", "--results", str(results)]) == 2   # nothing chosen to confirm yet
 
     def fake(mesh, cand, aad, wall):
@@ -307,16 +309,18 @@ def test_fewest_fits_a_narrow_candidate_and_chooses_the_quickest_that_meets_the_
         (d / "metrics.json").write_text(json.dumps({"output_aad_deg": aad, "wall_time_s": wall,
                                                     "s_per_iteration": wall / 300, "precision": "fp32"}))
     # paper DDMP: sharp-sphere 4.90, twelve 1.20
-    fits = {"it300": ((4.80, 500), (1.10, 200)), "it200": ((4.95, 300), (1.00, 100)),
-            "narrow-it300": ((4.90, 250), (1.20, 150))}
-    for cand, ((sphere, ws), (twelve, wt)) in fits.items():
-        fake("sharp-sphere", cand, sphere, ws)
-        fake("twelve", cand, twelve, wt)
-    assert fewest.choose(results)[0] is None                     # narrow-it450 has not run
-    fake("sharp-sphere", "narrow-it450", 4.00, 400)
-    fake("twelve", "narrow-it450", 0.90, 200)
+    fake("sharp-sphere", "it300", 5.78, 1100)                    # missed: its twelve fit is not needed
+    fake("twelve", "narrow-lr3-it400", 1.00, 100)
+    assert fewest.judge(results)["it300"] == ("missed", 1100)
+    assert fewest.judge(results)["narrow-lr3-it400"] == ("pending", 100)
+    assert fewest.choose(results)[0] is None                     # a candidate is half-way
+    fake("sharp-sphere", "narrow-lr3-it400", 4.95, 300)          # quickest, but above the paper
+    fake("twelve", "narrow-lr2-it500", 1.20, 150)
+    fake("sharp-sphere", "narrow-lr2-it500", 4.90, 250)
+    fake("twelve", "lr2-it500", 0.90, 200)
+    fake("sharp-sphere", "lr2-it500", 4.00, 400)
     name, judged = fewest.choose(results)
-    assert name == "narrow-it300"                                # it200 is quicker but misses sharp-sphere
-    assert judged["it200"] == (False, 400) and judged["narrow-it300"] == (True, 400)
+    assert name == "narrow-lr2-it500" and judged["lr3-it400"] == ("not run", 0)
+    assert judged["narrow-lr3-it400"] == ("missed", 400) and judged["narrow-lr2-it500"] == ("met", 400)
     text = fewest.collect(results)
     assert "4.95 (missed), 300 s" in text and "1.20, 150 s (0.50 s/it, fp32)" in text
