@@ -168,16 +168,20 @@ FAST_PRESET = {"cad": "cad-fast", "non-cad": "non-cad-fast"}
 
 # The shortest-fit study (experiments.fewest): overrides on a CAD row's preset, the quality preset's
 # schedule and average over fewer iterations. it300 (the schedule compressed) ended where the
-# 1000-iteration fit is at its 300th (sharp-sphere 5.78 against 5.81): the AAD follows the steps
-# taken, so the others take larger ones (a higher rate), some with half the official widths.
+# 1000-iteration fit is at its 300th (sharp-sphere 5.78 against 5.81). Larger steps were worse per
+# iteration than the quality fit (twelve at 400: lr 0.03 2.82, at half width 3.19, against 1.84),
+# and the cosine decay had already reached the paper sooner than the paper's constant rate, so the
+# later candidates take smaller steps, or the quality schedule over 600 iterations.
 _SHORT = {"lr_schedule": "cosine", "lr_final": 0.1, "output_ema": 0.98, "precision": "auto"}
 HALF_WIDTHS = (16, 32, 64, 128, 128, 256, 256, 128, 128, 64, 32, 16)
-FEWEST = {                                  # the order select fits them in: the cheapest first
+FEWEST = {                                  # in the order they were fitted
     "it300": {**_SHORT, "iterations": 300},
     "narrow-lr3-it400": {**_SHORT, "iterations": 400, "lr_pos": 0.03, "lr_nrm": 0.03, "widths": HALF_WIDTHS},
     "narrow-lr2-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.02, "lr_nrm": 0.02, "widths": HALF_WIDTHS},
     "lr3-it400": {**_SHORT, "iterations": 400, "lr_pos": 0.03, "lr_nrm": 0.03},
     "lr2-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.02, "lr_nrm": 0.02},
+    "lr05-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.005, "lr_nrm": 0.005},
+    "it600": {**_SHORT, "iterations": 600},
 }
 #: the candidate a shipped preset is made of, once ``select`` has chosen (None: not yet)
 FEWEST_PRESET = None
