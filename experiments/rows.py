@@ -171,7 +171,10 @@ FAST_PRESET = {"cad": "cad-fast", "non-cad": "non-cad-fast"}
 # 1000-iteration fit is at its 300th (sharp-sphere 5.78 against 5.81). Larger steps were worse per
 # iteration than the quality fit (twelve at 400: lr 0.03 2.82, at half width 3.19, against 1.84),
 # and the cosine decay had already reached the paper sooner than the paper's constant rate, so the
-# later candidates take smaller steps, or the quality schedule over 600 iterations.
+# later candidates take smaller steps, or the quality schedule over 600 iterations. On fandisk the
+# average lags in a short fit (cad-fast, without it, was at 1.87 deg at its 400th iteration, the
+# quality fit at 2.45), so the last two are cad-fast's own settings (no average) and a shorter cad-fast.
+_FAST = {"lr_schedule": "cosine", "lr_final": 0.1, "precision": "auto"}
 _SHORT = {"lr_schedule": "cosine", "lr_final": 0.1, "output_ema": 0.98, "precision": "auto"}
 HALF_WIDTHS = (16, 32, 64, 128, 128, 256, 256, 128, 128, 64, 32, 16)
 FEWEST = {                                  # in the order they were fitted
@@ -182,6 +185,8 @@ FEWEST = {                                  # in the order they were fitted
     "lr2-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.02, "lr_nrm": 0.02},
     "lr05-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.005, "lr_nrm": 0.005},
     "it600": {**_SHORT, "iterations": 600},
+    "fast-it450": {**_FAST, "iterations": 450},
+    "fast-it350": {**_FAST, "iterations": 350},
 }
 #: the candidate a shipped preset is made of, once ``select`` has chosen (None: not yet)
 FEWEST_PRESET = None

@@ -324,3 +324,10 @@ def test_fewest_fits_a_narrow_candidate_and_chooses_the_quickest_that_meets_the_
     assert judged["narrow-lr3-it400"] == ("missed", 400) and judged["narrow-lr2-it500"] == ("met", 400)
     text = fewest.collect(results)
     assert "4.95 (missed), 300 s" in text and "1.20, 150 s (0.50 s/it, fp32)" in text
+
+
+def test_the_fewest_candidate_with_cad_fasts_settings_is_the_cad_fast_preset():
+    """So that its select fits are the shipped cad-fast's fits on the selection meshes."""
+    from ddmp.config import load_config
+    assert load_config("cad-fast").replace(preset="cad") == load_config("cad", **table_rows.FEWEST["fast-it450"])
+    assert load_config("cad-fast").replace(preset="cad") != load_config("cad", **table_rows.FEWEST["fast-it350"])
