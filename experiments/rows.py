@@ -187,6 +187,9 @@ FEWEST = {                                  # in the order they were fitted
     "it600": {**_SHORT, "iterations": 600},
     "fast-it450": {**_FAST, "iterations": 450},
     "fast-it350": {**_FAST, "iterations": 350},
+    # half width at the quality preset's own rate: 2.7x less per iteration on twelve (0.62 against
+    # 1.65-1.75 s); the larger rates above, not the width, may have been what lost
+    "narrow-it1000": {**_SHORT, "iterations": 1000, "widths": HALF_WIDTHS},
 }
 #: the candidate a shipped preset is made of, once ``select`` has chosen (None: not yet)
 FEWEST_PRESET = None
