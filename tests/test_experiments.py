@@ -322,8 +322,20 @@ def test_fewest_fits_a_narrow_candidate_and_chooses_the_quickest_that_meets_the_
     name, judged = fewest.choose(results)
     assert name == "narrow-lr2-it500" and judged["lr3-it400"] == ("not run", 0)
     assert judged["narrow-lr3-it400"] == ("missed", 400) and judged["narrow-lr2-it500"] == ("met", 400)
-    text = fewest.collect(results)
-    assert "4.95 (missed), 300 s" in text and "1.20, 150 s (0.50 s/it, fp32)" in text
+    lines = [ln.split("|")[1:-1] for ln in fewest.collect(results).splitlines()[2:]]
+    got = {(c[0].strip(), c[5].strip()): [x.strip() for x in c] for c in lines}
+    assert got[("`narrow-lr3-it400`", "sharp-sphere")][8:11] == ["4.95 (missed)", "", "300"]
+    assert got[("`narrow-lr2-it500`", "twelve")][1:5] == ["500", "0.02", "half", "0.98"]
+    assert got[("`narrow-lr2-it500`", "twelve")][8:] == ["1.20", "", "150", "0.50", "fp32"]
+    assert ("`lr3-it400`", "twelve") not in got
+    # the quality fit's curve gives the AAD it had after as many iterations
+    q = table_rows.quality_dir(table_rows.configs(3, "twelve", "ddmp")[0], table_rows.PRESET_CANDIDATE, 0, results)
+    q.mkdir(parents=True)
+    (q / "curve.jsonl").write_text("\n".join(json.dumps({"iteration": i, "aad_deg": 3.0 - i / 500})
+                                             for i in (400, 500, 600)))
+    got = {(c[0].strip(), c[5].strip()): c for c in
+           (ln.split("|")[1:-1] for ln in fewest.collect(results).splitlines()[2:])}
+    assert got[("`narrow-lr2-it500`", "twelve")][9].strip() == "2.00"
 
 
 def test_the_fewest_candidate_with_cad_fasts_settings_is_the_cad_fast_preset():
