@@ -25,3 +25,19 @@ def apply_run_args(args: argparse.Namespace) -> argparse.Namespace:
     set_threads(args.threads)
     args.results = Path(args.results).resolve()
     return args
+
+
+def study_args(description: str, candidates, chosen, argv=None) -> argparse.Namespace:
+    """The arguments of a select/confirm/collect study over ``candidates`` (names): ``stage``,
+    ``--candidates`` (default: all of them for ``select``, ``[chosen]`` otherwise), ``--seeds``,
+    ``--mesh`` and the run arguments."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("stage", choices=("select", "confirm", "collect"))
+    ap.add_argument("--candidates", nargs="+", choices=list(candidates), metavar="NAME",
+                    help=f"default: every candidate for select, the chosen one ({chosen}) for confirm")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--mesh")
+    args = apply_run_args(add_run_args(ap).parse_args(argv))
+    if args.candidates is None:
+        args.candidates = list(candidates) if args.stage == "select" else [chosen]
+    return args

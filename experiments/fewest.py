@@ -22,7 +22,6 @@ compare, but a time is not a benchmark (it is the fit's own wall clock, set-up i
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -31,7 +30,7 @@ from ddmp.io.files import markdown_table, write_text_atomic
 from ddmp.runs import finished, fit_into
 
 from . import judging, rows
-from .common import add_run_args, apply_run_args
+from .common import study_args
 from .rows import FEWEST, FEWEST_PRESET, SELECT
 
 
@@ -129,15 +128,7 @@ def collect(results: Path, seed: int = 0) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=("select", "confirm", "collect"))
-    ap.add_argument("--candidates", nargs="+", choices=list(FEWEST), metavar="NAME",
-                    help="default: every candidate for select, the shipped one (FEWEST_PRESET) for confirm")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
-    ap.add_argument("--mesh")
-    args = apply_run_args(add_run_args(ap).parse_args(argv))
-    if args.candidates is None:
-        args.candidates = list(FEWEST) if args.stage == "select" else [FEWEST_PRESET]
+    args = study_args(__doc__.splitlines()[0], FEWEST, FEWEST_PRESET, argv)
     if args.stage == "confirm" and None in args.candidates:
         print("nothing chosen yet (rows.FEWEST_PRESET): name --candidates", file=sys.stderr)
         return 2

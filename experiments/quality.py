@@ -20,7 +20,6 @@ the seeds fitted, with their range, and "met" where the median is at most the pa
 """
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 from pathlib import Path
@@ -29,7 +28,7 @@ from ddmp.io.files import markdown_table, write_text_atomic
 from ddmp.runs import finished, fit_into
 
 from . import judging, rows
-from .common import add_run_args, apply_run_args
+from .common import study_args
 from .rows import CANDIDATES, COMMON, PRESET_CANDIDATE, SELECT
 
 
@@ -77,15 +76,7 @@ def _f(v):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=("select", "confirm", "collect"))
-    ap.add_argument("--candidates", nargs="+", choices=list(CANDIDATES), metavar="NAME",
-                    help="default: every candidate for select, the presets' one (PRESET_CANDIDATE) for confirm")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
-    ap.add_argument("--mesh")
-    args = apply_run_args(add_run_args(ap).parse_args(argv))
-    if args.candidates is None:
-        args.candidates = list(CANDIDATES) if args.stage == "select" else [PRESET_CANDIDATE]
+    args = study_args(__doc__.splitlines()[0], CANDIDATES, PRESET_CANDIDATE, argv)
     if args.stage != "collect":
         todo = rows.quality_rows(args.stage, args.mesh)
         if not todo:
