@@ -107,8 +107,9 @@ early-stop: install
 movement-stop: install
 	$(BIN)/python -m experiments.movement_stop $(if $(filter collect,$(STAGE)),collect,fit) $(ARGS)
 
-# The shortest CAD fit that still reaches the paper (experiments/results/fewest/fewest.md): four candidates
-# (fewer iterations, half-width networks) on sharp-sphere and twelve, about 1 h on one core here;
+# The shortest CAD fit that still reaches the paper (experiments/results/fewest/fewest.md): the candidates
+# of experiments/rows.py FEWEST (fewer iterations, other rates, half-width networks) on twelve, then
+# sharp-sphere where twelve met the paper; 4-18 min per fit on one core here;
 # STAGE=confirm ARGS="--candidates NAME" the chosen one on Table 1's CAD rows, STAGE=collect the table only.
 fewest: install
 	$(BIN)/python -m experiments.fewest $(if $(filter confirm collect,$(STAGE)),$(STAGE),select) $(ARGS)

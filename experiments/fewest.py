@@ -1,15 +1,16 @@
-"""The shortest CAD fit that still reaches the paper's AAD: fewer, larger steps, narrower networks.
+"""The shortest CAD fit that still reaches the paper's AAD: fewer iterations, other rates, narrower networks.
 
     python -m experiments.fewest select  [--candidates NAME ...] [--seeds 0] [--threads 1]
     python -m experiments.fewest confirm [--candidates NAME] [--seeds 0] [--mesh fandisk]
     python -m experiments.fewest collect
 
 Every candidate (:data:`experiments.rows.FEWEST`) is a set of config overrides on a CAD row's own
-preset (``cad``: the paper's weights stay): a run length under the paper's 1000 iterations with
-the quality preset's cosine decay and output average, a higher learning rate, and for some the
-networks at half width (``widths``). ``select`` fits them on sharp-sphere and twelve (Table 3's
-DDMP rows, the meshes the paper tuned its weights on); ``confirm`` fits one, unchanged, on every CAD row of Table 1 with
-data. Fits go to ``experiments/results/fewest/<mesh>/<candidate>-s<seed>/`` (metrics and curve;
+preset (``cad``: the paper's weights stay): the cosine decay of the fast and quality presets,
+with or without the quality preset's output average, over fewer iterations than the paper's 1000,
+at the official rate or a larger or smaller one, some with the networks at half width (``widths``;
+one at the full 1000). ``select`` fits them on sharp-sphere and twelve (Table 3's DDMP rows, the
+meshes the paper tuned its weights on); ``confirm`` fits one, unchanged, on every CAD row of
+Table 1 with data. Fits go to ``experiments/results/fewest/<mesh>/<candidate>-s<seed>/`` (metrics and curve;
 checkpointed every 25 iterations, so a stopped fit continues when rerun; a finished one is
 reused). ``collect`` (also run after the others) writes ``experiments/results/fewest/fewest.md``.
 
@@ -27,7 +28,7 @@ import sys
 from pathlib import Path
 
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.runs import finished, fit_into
+from ddmp.runs import finished
 
 from . import judging, rows
 from .common import study_args
@@ -51,15 +52,8 @@ def study_rows(stage: str, mesh=None) -> list:
 
 def fit_candidate(cfg: dict, candidate: str, seed: int, results: Path, device=None, progress=True, iters=None):
     settings = {**FEWEST[candidate], **({"iterations": iters} if iters else {})}
-
-    def run(checkpoint):
-        result = rows.fit_row(cfg, device=device, progress=progress, results=results, seed=seed,
-                              checkpoint=checkpoint, checkpoint_every=25, **settings)
-        result.metrics["candidate"] = {"name": candidate, **settings}
-        return result
-    metrics, _ = fit_into(folder(cfg, candidate, seed, results, iters), run, stem=f"{cfg['mesh']}_{candidate}",
-                          reuse=True, keep_mesh=False)
-    return metrics
+    return rows.fit_candidate(cfg, candidate, settings, seed, folder(cfg, candidate, seed, results, iters),
+                              results=results, device=device, progress=progress)
 
 
 def fits(cfg: dict, candidate: str, seed: int, results: Path):

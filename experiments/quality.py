@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.runs import finished, fit_into
+from ddmp.runs import finished
 
 from . import judging, rows
 from .common import study_args
@@ -35,15 +35,8 @@ from .rows import CANDIDATES, COMMON, PRESET_CANDIDATE, SELECT
 def fit_candidate(cfg: dict, candidate: str, seed: int, results: Path, device=None, progress=True, iters=None) -> dict:
     """A candidate on a row, into its run folder (reused where finished; only the metrics are kept)."""
     settings = {**COMMON, **CANDIDATES[candidate], **({"iterations": iters} if iters else {})}
-
-    def run(checkpoint):
-        result = rows.fit_row(cfg, device=device, progress=progress, results=results, seed=seed,
-                              checkpoint=checkpoint, checkpoint_every=25, **settings)
-        result.metrics["candidate"] = {"name": candidate, **settings}
-        return result
-    metrics, _ = fit_into(rows.quality_dir(cfg, candidate, seed, results, iters), run,
-                          stem=f"{cfg['mesh']}_{candidate}", reuse=True, keep_mesh=False)
-    return metrics
+    return rows.fit_candidate(cfg, candidate, settings, seed, rows.quality_dir(cfg, candidate, seed, results, iters),
+                              results=results, device=device, progress=progress)
 
 
 def collect(results: Path) -> str:

@@ -21,6 +21,7 @@ from ddmp.io.data import find_mesh, relative_to_data
 from ddmp.io.meshfile import load, save
 from ddmp.mesh import Mesh
 from ddmp.noise import add_noise
+from ddmp.runs import fit_into
 
 from .common import RESULTS
 from .make_configs import paper_rows, variant_of
@@ -109,6 +110,18 @@ def fit_row(cfg: dict, *, preset=None, device=None, progress: bool = False, resu
     return result
 
 
+def fit_candidate(cfg: dict, candidate: str, settings: dict, seed: int, folder: Path, *, results: Path = RESULTS,
+                  device=None, progress: bool = True) -> dict:
+    """A study's candidate (``settings``: config overrides) on a row, into ``folder``: checkpointed
+    every 25 iterations, a finished fit reused, only the metrics (with the candidate) kept."""
+    def run(checkpoint):
+        result = fit_row(cfg, device=device, progress=progress, results=results, seed=seed,
+                         checkpoint=checkpoint, checkpoint_every=25, **settings)
+        result.metrics["candidate"] = {"name": candidate, **settings}
+        return result
+    metrics, _ = fit_into(folder, run, stem=f"{cfg['mesh']}_{candidate}", reuse=True, keep_mesh=False)
+    return metrics
+
 def baseline_row(cfg: dict, results: Path = RESULTS):
     """A baseline row (BNF, GNF, ...) on its own input."""
     from ddmp.baselines import run_baseline
@@ -187,8 +200,8 @@ FEWEST = {                                  # in the order they were fitted
     "it600": {**_SHORT, "iterations": 600},
     "fast-it450": {**_FAST, "iterations": 450},
     "fast-it350": {**_FAST, "iterations": 350},
-    # half width at the quality preset's own rate: 2.7x less per iteration on twelve (0.62 against
-    # 1.65-1.75 s); the larger rates above, not the width, may have been what lost
+    # half width at the quality preset's own rate and length: 2.7x less per iteration on twelve (0.62
+    # against 1.65-1.75 s), to tell the width from the larger rates above (it still lost: 1.34)
     "narrow-it1000": {**_SHORT, "iterations": 1000, "widths": HALF_WIDTHS},
 }
 #: the candidate a shipped preset is made of, once ``select`` has chosen (None: not yet)
