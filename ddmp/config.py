@@ -194,7 +194,7 @@ def check_field(name: str, value, hint):
 
 
 FIELDS = {f.name for f in dataclasses.fields(Config)}
-PRESETS = ("non-cad", "cad", "real-scan", "cad-fast", "non-cad-fast", "cad-hq", "non-cad-hq")
+PRESETS = ("non-cad", "cad", "real-scan", "cad-fast", "non-cad-fast", "cad-hq", "non-cad-hq", "cad-hq-short")
 
 
 def from_dict(d: Mapping[str, Any], source: str = "config", cls: type = Config) -> Config:

@@ -102,7 +102,7 @@ def quality_at(cfg: dict, iteration: int, results: Path):
 def collect(results: Path, seed: int = 0) -> str:
     """One line per finished fit: the candidate, the mesh, its AAD against the paper and against
     the quality fit after as many iterations, its time."""
-    head = ["candidate", "iterations", "lr", "widths", "average", "mesh", "split", "paper DDMP", "AAD",
+    head = ["candidate", "iterations", "lr", "lr warm-up", "widths", "average", "mesh", "split", "paper DDMP", "AAD",
             "quality fit at that iteration", "wall s", "s/iteration", "precision"]
     lines = []
     for cand, c in FEWEST.items():
@@ -113,7 +113,7 @@ def collect(results: Path, seed: int = 0) -> str:
                     continue
                 want, ref = rows.paper_aad(cfg), quality_at(cfg, c["iterations"], results)
                 mark = "" if judging.beats(m["output_aad_deg"], want) else " (missed)"
-                lines.append([f"`{cand}`", c["iterations"], c.get("lr_pos", 0.01),
+                lines.append([f"`{cand}`", c["iterations"], c.get("lr_pos", 0.01), c.get("lr_warmup", 0),
                               "half" if c.get("widths") else "official", c.get("output_ema", "none"),
                               cfg["mesh"], stage, f"{want:.2f}", f"{m['output_aad_deg']:.2f}{mark}",
                               "" if ref is None else f"{ref:.2f}", f"{m['wall_time_s']:.0f}",

@@ -177,6 +177,8 @@ SELECT = ("sharp-sphere", "twelve")
 PRESET_CANDIDATE = "cosine-ema"
 HQ_PRESET = {"cad": "cad-hq", "non-cad": "non-cad-hq"}
 FAST_PRESET = {"cad": "cad-fast", "non-cad": "non-cad-fast"}
+# the quality schedule over the fewest iterations that reached the paper (experiments.fewest): CAD only
+SHORT_PRESET = {"cad": "cad-hq-short"}
 
 
 # The shortest-fit study (experiments.fewest): overrides on a CAD row's preset, the quality preset's
@@ -203,9 +205,16 @@ FEWEST = {                                  # in the order they were fitted
     # half width at the quality preset's own rate and length: 2.7x less per iteration on twelve (0.62
     # against 1.65-1.75 s), to tell the width from the larger rates above (it still lost: 1.34)
     "narrow-it1000": {**_SHORT, "iterations": 1000, "widths": HALF_WIDTHS},
+    # the quality schedule over a length the 1000-iteration cad-hq fit had passed the paper at (its
+    # 700th: twelve 0.97, sharp-sphere 4.52), since a compressed schedule ended where the long fit
+    # was after as many iterations (it300, it600); and with the quality study's 50-iteration warm-up
+    # of the rate, which was ahead of the plain cosine decay at 600 in that study (twelve 1.07
+    # against 1.27, sharp-sphere 4.51 against 4.77)
+    "it700": {**_SHORT, "iterations": 700},
+    "warmup-it600": {**_SHORT, "iterations": 600, "lr_warmup": 50},
 }
-#: the candidate a shipped preset is made of, once ``select`` has chosen (None: not yet)
-FEWEST_PRESET = None
+#: the candidate the shipped ``cad-hq-short`` preset is made of (SHORT_PRESET), as ``select`` chose
+FEWEST_PRESET = "warmup-it600"
 
 
 def quality_rows(stage: str, mesh=None) -> list:

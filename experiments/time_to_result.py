@@ -1,10 +1,13 @@
-"""Time to result: the paper's preset, the fast preset and the quality preset, one machine, one run.
+"""Time to result: the paper's preset, the fast, the quality and the short quality preset, one machine, one run.
 
-    python -m experiments.time_to_result [--mesh fandisk block] [--threads 1]
+    python -m experiments.time_to_result [--mesh fandisk block] [--only paper fast quality short] [--threads 1]
 
 For each mesh (its Table 1 DDMP row: the same input), fits in this one process, one after the
 other: the row's own preset at its 1000 iterations (the paper's settings, fp32), the fast preset
-(``cad-fast`` / ``non-cad-fast``), and the quality preset (``cad-hq`` / ``non-cad-hq``). Each fit goes to
+(``cad-fast`` / ``non-cad-fast``), the quality preset (``cad-hq`` / ``non-cad-hq``) and, for a CAD
+row, the quality schedule over the fewest iterations that reached the paper (``cad-hq-short``,
+chosen by ``experiments.fewest``). ``--only`` fits some of them and keeps the others' finished
+fits in the table, whose *cpu* column then tells the machines apart. Each fit goes to
 ``experiments/results/time_to_result/<mesh>/<label>/`` and the table to
 ``experiments/results/time_to_result/time_to_result.md``, with the CPU, the threads and the load
 average before and after every fit, since on a shared machine the load sets much of a wall time.
@@ -30,11 +33,15 @@ MESHES = ("fandisk", "block")
 
 
 def plans(cfg: dict, iters=None) -> list:
-    """``(label, preset, overrides)`` of the three fits of a row."""
+    """``(label, preset, overrides)`` of the fits of a row: three, or four where the row's preset
+    has a short quality preset."""
     fast, hq = rows.FAST_PRESET[cfg["preset"]], rows.HQ_PRESET[cfg["preset"]]
     short = {"iterations": iters} if iters else {}
-    return [("paper", cfg["preset"], {"precision": "fp32", **short}), ("fast", fast, short),
-            (f"quality ({hq})", hq, short)]
+    out = [("paper", cfg["preset"], {"precision": "fp32", **short}), ("fast", fast, short),
+           (f"quality ({hq})", hq, short)]
+    if cfg["preset"] in rows.SHORT_PRESET:
+        out.append((f"short ({rows.SHORT_PRESET[cfg['preset']]})", rows.SHORT_PRESET[cfg["preset"]], short))
+    return out
 
 
 def folder(results: Path) -> Path:
@@ -62,8 +69,8 @@ def fit_preset(cfg: dict, label: str, preset: str, overrides: dict, results: Pat
 
 
 def finished(results: Path, cfgs) -> list:
-    """``(cfg, metrics)`` of the table's finished fits, each mesh's in the order paper, fast, quality."""
-    order = {"paper": 0, "fast": 1, "quality": 2}
+    """``(cfg, metrics)`` of the table's finished fits, each mesh's in the order paper, fast, quality, short."""
+    order = {"paper": 0, "fast": 1, "quality": 2, "short": 3}
     return [(cfg, {"label": p.parent.name, **json.loads(p.read_text())}) for cfg in cfgs
             for p in sorted((folder(results) / cfg["mesh"]).glob("*/metrics.json"),
                             key=lambda p: order.get(p.parent.name, 3))]
@@ -80,20 +87,23 @@ def machines(fits: list) -> str:
 
 def table(fits: list) -> str:
     head = ["mesh", "preset", "iterations", "precision", "AAD deg", "paper DDMP deg", "wall s", "s/iteration",
-            "threads", "load before/after", "date"]
+            "threads", "load before/after", "cpu", "date"]
     lines = []
     for cfg, m in fits:
         paper = rows.paper_aad(cfg)
         lines.append([cfg["mesh"], m["label"], m["iterations"], m["precision"], f"{m['output_aad_deg']:.2f}",
                       "" if paper is None else f"{paper:.2f}", f"{m['wall_time_s']:.0f}",
                       f"{m['s_per_iteration']:.2f}", m["threads"],
-                      f"{m['load_before']:.2f}/{m['load_after']:.2f}", m.get("date", "")])
+                      f"{m['load_before']:.2f}/{m['load_after']:.2f}", m.get("cpu", "not recorded"),
+                      m.get("date", "")])
     return markdown_table(head, lines)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mesh", nargs="+", default=list(MESHES))
+    ap.add_argument("--only", nargs="+", choices=("paper", "fast", "quality", "short"), metavar="LABEL",
+                    help="fit only these of a mesh's presets (default: all)")
     ap.add_argument("--collect-only", action="store_true", help="only rebuild the table")
     args = apply_run_args(add_run_args(ap).parse_args(argv))
     cfgs = [c for m in args.mesh for c in rows.configs(1, m, "ddmp")]
@@ -103,12 +113,16 @@ def main(argv=None) -> int:
     if not args.collect_only:
         for cfg in cfgs:
             for label, preset, overrides in plans(cfg, args.iters):
+                if args.only and label.split(" ")[0] not in args.only:
+                    continue
                 m = fit_preset(cfg, label, preset, overrides, args.results, args.device, not args.quiet)
                 print(f"{cfg['mesh']} {label}: AAD {m['output_aad_deg']:.2f} deg in {m['wall_time_s']:.0f} s "
                       f"({m['precision']})", flush=True)
     fits = finished(args.results, cfgs)
     text = (f"# Time to result\n\nGenerated by `python -m experiments.time_to_result`, {time.strftime('%Y-%m-%d')}; "
-            f"CPU: {machines(fits)}. Every fit of a mesh ran in one process, one after the other.\n\n"
+            f"CPU: {machines(fits)}. Each run of the script made its fits one after the other in one "
+            "process; a run with `--only` adds its fits to the others', so compare wall times between "
+            "rows of one cpu and one date.\n\n"
             + table(fits))
     print(write_text_atomic(folder(args.results) / "time_to_result.md", text))
     return 0

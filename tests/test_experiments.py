@@ -210,20 +210,35 @@ def test_quality_fits_a_candidate_and_judges_the_median_against_the_paper(result
     assert "cosine-ema" not in quality.collect(results).splitlines()[0]     # the 2-iteration run is left out
 
 
-def test_time_to_result_fits_the_three_presets_of_a_mesh_in_one_run(results, data):
+def test_time_to_result_fits_the_four_presets_of_a_cad_mesh_in_one_run(results, data):
     import experiments.time_to_result as ttr
     assert ttr.main(["--mesh", "part-lp", "--iters", "2", "--results", str(results)]) == 0
     text = (results / "time_to_result" / "time_to_result.md").read_text()
     assert "not recorded" not in text                          # each fit names its CPU, for a later --collect-only
     rows = [ln.split("|")[1:-1] for ln in text.splitlines() if ln.startswith("| part-lp")]
-    assert [r[1].strip() for r in rows] == ["paper", "fast", "quality (cad-hq)"]
-    assert [r[2].strip() for r in rows] == ["2", "2", "2"] and rows[0][3].strip() == "fp32"
-    assert [r[5].strip() for r in rows] == ["1.78"] * 3          # the paper's Table 1 DDMP value for part-lp
+    assert [r[1].strip() for r in rows] == ["paper", "fast", "quality (cad-hq)", "short (cad-hq-short)"]
+    assert [r[2].strip() for r in rows] == ["2"] * 4 and rows[0][3].strip() == "fp32"
+    assert [r[5].strip() for r in rows] == ["1.78"] * 4          # the paper's Table 1 DDMP value for part-lp
     runs = (results / "time_to_result" / "part-lp").iterdir()
     got = {d.name: json.loads((d / "metrics.json").read_text()) for d in runs}
-    assert [got[k]["preset"] for k in ("paper", "fast", "quality")] == ["cad", "cad-fast", "cad-hq"]
+    assert [got[k]["preset"] for k in ("paper", "fast", "quality", "short")] == ["cad", "cad-fast", "cad-hq",
+                                                                                "cad-hq-short"]
     assert got["paper"]["output_aad_deg"] != got["quality"]["output_aad_deg"]
     assert ttr.main(["--mesh", "nut", "--results", str(results)]) == 2       # no data: refused before any fit
+    assert [p[1] for p in ttr.plans({"preset": "non-cad"})] == ["non-cad", "non-cad-fast", "non-cad-hq"]
+
+
+def test_time_to_result_only_refits_the_named_presets_and_keeps_the_others(results, data):
+    import experiments.time_to_result as ttr
+    assert ttr.main(["--mesh", "part-lp", "--iters", "2", "--only", "paper", "--results", str(results)]) == 0
+    first = json.loads((results / "time_to_result" / "part-lp" / "paper" / "metrics.json").read_text())
+    assert sorted(d.name for d in (results / "time_to_result" / "part-lp").iterdir()) == ["paper"]
+    assert ttr.main(["--mesh", "part-lp", "--iters", "2", "--only", "short", "--results", str(results)]) == 0
+    again = json.loads((results / "time_to_result" / "part-lp" / "paper" / "metrics.json").read_text())
+    assert again == first                                      # not refitted
+    text = (results / "time_to_result" / "time_to_result.md").read_text()
+    assert [ln.split("|")[2].strip() for ln in text.splitlines() if ln.startswith("| part-lp")] == \
+        ["paper", "short (cad-hq-short)"]
 
 
 def _fake_quality(results, mesh, candidate, seed, aad):
@@ -288,7 +303,7 @@ def test_the_quality_presets_are_the_chosen_candidate_on_the_paper_presets():
     assert judging.choose(runner.RESULTS)[0] == table_rows.PRESET_CANDIDATE
 
 
-def test_fewest_fits_a_narrow_candidate_and_chooses_the_quickest_that_meets_the_paper(results, data):
+def test_fewest_fits_a_narrow_candidate_and_chooses_the_quickest_that_meets_the_paper(results, data, monkeypatch):
     """experiments.fewest: the candidate's widths, rates and length reach the fit; the choice is the
     least wall time of the two select fits among the candidates at or below the paper on both."""
     import experiments.fewest as fewest
@@ -301,6 +316,7 @@ def test_fewest_fits_a_narrow_candidate_and_chooses_the_quickest_that_meets_the_
     assert "- 16" in config and "lr_pos: 0.03" in config and not (out / "checkpoint.pt").exists()
     assert fewest.choose(results)[0] is None                     # the 2-iteration fit is not a select fit
     assert set(v for v, _ in fewest.judge(results).values()) == {"not run"}
+    monkeypatch.setattr(fewest, "FEWEST_PRESET", None)
     assert fewest.main(["confirm", "--results", str(results)]) == 2   # nothing chosen to confirm yet
 
     def fake(mesh, cand, aad, wall):
@@ -323,19 +339,31 @@ def test_fewest_fits_a_narrow_candidate_and_chooses_the_quickest_that_meets_the_
     assert name == "narrow-lr2-it500" and judged["lr3-it400"] == ("not run", 0)
     assert judged["narrow-lr3-it400"] == ("missed", 400) and judged["narrow-lr2-it500"] == ("met", 400)
     lines = [ln.split("|")[1:-1] for ln in fewest.collect(results).splitlines()[2:]]
-    got = {(c[0].strip(), c[5].strip()): [x.strip() for x in c] for c in lines}
-    assert got[("`narrow-lr3-it400`", "sharp-sphere")][8:11] == ["4.95 (missed)", "", "300"]
-    assert got[("`narrow-lr2-it500`", "twelve")][1:5] == ["500", "0.02", "half", "0.98"]
-    assert got[("`narrow-lr2-it500`", "twelve")][8:] == ["1.20", "", "150", "0.50", "fp32"]
+    got = {(c[0].strip(), c[6].strip()): [x.strip() for x in c] for c in lines}
+    assert got[("`narrow-lr3-it400`", "sharp-sphere")][9:12] == ["4.95 (missed)", "", "300"]
+    assert got[("`narrow-lr2-it500`", "twelve")][1:6] == ["500", "0.02", "0", "half", "0.98"]
+    assert got[("`narrow-lr2-it500`", "twelve")][9:] == ["1.20", "", "150", "0.50", "fp32"]
     assert ("`lr3-it400`", "twelve") not in got
     # the quality fit's curve gives the AAD it had after as many iterations
     q = table_rows.quality_dir(table_rows.configs(3, "twelve", "ddmp")[0], table_rows.PRESET_CANDIDATE, 0, results)
     q.mkdir(parents=True)
     (q / "curve.jsonl").write_text("\n".join(json.dumps({"iteration": i, "aad_deg": 3.0 - i / 500})
                                              for i in (400, 500, 600)))
-    got = {(c[0].strip(), c[5].strip()): c for c in
+    got = {(c[0].strip(), c[6].strip()): c for c in
            (ln.split("|")[1:-1] for ln in fewest.collect(results).splitlines()[2:])}
-    assert got[("`narrow-lr2-it500`", "twelve")][9].strip() == "2.00"
+    assert got[("`narrow-lr2-it500`", "twelve")][10].strip() == "2.00"
+
+
+def test_the_short_quality_preset_is_the_chosen_fewest_candidate():
+    """cad-hq-short = cad + the chosen candidate's overrides, so that its select and confirm fits in
+    experiments/results/fewest are the preset's fits; and the committed fits choose it by the rule."""
+    import experiments.fewest as fewest
+    from ddmp.config import load_config
+    short = table_rows.SHORT_PRESET["cad"]
+    assert load_config(short).replace(preset="cad") == load_config("cad", **table_rows.FEWEST[table_rows.FEWEST_PRESET])
+    if not (runner.RESULTS / "fewest" / "twelve").is_dir():
+        pytest.skip("no committed select fits")
+    assert fewest.choose(runner.RESULTS)[0] == table_rows.FEWEST_PRESET
 
 
 def test_the_fewest_candidate_with_cad_fasts_settings_is_the_cad_fast_preset():
