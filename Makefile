@@ -90,8 +90,9 @@ quality-preset: install
 	$(BIN)/python -m experiments.quality confirm --seeds 0 1 $(ARGS)
 	for t in 1 3 4; do $(BIN)/python -m experiments.run --table $$t --collect-only || exit 1; done
 
-# Time to result on fandisk and block: paper preset, fast preset, quality preset (cad-hq), one run
-# (experiments/results/time_to_result/time_to_result.md; about 2 h on one core here)
+# Time to result on fandisk and block: paper preset, fast preset, quality preset (cad-hq) and cad-hq-short,
+# one run (experiments/results/time_to_result/time_to_result.md; about 2.5 h on one core here);
+# ARGS="--only short" fits only that one and keeps the other rows.
 time-to-result: install
 	$(BIN)/python -m experiments.time_to_result $(ARGS)
 
@@ -108,9 +109,9 @@ movement-stop: install
 	$(BIN)/python -m experiments.movement_stop $(if $(filter collect,$(STAGE)),collect,fit) $(ARGS)
 
 # The shortest CAD fit that still reaches the paper (experiments/results/fewest/fewest.md): the candidates
-# of experiments/rows.py FEWEST (fewer iterations, other rates, half-width networks) on twelve, then
-# sharp-sphere where twelve met the paper; 4-18 min per fit on one core here;
-# STAGE=confirm ARGS="--candidates NAME" the chosen one on Table 1's CAD rows, STAGE=collect the table only.
+# of experiments/rows.py FEWEST (fewer iterations, other rates, warm-up, half-width networks) on twelve, then
+# sharp-sphere where twelve met the paper; 4-45 min per fit on one core here; STAGE=confirm the chosen one
+# (rows.FEWEST_PRESET, shipped as cad-hq-short) on Table 1's CAD rows, STAGE=collect the table only.
 fewest: install
 	$(BIN)/python -m experiments.fewest $(if $(filter confirm collect,$(STAGE)),$(STAGE),select) $(ARGS)
 

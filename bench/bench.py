@@ -216,14 +216,21 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
 
 
 def cpu_model() -> str:
-    """The CPU's model name (Linux), since the shared machines of one kind are not all the same chip."""
+    """The CPU's model name (Linux) and its widest matrix/vector unit, since the shared machines of
+    one kind are not all the same chip, and two of them (with and without AMX) share one name."""
+    from ddmp.runtime import cpu_flags
+    name = ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+                name = line.split(":", 1)[1].strip()
+                break
     except OSError:
         pass
-    return ""
+    flags = cpu_flags()
+    unit = next((label for flag, label in (("amx_bf16", "AMX-BF16"), ("avx512f", "AVX-512, no AMX"),
+                                           ("avx2", "AVX2")) if flag in flags), "")
+    return f"{name} [{unit}]" if name and unit else name
 
 
 def table(rows) -> str:

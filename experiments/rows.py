@@ -212,6 +212,10 @@ FEWEST = {                                  # in the order they were fitted
     # against 1.27, sharp-sphere 4.51 against 4.77)
     "it700": {**_SHORT, "iterations": 700},
     "warmup-it600": {**_SHORT, "iterations": 600, "lr_warmup": 50},
+    # the warm-up at cad-fast's settings and shorter: in the quality study it put twelve at its 300th
+    # iteration (1.72 deg) where the plain decay was at its 500th (1.69; 2.62 at its 300th), and
+    # fandisk needed about 420 cad-fast iterations, where the 150 s target allows about 250
+    "fast-warmup-it350": {**_FAST, "iterations": 350, "lr_warmup": 50},
 }
 #: the candidate the shipped ``cad-hq-short`` preset is made of (SHORT_PRESET), as ``select`` chose
 FEWEST_PRESET = "warmup-it600"

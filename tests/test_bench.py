@@ -3,6 +3,8 @@ import json
 import os
 from pathlib import Path
 
+import pytest
+
 from bench import bench
 from ddmp.config import load_config
 
@@ -57,3 +59,17 @@ def test_scale_runs_end_to_end(tmp_path, monkeypatch):
     assert faces == sorted(faces) and len(faces) == 2
     assert set(result["rows"][0]["seconds"]) == set(scale.STAGES) and result["rows"][0]["peak_rss_mb"] > 100
     assert "exponent a" in out.with_suffix(".md").read_text() and "low_memory" in result["exponents"]
+
+
+def test_cpu_model_tells_the_chips_with_and_without_amx_apart(monkeypatch):
+    """Both Xeons of these machines report one model name; the record must still say which ran."""
+    import ddmp.runtime
+    if not Path("/proc/cpuinfo").is_file():
+        pytest.skip("no /proc/cpuinfo: the model name is unknown")
+    seen = {}
+    for flags, unit in ((("avx2", "avx512f", "amx_bf16"), "[AMX-BF16]"), (("avx2", "avx512f"), "[AVX-512, no AMX]"),
+                        (("avx2",), "[AVX2]")):
+        monkeypatch.setattr(ddmp.runtime, "cpu_flags", lambda flags=flags: frozenset(flags))
+        seen[unit] = bench.cpu_model()
+        assert seen[unit].endswith(" " + unit)
+    assert len({name.rsplit(" [", 1)[0] for name in seen.values()}) == 1
