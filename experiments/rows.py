@@ -216,6 +216,8 @@ FEWEST = {                                  # in the order they were fitted
     # iteration (1.72 deg) where the plain decay was at its 500th (1.69; 2.62 at its 300th), and
     # fandisk needed about 420 cad-fast iterations, where the 150 s target allows about 250
     "fast-warmup-it350": {**_FAST, "iterations": 350, "lr_warmup": 50},
+    # which ended twelve at 1.43 deg (fast-it350: 2.04, cad-fast's 450: 1.52); so cad-fast's length with it
+    "fast-warmup-it450": {**_FAST, "iterations": 450, "lr_warmup": 50},
 }
 #: the candidate the shipped ``cad-hq-short`` preset is made of (SHORT_PRESET), as ``select`` chose
 FEWEST_PRESET = "warmup-it600"
