@@ -239,6 +239,14 @@ def test_time_to_result_only_refits_the_named_presets_and_keeps_the_others(resul
     text = (results / "time_to_result" / "time_to_result.md").read_text()
     assert [ln.split("|")[2].strip() for ln in text.splitlines() if ln.startswith("| part-lp")] == \
         ["paper", "short (cad-hq-short)"]
+    # a run on one mesh keeps the other meshes' finished fits in the table
+    other = results / "time_to_result" / "fandisk" / "fast"
+    other.mkdir(parents=True)
+    other.joinpath("metrics.json").write_text(json.dumps({**first, "cpu": "elsewhere"}))
+    assert ttr.main(["--mesh", "part-lp", "--collect-only", "--results", str(results)]) == 0
+    text = (results / "time_to_result" / "time_to_result.md").read_text()
+    assert [ln.split("|")[1].strip() for ln in text.splitlines() if ln.startswith("| ")][1:] == \
+        ["fandisk", "part-lp", "part-lp"] and "| elsewhere |" in text
 
 
 def _fake_quality(results, mesh, candidate, seed, aad):
