@@ -6,13 +6,14 @@
 
 Every candidate (:data:`experiments.rows.FEWEST`) is a set of config overrides on a CAD row's own
 preset (``cad``: the paper's weights stay): the cosine decay of the fast and quality presets,
-with or without the quality preset's output average, over fewer iterations than the paper's 1000,
-at the official rate or a larger or smaller one, some with the networks at half width (``widths``;
-one at the full 1000). ``select`` fits them on sharp-sphere and twelve (Table 3's DDMP rows, the
+with or without the quality preset's output average, with or without a 50-iteration warm-up of
+the rate, over fewer iterations than the paper's 1000, at the official rate or a larger or
+smaller one, some with the networks at half width (``widths``; one at the full 1000). ``select`` fits them on sharp-sphere and twelve (Table 3's DDMP rows, the
 meshes the paper tuned its weights on); ``confirm`` fits one, unchanged, on every CAD row of
 Table 1 with data. Fits go to ``experiments/results/fewest/<mesh>/<candidate>-s<seed>/`` (metrics and curve;
 checkpointed every 25 iterations, so a stopped fit continues when rerun; a finished one is
 reused). ``collect`` (also run after the others) writes ``experiments/results/fewest/fewest.md``.
+The chosen candidate (``rows.FEWEST_PRESET``, ``warmup-it600``) is shipped as ``cad-hq-short``.
 
 The choice (:func:`choose`): among the candidates that reach the paper's AAD on both selection
 meshes (seed 0, at the paper's two decimals), the one whose two fits took the least wall time in
