@@ -8,8 +8,9 @@ Every candidate (:data:`experiments.rows.FEWEST`) is a set of config overrides o
 preset (``cad``: the paper's weights stay): the cosine decay of the fast and quality presets,
 with or without the quality preset's output average, with or without a 50-iteration warm-up of
 the rate, over fewer iterations than the paper's 1000, at the official rate or a larger or
-smaller one, some with the networks at half width (``widths``; one at the full 1000). ``select`` fits them on sharp-sphere and twelve (Table 3's DDMP rows, the
-meshes the paper tuned its weights on); ``confirm`` fits one, unchanged, on every CAD row of
+smaller one, some with the networks at half width (``widths``; one at the full 1000).
+``select`` fits them on sharp-sphere and twelve (Table 3's DDMP rows, the meshes the paper tuned
+its weights on); ``confirm`` fits one, unchanged, on every CAD row of
 Table 1 with data. Fits go to ``experiments/results/fewest/<mesh>/<candidate>-s<seed>/`` (metrics and curve;
 checkpointed every 25 iterations, so a stopped fit continues when rerun; a finished one is
 reused). ``collect`` (also run after the others) writes ``experiments/results/fewest/fewest.md``.
