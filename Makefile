@@ -91,7 +91,8 @@ quality-preset: install
 	for t in 1 3 4; do $(BIN)/python -m experiments.run --table $$t --collect-only || exit 1; done
 
 # Time to result on fandisk and block: paper preset, fast preset, quality preset (cad-hq) and cad-hq-short,
-# one run (experiments/results/time_to_result/time_to_result.md; about 2.5 h on one core here);
+# one run (experiments/results/time_to_result/time_to_result.md; about 2 h on one core here, plus 20-30 min
+# per cad-hq-short fit);
 # ARGS="--only short" fits only that one and keeps the other rows.
 time-to-result: install
 	$(BIN)/python -m experiments.time_to_result $(ARGS)

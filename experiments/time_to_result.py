@@ -30,6 +30,8 @@ from . import rows
 from .common import add_run_args, apply_run_args
 
 MESHES = ("fandisk", "block")
+#: the fits of a row, in table order; each one's folder and ``--only`` name
+NAMES = ("paper", "fast", "quality", "short")
 
 
 def plans(cfg: dict, iters=None) -> list:
@@ -44,6 +46,11 @@ def plans(cfg: dict, iters=None) -> list:
     return out
 
 
+def name_of(label: str) -> str:
+    """``quality (cad-hq)`` -> ``quality``: a fit's folder and ``--only`` name."""
+    return label.split(" ")[0]
+
+
 def folder(results: Path) -> Path:
     return results / "time_to_result"
 
@@ -55,7 +62,7 @@ def this_cpu() -> str:
 
 def fit_preset(cfg: dict, label: str, preset: str, overrides: dict, results: Path, device=None, progress=True) -> dict:
     """One fit of the table, always run (its wall time is the point), only the metrics kept."""
-    name = label.split(" ")[0]
+    name = name_of(label)
 
     def run(_):
         before = os.getloadavg()[0]
@@ -70,7 +77,7 @@ def fit_preset(cfg: dict, label: str, preset: str, overrides: dict, results: Pat
 
 def finished(results: Path, cfgs) -> list:
     """``(cfg, metrics)`` of the table's finished fits, each mesh's in the order paper, fast, quality, short."""
-    order = {"paper": 0, "fast": 1, "quality": 2, "short": 3}
+    order = {name: i for i, name in enumerate(NAMES)}
     return [(cfg, {"label": p.parent.name, **json.loads(p.read_text())}) for cfg in cfgs
             for p in sorted((folder(results) / cfg["mesh"]).glob("*/metrics.json"),
                             key=lambda p: order.get(p.parent.name, 3))]
@@ -102,7 +109,7 @@ def table(fits: list) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mesh", nargs="+", default=list(MESHES))
-    ap.add_argument("--only", nargs="+", choices=("paper", "fast", "quality", "short"), metavar="LABEL",
+    ap.add_argument("--only", nargs="+", choices=NAMES, metavar="LABEL",
                     help="fit only these of a mesh's presets (default: all)")
     ap.add_argument("--collect-only", action="store_true", help="only rebuild the table")
     args = apply_run_args(add_run_args(ap).parse_args(argv))
@@ -113,7 +120,7 @@ def main(argv=None) -> int:
     if not args.collect_only:
         for cfg in cfgs:
             for label, preset, overrides in plans(cfg, args.iters):
-                if args.only and label.split(" ")[0] not in args.only:
+                if args.only and name_of(label) not in args.only:
                     continue
                 m = fit_preset(cfg, label, preset, overrides, args.results, args.device, not args.quiet)
                 print(f"{cfg['mesh']} {label}: AAD {m['output_aad_deg']:.2f} deg in {m['wall_time_s']:.0f} s "
