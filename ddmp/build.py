@@ -38,7 +38,7 @@ def library(source: Path, what: str) -> Path:
     ``RuntimeError`` / ``OSError`` / ``subprocess.SubprocessError`` where it cannot be built."""
     headers = [h.read_bytes() for h in sorted(source.parent.glob("*.h"))]      # what the sources include
     key = hashlib.sha256(b"\0".join([source.read_bytes(), *headers, torch.__version__.encode(),
-                                     cpu_flags().encode(), " ".join(flags()).encode()])).hexdigest()[:16]
+                                     march_key().encode(), " ".join(flags()).encode()])).hexdigest()[:16]
     target = cache_dir() / f"{source.stem}-{key}.so"
     if target.is_file():
         return target
@@ -85,8 +85,9 @@ def load_once(source: Path, what: str, instead: str, switch: str = "DDMP_KERNELS
     return _LOADED[key]
 
 
-def cpu_flags() -> str:
-    """The chip's flags line of ``/proc/cpuinfo`` (what ``-march=native`` compiles for)."""
+def march_key() -> str:
+    """The chip's whole flags line of ``/proc/cpuinfo`` (what ``-march=native`` compiles for), as
+    part of a library's cache key; :func:`ddmp.runtime.cpu_flags` is the parsed set, for decisions."""
     try:
         with open("/proc/cpuinfo") as fh:
             return next((line for line in fh if line.startswith(("flags", "Features"))), platform.processor())
