@@ -218,6 +218,10 @@ FEWEST = {                                  # in the order they were fitted
     "fast-warmup-it350": {**_FAST, "iterations": 350, "lr_warmup": 50},
     # which ended twelve at 1.43 deg (fast-it350: 2.04, cad-fast's 450: 1.52); so cad-fast's length with it
     "fast-warmup-it450": {**_FAST, "iterations": 450, "lr_warmup": 50},
+    # fandisk only (the 150 s target's mesh; twelve missed at 350 already): how few iterations of
+    # cad-fast with the warm-up end at the paper there (350 ended at 1.77, its curve 1.84 at 300)
+    "fast-warmup-it300": {**_FAST, "iterations": 300, "lr_warmup": 50},
+    "fast-warmup-it250": {**_FAST, "iterations": 250, "lr_warmup": 50},
 }
 #: the candidate the shipped ``cad-hq-short`` preset is made of (SHORT_PRESET), as ``select`` chose
 FEWEST_PRESET = "warmup-it600"
