@@ -80,7 +80,7 @@ def finished(results: Path, cfgs) -> list:
     order = {name: i for i, name in enumerate(NAMES)}
     return [(cfg, {"label": p.parent.name, **json.loads(p.read_text())}) for cfg in cfgs
             for p in sorted((folder(results) / cfg["mesh"]).glob("*/metrics.json"),
-                            key=lambda p: order.get(p.parent.name, 3))]
+                            key=lambda p: order.get(p.parent.name, len(NAMES)))]
 
 
 def machines(fits: list) -> str:
