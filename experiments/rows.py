@@ -9,6 +9,7 @@ level and seed) and, for DDMP, the preset and the config fields of the variant.
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import subprocess
 import time
@@ -18,6 +19,7 @@ import yaml
 
 from ddmp.errors import InputError
 from ddmp.io.data import find_mesh, relative_to_data
+from ddmp.io.files import write_text_atomic
 from ddmp.io.meshfile import load, save
 from ddmp.mesh import Mesh
 from ddmp.noise import add_noise
@@ -52,9 +54,9 @@ def configs(table: int, mesh=None, variant=None, folder=None) -> list:
     return out
 
 
-def inputs(cfg: dict, results: Path = RESULTS) -> tuple:
-    """(noisy, gt) meshes of a row; synthesized inputs are made with a fixed seed and kept for
-    inspection under ``results/inputs``."""
+def inputs(cfg: dict, results: Path = RESULTS, keep: bool = True) -> tuple:
+    """(noisy, gt) meshes of a row; synthesized inputs are made with a fixed seed and, with
+    ``keep``, kept for inspection under ``results/inputs``."""
     if cfg["input"] == "no data":
         raise InputError(f"{cfg['mesh']}: mesh not available here (the official datasets.zip has it: make data)")
     gt = load(find_mesh(cfg["mesh"], "gt"))
@@ -63,9 +65,38 @@ def inputs(cfg: dict, results: Path = RESULTS) -> tuple:
     level, seed = cfg["noise_level"], cfg["noise_seed"]
     path = results / "inputs" / f"{cfg['mesh']}_noise_{level}_seed{seed}.obj"
     V = add_noise(gt.V, gt.F, level, "gaussian", seed)
-    if not path.exists():
+    if keep and not path.exists():
         save(path, V, gt.F)
     return Mesh(V, gt.F, str(path)), gt
+
+
+def input_scores(cfg: dict) -> dict:
+    """``ddmp.metrics.evaluate`` of a row's noisy input against its ground truth (the tables'
+    Input rows), kept in ``input_scores.json`` of the build cache (``~/.cache/ddmp``): the
+    Hausdorff distances of the 100k-face meshes take seconds, and every collect of a table asks
+    for them all. The key holds the files' path, size and mtime, the noise and the sources of
+    ``ddmp/metrics.py`` and ``ddmp/noise.py``, so that a changed mesh, metric or noise is scored again."""
+    from ddmp import metrics, noise
+    from ddmp.build import cache_dir
+    files = [find_mesh(cfg["mesh"], "gt")] + ([find_mesh(cfg["mesh"], "noise")] if cfg["input"] == "exact" else [])
+    ident = [cfg["mesh"], cfg["input"], cfg.get("noise_level"), cfg.get("noise_seed"),
+             [(str(p.resolve()), p.stat().st_size, p.stat().st_mtime_ns) for p in files],
+             [hashlib.sha1(Path(m.__file__).read_bytes()).hexdigest() for m in (metrics, noise)]]
+    key = hashlib.sha1(json.dumps(ident).encode()).hexdigest()
+    path = cache_dir() / "input_scores.json"
+    try:
+        cache = json.loads(path.read_text())
+    except (OSError, ValueError):
+        cache = {}
+    if key not in cache:
+        noisy, gt = inputs(cfg, keep=False)
+        cache = {k: v for k, v in cache.items() if all(Path(f[0]).exists() for f in v["files"])}   # no dead entries
+        cache[key] = {"files": ident[4], "scores": metrics.evaluate(noisy.V, noisy.F, gt.V, gt.F)}
+        try:
+            write_text_atomic(path, json.dumps(cache))
+        except OSError:
+            pass                        # a read-only cache only costs the time again
+    return cache[key]["scores"]
 
 
 def full_iterations(cfg: dict):

@@ -20,7 +20,6 @@ from pathlib import Path
 
 from ddmp.errors import DDMPError, InputError
 from ddmp.io.files import markdown_table, write_csv_atomic, write_text_atomic
-from ddmp.metrics import evaluate
 from ddmp.runs import finished, fit_into
 
 from . import judging, rows
@@ -87,7 +86,7 @@ def collect(table: int, results: Path = RESULTS, folder=None) -> list:
         found = rows.finished_run(cfg, results) if cfg is not None else None
         metrics = None if found is None else finished(found)
         if variant == "Input":
-            row.update(_input_row(mesh, m, results, input_scores))
+            row.update(_input_row(mesh, m, input_scores))
         elif variant in NOT_IMPLEMENTED.get(table, ()):
             row["status"] = "not implemented"
         elif m["input"] == "no data":
@@ -100,13 +99,12 @@ def collect(table: int, results: Path = RESULTS, folder=None) -> list:
     return out
 
 
-def _input_row(mesh: str, m: dict, results: Path, cache: dict) -> dict:
+def _input_row(mesh: str, m: dict, cache: dict) -> dict:
     """The "Input" row of a mesh: the noisy input scored against its ground truth."""
     if mesh not in cache and m["input"] != "no data":
         try:
-            noisy, gt = rows.inputs({"mesh": mesh, "input": m["input"], "noise_level": float(m["noise_level"] or 0),
-                                     "noise_seed": 0}, results)
-            cache[mesh] = evaluate(noisy.V, noisy.F, gt.V, gt.F)
+            cache[mesh] = rows.input_scores({"mesh": mesh, "input": m["input"], "noise_seed": 0,
+                                             "noise_level": float(m["noise_level"] or 0)})
         except InputError:
             pass
     s = cache.get(mesh)

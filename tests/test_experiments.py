@@ -45,6 +45,30 @@ def test_collect_without_runs(results):
     assert status[("fandisk", "DDMP")] == "not run"
 
 
+def test_the_input_row_scores_the_rows_input_and_a_changed_file_again(results, data, monkeypatch):
+    """The Input row is the noisy input (here synthesized: 0.2 x mean edge, seed 0) scored against
+    its ground truth; the score is kept for the same files, and a changed file is scored again."""
+    import ddmp.metrics
+    from ddmp import shapes
+    from ddmp.io.meshfile import save
+    from ddmp.noise import add_noise
+    evaluate, calls = ddmp.metrics.evaluate, []
+    monkeypatch.setattr(ddmp.metrics, "evaluate", lambda *a: calls.append(1) or evaluate(*a))
+
+    def input_row():
+        return [r for r in runner.collect(1, results) if (r["mesh"], r["variant"]) == ("part-lp", "Input")][0]
+
+    def expected(segments):
+        V, F = shapes.flanged_ring(segments)
+        return evaluate(add_noise(V, F, 0.2, "gaussian", 0), F, V, F)["aad_deg"]
+    assert input_row()["status"] == "input" and input_row()["aad_deg"] == pytest.approx(expected(8))
+    assert len(calls) == 1                                     # the second collect read it back
+    V, F = shapes.flanged_ring(10)
+    save(data / "part-lp" / "part-lp_gt.obj", V, F)
+    assert input_row()["aad_deg"] == pytest.approx(expected(10)) != pytest.approx(expected(8))
+    assert len(calls) == 2
+
+
 def fake_run(results, mesh, slug, aad, iterations=1000, ahd=0.5e-3):
     d = results / "runs" / mesh / slug
     d.mkdir(parents=True)

@@ -26,8 +26,9 @@ def noisy_ring():
 
 @pytest.fixture(scope="module")
 def fitted(noisy_ring):
+    """The ring's fit at 60 iterations, seed 0, in fp32 (also the reference of the bf16 test)."""
     noisy, gt = noisy_ring
-    return denoise(noisy, gt=gt, preset="cad", iterations=100)
+    return denoise(noisy, gt=gt, preset="cad", iterations=60, seed=0)
 
 
 def test_end_to_end_halves_aad(fitted):
@@ -36,7 +37,7 @@ def test_end_to_end_halves_aad(fitted):
     assert m["output_aad_deg"] < 0.5 * m["input_aad_deg"]
     assert m["output_ahd"] < m["input_ahd"]
     curve = [h["aad_deg"] for h in fitted.history if "aad_deg" in h]
-    assert len(curve) == 10 and curve[-1] < curve[0]
+    assert len(curve) == 6 and curve[-1] < curve[0]          # every 10 iterations
     assert curve[-1] == pytest.approx(m["output_aad_deg"], abs=1e-4)   # same mesh, other frame
 
 
@@ -149,11 +150,11 @@ def test_old_checkpoint_key_still_works_with_a_warning(noisy_ring):
             ddmp.config.from_dict({"checkpoint": True, "low_memory": False})
 
 
-def test_bf16_stays_close_to_fp32(noisy_ring):
-    """bf16 autocast gives about the fp32 result: AAD within 1 deg after 60 iterations on a
-    3,000-face part whose input AAD is about 28 deg (measured here: about 0.1 deg apart)."""
+def test_bf16_stays_close_to_fp32(noisy_ring, fitted):
+    """bf16 autocast gives about the fp32 result: AAD within 1 deg after 60 iterations on an
+    832-face part whose input AAD is about 28 deg (measured here: 0.01 deg apart)."""
     noisy, gt = noisy_ring
-    fp32 = denoise(noisy, gt=gt, preset="cad", iterations=60, seed=0)
+    fp32 = fitted
     bf16 = denoise(noisy, gt=gt, preset="cad", iterations=60, seed=0, precision="bf16")
     assert np.isfinite(bf16.mesh.V).all()
     assert bf16.metrics["output_aad_deg"] < 0.5 * bf16.metrics["input_aad_deg"]
