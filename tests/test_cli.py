@@ -224,15 +224,20 @@ def test_huge_pages_env_adds_glibcs_tunable_once():
     assert huge_pages_env({}, "never") is None and huge_pages_env({}, "") is None   # no THP, or unknown
 
 
-def test_the_low_memory_command_runs_itself_again_with_huge_pages(pair, tmp_path):
+def test_the_low_memory_command_runs_itself_again_with_huge_pages(pair, tmp_path, cli, monkeypatch):
     """The console entry re-executes itself once for --low-memory (glibc reads the tunable at
-    start-up only); the fit records whether it ran with it."""
+    start-up only); the fit records whether it ran with it. Opted out, nothing runs again
+    (huge_pages_env, above), so that case runs in this process."""
     from ddmp.runtime import _thp_mode
     noisy, _ = pair
     env = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "DDMP_HUGE_PAGES")}
-    for extra, want in (({}, _thp_mode() in ("always", "madvise")), ({"DDMP_HUGE_PAGES": "0"}, False)):
-        out = tmp_path / f"o{len(extra)}"
-        r = subprocess.run([sys.executable, "-m", "ddmp", "denoise", str(noisy), "--low-memory", "--iters", "1",
-                            "--quiet", "-o", str(out)], capture_output=True, text=True, env={**env, **extra})
-        assert r.returncode == 0, r.stderr[-1000:]
-        assert json.loads((out / "metrics.json").read_text())["huge_pages"] is want
+    r = subprocess.run([sys.executable, "-m", "ddmp", "denoise", str(noisy), "--low-memory", "--iters", "1",
+                        "--quiet", "-o", str(tmp_path / "on")], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr[-1000:]
+    want = _thp_mode() in ("always", "madvise")
+    assert json.loads((tmp_path / "on" / "metrics.json").read_text())["huge_pages"] is want
+    monkeypatch.delenv("GLIBC_TUNABLES", raising=False)
+    monkeypatch.setenv("DDMP_HUGE_PAGES", "0")
+    code, _, err = cli("denoise", noisy, "--low-memory", "--iters", 1, "--quiet", "-o", tmp_path / "off")
+    assert code == 0, err
+    assert json.loads((tmp_path / "off" / "metrics.json").read_text())["huge_pages"] is False
