@@ -75,7 +75,8 @@ def input_scores(cfg: dict) -> dict:
     Input rows), kept in ``input_scores.json`` of the build cache (``~/.cache/ddmp``): the
     Hausdorff distances of the 100k-face meshes take seconds, and every collect of a table asks
     for them all. The key holds the files' path, size and mtime, the noise and the sources of
-    ``ddmp/metrics.py`` and ``ddmp/noise.py``, so that a changed mesh, metric or noise is scored again."""
+    ``ddmp/metrics.py`` and ``ddmp/noise.py``, so that a changed mesh, metric or noise is scored
+    again; the entries of changed or vanished files are dropped."""
     from ddmp import metrics, noise
     from ddmp.build import cache_dir
     files = [find_mesh(cfg["mesh"], "gt")] + ([find_mesh(cfg["mesh"], "noise")] if cfg["input"] == "exact" else [])
@@ -88,15 +89,25 @@ def input_scores(cfg: dict) -> dict:
         cache = json.loads(path.read_text())
     except (OSError, ValueError):
         cache = {}
-    if key not in cache:
+    cache = cache if isinstance(cache, dict) else {}
+    if not isinstance(cache.get(key), dict) or "scores" not in cache[key]:
         noisy, gt = inputs(cfg, keep=False)
-        cache = {k: v for k, v in cache.items() if all(Path(f[0]).exists() for f in v["files"])}   # no dead entries
+        cache = {k: v for k, v in cache.items() if _alive(v)}
         cache[key] = {"files": ident[4], "scores": metrics.evaluate(noisy.V, noisy.F, gt.V, gt.F)}
         try:
             write_text_atomic(path, json.dumps(cache))
         except OSError:
             pass                        # a read-only cache only costs the time again
     return cache[key]["scores"]
+
+
+def _alive(entry) -> bool:
+    """Whether a kept input score's files are all still there, unchanged (the others are dropped)."""
+    try:
+        stats = [(Path(path).stat(), size, mtime) for path, size, mtime in entry["files"]]
+    except (OSError, TypeError, KeyError, ValueError):
+        return False
+    return all(s.st_size == size and s.st_mtime_ns == mtime for s, size, mtime in stats)
 
 
 def full_iterations(cfg: dict):

@@ -45,13 +45,19 @@ def test_collect_without_runs(results):
     assert status[("fandisk", "DDMP")] == "not run"
 
 
-def test_the_input_row_scores_the_rows_input_and_a_changed_file_again(results, data, monkeypatch):
+def test_the_input_row_scores_the_rows_input_and_a_changed_file_again(results, data, monkeypatch, tmp_path):
     """The Input row is the noisy input (here synthesized: 0.2 x mean edge, seed 0) scored against
-    its ground truth; the score is kept for the same files, and a changed file is scored again."""
+    its ground truth; the score is kept for the same files, a changed file is scored again, and a
+    kept file that is not JSON of this kind is only a miss."""
+    import ddmp.io.data
     import ddmp.metrics
     from ddmp import shapes
     from ddmp.io.meshfile import save
     from ddmp.noise import add_noise
+    monkeypatch.setattr(ddmp.io.data, "search_path", lambda: [data])    # not the paper's meshes beside the checkout
+    monkeypatch.setenv("DDMP_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "cache").mkdir()
+    (tmp_path / "cache" / "input_scores.json").write_text('{"x": 1, "y": {"files": 5}}')
     evaluate, calls = ddmp.metrics.evaluate, []
     monkeypatch.setattr(ddmp.metrics, "evaluate", lambda *a: calls.append(1) or evaluate(*a))
 
@@ -67,6 +73,9 @@ def test_the_input_row_scores_the_rows_input_and_a_changed_file_again(results, d
     save(data / "part-lp" / "part-lp_gt.obj", V, F)
     assert input_row()["aad_deg"] == pytest.approx(expected(10)) != pytest.approx(expected(8))
     assert len(calls) == 2
+    assert len(json.loads((tmp_path / "cache" / "input_scores.json").read_text())) == 1   # the dead ones dropped
+    (tmp_path / "cache" / "input_scores.json").write_text("[1, 2]")
+    assert input_row()["aad_deg"] == pytest.approx(expected(10)) and len(calls) == 3
 
 
 def fake_run(results, mesh, slug, aad, iterations=1000, ahd=0.5e-3):
