@@ -10,7 +10,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result bench-kernels early-stop bench-memory movement-stop fewest
+.PHONY: install install-extras bench-viewer demo test test-times data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result bench-kernels early-stop bench-memory movement-stop fewest
 
 install: $(STAMP)
 
@@ -34,6 +34,11 @@ install-extras: $(EXTRAS_STAMP)
 test: install $(EXTRAS_STAMP)
 	$(BIN)/ruff check .
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
+
+# The suite with each test's CPU seconds (which holds on a busy machine, unlike wall time), largest first
+test-times: install $(EXTRAS_STAMP)
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q --cpu-times test_cpu_times.txt
+	head -20 test_cpu_times.txt
 
 # Reproduce the paper's tables (CPU: hours at 1000 iterations; pass ARGS="--iters 50" for a quick pass,
 # ARGS="--device cuda" on a GPU). Finished runs are reused; results land in experiments/results/.

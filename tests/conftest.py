@@ -57,3 +57,6 @@ def cli(capsys):
         out, err = capsys.readouterr()
         return code, out, err
     return _run
+
+
+pytest_plugins = ["cpu_times"]         # --cpu-times FILE (tests/cpu_times.py; `make test-times`)
