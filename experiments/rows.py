@@ -80,8 +80,8 @@ def input_scores(cfg: dict) -> dict:
     from ddmp import metrics, noise
     from ddmp.build import cache_dir
     files = [find_mesh(cfg["mesh"], "gt")] + ([find_mesh(cfg["mesh"], "noise")] if cfg["input"] == "exact" else [])
-    ident = [cfg["mesh"], cfg["input"], cfg.get("noise_level"), cfg.get("noise_seed"),
-             [(str(p.resolve()), p.stat().st_size, p.stat().st_mtime_ns) for p in files],
+    stamps = [(str(p.resolve()), p.stat().st_size, p.stat().st_mtime_ns) for p in files]
+    ident = [cfg["mesh"], cfg["input"], cfg.get("noise_level"), cfg.get("noise_seed"), stamps,
              [hashlib.sha1(Path(m.__file__).read_bytes()).hexdigest() for m in (metrics, noise)]]
     key = hashlib.sha1(json.dumps(ident).encode()).hexdigest()
     path = cache_dir() / "input_scores.json"
@@ -93,7 +93,7 @@ def input_scores(cfg: dict) -> dict:
     if not isinstance(cache.get(key), dict) or "scores" not in cache[key]:
         noisy, gt = inputs(cfg, keep=False)
         cache = {k: v for k, v in cache.items() if _alive(v)}
-        cache[key] = {"files": ident[4], "scores": metrics.evaluate(noisy.V, noisy.F, gt.V, gt.F)}
+        cache[key] = {"files": stamps, "scores": metrics.evaluate(noisy.V, noisy.F, gt.V, gt.F)}
         try:
             write_text_atomic(path, json.dumps(cache))
         except OSError:

@@ -75,7 +75,7 @@ def run_on_ray(todo: list, args) -> None:
 def collect(table: int, results: Path = RESULTS, folder=None) -> list:
     """One row per paper row: ours (from ``results``, for the row configs in ``folder``) beside
     the paper's, or why there is none."""
-    info, out, input_scores = meshes(), [], {}
+    info, out = meshes(), []
     ours = {(c["mesh"], c["variant"]): c for c in rows.configs(table, folder=folder)}
     for (mesh, variant), p in rows.paper(table).items():
         m = info[mesh]
@@ -86,7 +86,7 @@ def collect(table: int, results: Path = RESULTS, folder=None) -> list:
         found = rows.finished_run(cfg, results) if cfg is not None else None
         metrics = None if found is None else finished(found)
         if variant == "Input":
-            row.update(_input_row(mesh, m, input_scores))
+            row.update(_input_row(mesh, m))
         elif variant in NOT_IMPLEMENTED.get(table, ()):
             row["status"] = "not implemented"
         elif m["input"] == "no data":
@@ -99,15 +99,15 @@ def collect(table: int, results: Path = RESULTS, folder=None) -> list:
     return out
 
 
-def _input_row(mesh: str, m: dict, cache: dict) -> dict:
+def _input_row(mesh: str, m: dict) -> dict:
     """The "Input" row of a mesh: the noisy input scored against its ground truth."""
-    if mesh not in cache and m["input"] != "no data":
+    s = None
+    if m["input"] != "no data":
         try:
-            cache[mesh] = rows.input_scores({"mesh": mesh, "input": m["input"], "noise_seed": 0,
-                                             "noise_level": float(m["noise_level"] or 0)})
+            s = rows.input_scores({"mesh": mesh, "input": m["input"], "noise_seed": 0,
+                                   "noise_level": float(m["noise_level"] or 0)})
         except InputError:
             pass
-    s = cache.get(mesh)
     return {"status": "no data" if s is None else "input", "aad_deg": s and s["aad_deg"],
             "ahd_1e-3": s and s["ahd"] * 1e3}
 
