@@ -215,24 +215,6 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     return rec
 
 
-def cpu_model() -> str:
-    """The CPU's model name (Linux) and its widest matrix/vector unit, since the shared machines of
-    one kind are not all the same chip, and two of them (with and without AMX) share one name."""
-    from ddmp.runtime import cpu_flags
-    name = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    flags = cpu_flags()
-    unit = next((label for flag, label in (("amx_bf16", "AMX-BF16"), ("avx512f", "AVX-512, no AMX"),
-                                           ("avx2", "AVX2")) if flag in flags), "")
-    return f"{name} [{unit}]" if name and unit else name
-
-
 def table(rows) -> str:
     head = ("faces", "build s", "it s", "posnet", "normnet", "losses", "backward", "step", "floor s", "x floor",
             "traffic s", "bound x", "RSS MB", "thr", "bnf/gnf s", "load before/after")
@@ -281,7 +263,7 @@ def main(argv=None):
         print(f"{rows[-1]['faces']} faces: {rows[-1]['iteration_s']['iteration']} s/iteration "
               f"({rows[-1]['ratio_to_floor']} x floor)", file=sys.stderr)
     import ddmp
-    from ddmp.runtime import has_fast_bf16
+    from ddmp.runtime import cpu_model, has_fast_bf16
     result = {"machine": {"platform": platform.platform(), "processor": platform.processor(), "cpu": cpu_model(),
                           "cpus": os.cpu_count(), "fast_bf16": has_fast_bf16(args.device), "torch": torch.__version__,
                           "ddmp": ddmp.__version__},

@@ -34,8 +34,8 @@ def main(argv=None) -> int:
     import torch
     from torch import nn
 
-    from bench.bench import cpu_model
     from ddmp.fused_norm import available, batch_norm_leaky_relu
+    from ddmp.runtime import cpu_model
     torch.set_num_threads(args.threads)
 
     def eager(h, w, b, rm, rv):

@@ -88,9 +88,10 @@ def main(argv=None) -> int:
     ap.add_argument("--trim-mb", type=int, default=256, help="heap: return the heap's top beyond this")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "huge_pages.json")
     args = ap.parse_args(argv)
-    from bench.bench import cpu_model, ring_for
+    from bench.bench import ring_for
     from ddmp.io.meshfile import save
     from ddmp.noise import gaussian_noise
+    from ddmp.runtime import cpu_model
     V, F = ring_for(args.faces)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

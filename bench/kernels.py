@@ -48,11 +48,11 @@ def run_one(faces: int, precision: str, rounds: int, preset: str, low_memory: bo
             lever: str = "propagation") -> dict:
     import torch
 
-    from bench.bench import cpu_model, ring_for
+    from bench.bench import ring_for
     from ddmp import Mesh, fused_norm, propagation
     from ddmp.config import load_config
     from ddmp.fit import setup, step
-    from ddmp.runtime import huge_pages_on, release_freed_memory_promptly
+    from ddmp.runtime import cpu_model, huge_pages_on, release_freed_memory_promptly
 
     V, F = ring_for(faces)
     cfg = load_config(preset, precision=precision, low_memory=low_memory)

@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     adj_t = face_graph(F).adj_t
     fns = paths(adj_t)
     dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[args.dtype]
-    from bench.bench import cpu_model
+    from ddmp.runtime import cpu_model
     rec = {"faces": int(F.shape[0]), "threads": args.threads, "repeats": args.repeats, "dtype": args.dtype,
            "cpu": cpu_model(),
            "load_before": os.getloadavg(), "ms": {}}

@@ -173,8 +173,7 @@ def _write(out: Path, rows: list, argv) -> None:
     import platform
 
     from ddmp.io.files import write_text_atomic
-
-    from .bench import cpu_model
+    from ddmp.runtime import cpu_model
     rows = sorted(rows, key=lambda r: (_key(r), r["faces"]))
     by_mode = {m: [r for r in rows if _key(r) == m] for m in sorted({_key(r) for r in rows})}
     slopes = {m: exponents(rs) for m, rs in by_mode.items()}

@@ -40,6 +40,7 @@ from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
 from .runtime import (
     check_memory,
     huge_pages_on,
+    machine,
     release_freed_memory_promptly,
     resolve_device,
     resolve_precision,
@@ -122,6 +123,7 @@ class Progress:
     history: list = field(default_factory=list)       # their records
     elapsed_s: float = 0.0                            # fitting wall time before this process (resumed)
     resumed_at: list = field(default_factory=list)    # the step counts it was resumed at
+    machines: list = field(default_factory=list)      # what each part ran on (the first, then each resume)
 
     TENSORS = ("x_out", "n_out", "x_avg", "x_sampled")
 
@@ -165,7 +167,9 @@ class FitState:
         # .get: a checkpoint from before a tensor was added to Progress
         tensors = {k: None if d.get(k) is None else d[k].to(device) for k in Progress.TENSORS}
         self.progress = Progress(**tensors, iteration=d["iteration"], history=list(d["history"]),
-                                 elapsed_s=d["elapsed_s"], resumed_at=[*d["resumed_at"], d["iteration"]])
+                                 elapsed_s=d["elapsed_s"], resumed_at=[*d["resumed_at"], d["iteration"]],
+                                 machines=[*d.get("machines", ["not recorded"] * (len(d["resumed_at"]) + 1)),
+                                           machine(device)])
         self._cache.clear()
 
     def fingerprint(self) -> dict:
@@ -243,7 +247,7 @@ def init_state(p: Problem, cfg: Config, frame: InputFrame) -> FitState:
     lrs = [cfg.lr_pos] * (posnet is not None) + [cfg.lr_nrm] * (normnet is not None)
     optimizers = [torch.optim.Adam(n.parameters(), lr=lr, betas=cfg.betas) for n, lr in zip(nets, lrs)]
     model = Model(posnet, normnet, z, optimizers, [lr_scheduler(o, cfg) for o in optimizers])
-    return FitState(cfg, p, frame, model, Progress(x_out=p.x_in))
+    return FitState(cfg, p, frame, model, Progress(x_out=p.x_in, machines=[machine(device)]))
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
@@ -517,8 +521,9 @@ def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, req
                "precision": cfg.precision, **({"precision_requested": requested} if requested != cfg.precision else {}),
                **times, "s_per_iteration": round(wall / max(pr.iteration, 1), 4),
                **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
-               **({"resumed_at": pr.resumed_at} if pr.resumed_at else {}),
-               "device": str(device), "threads": torch.get_num_threads(),
+               **({"resumed_at": pr.resumed_at, "machines": pr.machines} if pr.resumed_at else {}),
+               "device": str(device), "machine": machine(device),
+               "threads": torch.get_num_threads(),
                **({"huge_pages": huge_pages_on(), "alloc_cache": run["alloc_cache"]} if cfg.low_memory else {}),
                **({"propagation": propagation.status()} if device.type == "cpu" else {}),
                **({"fused_norm": "compiled" if fused_norm.available() else "torch"}

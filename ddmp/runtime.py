@@ -68,6 +68,29 @@ def cpu_flags() -> frozenset:
     return frozenset()
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux) and its widest matrix/vector unit, since the shared machines of
+    one kind are not all the same chip, and two of them (with and without AMX) share one name."""
+    name = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            name = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
+    except OSError:
+        pass
+    flags = cpu_flags()
+    unit = next((label for flag, label in (("amx_bf16", "AMX-BF16"), ("avx512f", "AVX-512, no AMX"),
+                                           ("avx2", "AVX2")) if flag in flags), "")
+    name = name or platform.processor() or platform.machine()
+    return f"{name} [{unit}]" if unit else name
+
+
+def machine(device) -> str:
+    """What a fit's timings were taken on: the GPU's name for a CUDA device, else :func:`cpu_model`."""
+    import torch
+    device = torch.device(device)
+    return torch.cuda.get_device_name(device) if device.type == "cuda" else cpu_model()
+
+
 def has_fast_bf16(device) -> bool:
     """Whether bf16 matrix products run faster than fp32 here: a CPU with AMX-BF16 (Intel Xeon
     since Sapphire Rapids), or a CUDA GPU of compute capability 8.0 or more (Ampere and later).

@@ -48,7 +48,7 @@ def fit_bf16(mesh: str, preset: str, progress: bool, device=None, results: Path 
     (cfg,) = rows.configs(1, mesh, "ddmp")
     load = os.getloadavg()
     result = rows.fit_row(cfg, preset=preset, device=device, progress=progress, results=results, precision="bf16")
-    from bench.bench import cpu_model
+    from ddmp.runtime import cpu_model
     m = {**result.metrics, "cpu": cpu_model(), "load_before": load, "load_after": os.getloadavg()}
     write_text_atomic(result_path(mesh, preset, out), json.dumps(m, indent=1))
     return m

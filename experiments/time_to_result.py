@@ -56,7 +56,7 @@ def folder(results: Path) -> Path:
 
 
 def this_cpu() -> str:
-    from bench.bench import cpu_model
+    from ddmp.runtime import cpu_model
     return f"{cpu_model()} ({os.cpu_count()} CPUs)"
 
 

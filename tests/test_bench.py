@@ -70,6 +70,6 @@ def test_cpu_model_tells_the_chips_with_and_without_amx_apart(monkeypatch):
     for flags, unit in ((("avx2", "avx512f", "amx_bf16"), "[AMX-BF16]"), (("avx2", "avx512f"), "[AVX-512, no AMX]"),
                         (("avx2",), "[AVX2]")):
         monkeypatch.setattr(ddmp.runtime, "cpu_flags", lambda flags=flags: frozenset(flags))
-        seen[unit] = bench.cpu_model()
+        seen[unit] = ddmp.runtime.cpu_model()
         assert seen[unit].endswith(" " + unit)
     assert len({name.rsplit(" [", 1)[0] for name in seen.values()}) == 1

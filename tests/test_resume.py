@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from ddmp import Mesh, denoise, shapes
+from ddmp import Mesh, denoise, runtime, shapes
 from ddmp.errors import InputError
 from ddmp.noise import gaussian_noise
 
@@ -64,6 +64,29 @@ def test_a_checkpoint_of_a_finished_fit_gives_its_result_without_fitting(tmp_pat
     again = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=100)
     assert np.array_equal(first.mesh.V, again.mesh.V)
     assert again.metrics["resumed_at"] == [4] and len(again.history) == 4
+
+
+def test_the_metrics_name_the_machine_of_each_part_of_a_resumed_fit(tmp_path, monkeypatch):
+    """Timings are only comparable on one chip, and a stopped fit may go on on another machine."""
+    import ddmp.fit
+    noisy, _ = part()
+    ckpt = tmp_path / "c.pt"
+    with pytest.raises(KeyboardInterrupt):
+        denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1, hooks=[StopAt(2)])
+    old = torch.load(ckpt, weights_only=False)
+    assert old["machines"] == [runtime.machine("cpu")]
+    monkeypatch.setattr(ddmp.fit, "machine", lambda device: "another chip [AVX2]")
+    resumed = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1)
+    assert resumed.metrics["machine"] == "another chip [AVX2]"
+    assert resumed.metrics["machines"] == [runtime.machine("cpu"), "another chip [AVX2]"]
+    assert resumed.metrics["resumed_at"] == [1]      # the stop came in step 2, before its checkpoint
+    # a checkpoint written before machines were recorded: its parts say so
+    del old["machines"]
+    torch.save(old, ckpt)
+    again = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1)
+    assert again.metrics["machines"] == ["not recorded", "another chip [AVX2]"]
+    fresh = denoise(noisy, preset="cad", iterations=2)
+    assert fresh.metrics["machine"] == "another chip [AVX2]" and "machines" not in fresh.metrics
 
 
 def test_a_checkpoint_of_another_config_or_mesh_is_refused(tmp_path):
