@@ -83,11 +83,18 @@ def _same_bits(op: Callable, dtype: torch.dtype, width: int) -> bool:
     """Whether ``op`` gives torch's bits at this dtype and width, probed once per process.
 
     torch's product (MKL on x86) has its own code for some narrow widths (on the Xeon of session 13:
-    multiples of 4 up to 24), with another order of summation; those stay with torch.
+    multiples of 4 up to 24), with another order of summation; those stay with torch. On the AMD
+    EPYC of session 21 it sums rows of more than 4 entries in another order at every width.
+
+    bf16 needs the float32 probe too: torch's bf16 product is its float32 product rounded, so the
+    kernel gives its bits for every input exactly where the float32 sums agree. Where they do not,
+    the rounding hides most differences, and a bf16 probe alone passed while 0.1 % of a real
+    graph's outputs differed (the AMD EPYC, ``tests/test_propagation.py``).
     """
     key = (dtype, width)
     if key not in _SAME:
-        _SAME[key] = dtype in KERNEL_DTYPES and _probe(op, dtype, width)
+        _SAME[key] = dtype in KERNEL_DTYPES and _probe(op, dtype, width) \
+            and (dtype == torch.float32 or _same_bits(op, torch.float32, width))
     return _SAME[key]
 
 

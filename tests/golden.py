@@ -1,20 +1,25 @@
-"""Same-seed outputs of a few small fits, recorded once, so that a refactor of the fitting code
-can be checked to change nothing, bit for bit.
+"""Same-seed outputs of a few small fits, recorded once per kind of chip, so that a refactor of the
+fitting code can be checked to change nothing, bit for bit.
 
-    python tests/golden.py          # (re)record tests/data/golden.npz -- only when a change is
-                                      # *meant* to alter the numbers; say so in the commit
+    python tests/golden.py          # (re)record this chip's file in tests/data/golden/ -- only for a
+                                      # chip without one, or when a change is *meant* to alter the
+                                      # numbers (then every chip's file is stale; say so in the commit)
 
 Each case is a 12-iteration fit of a 12-segment procedural part (480 faces) with one thread, with
-E_bnf switched on after 5 iterations so that every loss term takes part.
+E_bnf switched on after 5 iterations so that every loss term takes part. A chip is its vendor and
+its vector units (:func:`chip`): torch's kernels (MKL's on x86) sum in another order on another
+chip, and these fits amplify a difference in the last bit to several percent of the loss within six
+iterations, so a recording is only a bit-for-bit reference on its own kind of chip.
 """
 from __future__ import annotations
 
+import hashlib
 import platform
 from pathlib import Path
 
 import numpy as np
 
-PATH = Path(__file__).parent / "data" / "golden.npz"
+FOLDER = Path(__file__).parent / "data" / "golden"
 ITERATIONS = 12
 # name -> (preset, config overrides): the reference presets and each branch of the loop
 CASES = {
@@ -47,25 +52,44 @@ def fit_case(name: str):
     return r.mesh.V, np.array([h["loss"] for h in r.history])
 
 
-def cpu_model() -> str:
+def chip() -> str:
+    """The CPU's vendor and its AVX/AMX flags (two Xeons here share a model name, not their units)."""
     try:
-        flags = [ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")]
-        isa = sorted({f for f in flags[0].split(":", 1)[1].split() if f.startswith(("avx", "amx"))}) if flags else []
-        return " ".join(isa) or platform.processor()
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
         return platform.processor()
+    field = {ln.split(":", 1)[0].strip(): ln.split(":", 1)[1] for ln in reversed(lines) if ":" in ln}
+    isa = sorted({f for f in field.get("flags", "").split() if f.startswith(("avx", "amx"))})
+    return " ".join([field.get("vendor_id", "").strip(), *isa]).strip() or platform.processor()
+
+
+def path_for(key: str) -> Path:
+    vendor, *isa = key.split() or ["unknown"]
+    unit = next((u for u in ("amx_bf16", "avx512f", "avx2") if u in isa), "other")
+    return FOLDER / f"{vendor}-{unit}-{hashlib.sha1(key.encode()).hexdigest()[:8]}.npz"
+
+
+def recordings() -> dict:
+    """``{chip: recorded arrays}`` of every file in :data:`FOLDER`."""
+    out = {}
+    for path in sorted(FOLDER.glob("*.npz")):
+        rec = np.load(path)
+        out[str(rec["cpu"])] = rec
+    return out
 
 
 def main() -> None:
     import torch
-    out = {"cpu": np.array(cpu_model()), "torch": np.array(torch.__version__)}
+    key = chip()
+    out = {"cpu": np.array(key), "torch": np.array(torch.__version__)}
     for name in CASES:
         V, losses = fit_case(name)
         out[f"{name}/V"], out[f"{name}/loss"] = V, losses
         print(f"{name}: final loss {losses[-1]:.6f}")
-    PATH.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(PATH, **out)
-    print(f"wrote {PATH}")
+    path = path_for(key)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **out)
+    print(f"wrote {path} ({key})")
 
 
 if __name__ == "__main__":

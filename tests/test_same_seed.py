@@ -1,24 +1,35 @@
 """A refactor of the fitting code must not change what a fixed seed gives.
 
-``tests/data/golden.npz`` holds outputs recorded by ``tests/golden.py`` before the fitting loop
-was split into prepare / step / hooks. On a CPU with the same vector instruction sets the
-outputs must be identical to the bit. On another chip, torch's kernels may sum in another order,
-so there they must agree to float32 round-off accumulated over 12 iterations (rtol 1e-4).
+``tests/data/golden/`` holds, per kind of chip (:func:`golden.chip`), the outputs that
+``tests/golden.py`` recorded: the Intel Xeon with AMX before the fitting loop was split into
+prepare / step / hooks, the AMD EPYC (AVX2) in session 21 from the code that still gave the Xeon's
+numbers on both Xeons. On a chip with a recording the outputs must be identical to the bit.
+
+On a chip without one, torch's kernels sum in another order, and these fits are chaotic: on the
+AMD EPYC a relative change of 1e-7 in the input moved the loss by 6 % at iteration 6, the same
+size as the AMX recording's distance from the AMD one. Only the first two losses (the first
+forward pass and the one after a single Adam step) are then comparable, to float32 round-off.
 """
 import golden
 import numpy as np
 import pytest
 
-RECORDED = np.load(golden.PATH)
+RECORDINGS = golden.recordings()
+
+
+def test_there_is_a_recording_and_this_chip_is_named():
+    assert RECORDINGS, f"no recording in {golden.FOLDER}"
+    assert golden.chip() and golden.path_for(golden.chip()).parent == golden.FOLDER
 
 
 @pytest.mark.parametrize("name", list(golden.CASES))
 def test_same_seed_gives_the_recorded_output(name):
     V, losses = golden.fit_case(name)
-    want_V, want_loss = RECORDED[f"{name}/V"], RECORDED[f"{name}/loss"]
-    if str(RECORDED["cpu"]) == golden.cpu_model():
-        assert np.array_equal(losses, want_loss), f"{name}: losses differ from the recorded run"
-        assert np.array_equal(V, want_V), f"{name}: max |dV| {np.abs(V - want_V).max():.3g}"
-    else:
-        np.testing.assert_allclose(losses, want_loss, rtol=1e-4)
-        np.testing.assert_allclose(V, want_V, rtol=1e-4, atol=1e-4 * np.abs(want_V).max())
+    here = RECORDINGS.get(golden.chip())
+    if here is not None:
+        assert np.array_equal(losses, here[f"{name}/loss"]), f"{name}: losses differ from this chip's recording"
+        assert np.array_equal(V, here[f"{name}/V"]), f"{name}: max |dV| {np.abs(V - here[f'{name}/V']).max():.3g}"
+        return
+    for chip, rec in RECORDINGS.items():
+        np.testing.assert_allclose(losses[:2], rec[f"{name}/loss"][:2], rtol=1e-4, err_msg=chip)
+    assert np.isfinite(V).all() and losses[-1] < losses[0]
