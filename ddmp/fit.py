@@ -522,7 +522,7 @@ def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, req
                **times, "s_per_iteration": round(wall / max(pr.iteration, 1), 4),
                **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
                **({"resumed_at": pr.resumed_at, "machines": pr.machines} if pr.resumed_at else {}),
-               "device": str(device), "machine": machine(device),
+               "device": str(device), "machine": pr.machines[-1],
                "threads": torch.get_num_threads(),
                **({"huge_pages": huge_pages_on(), "alloc_cache": run["alloc_cache"]} if cfg.low_memory else {}),
                **({"propagation": propagation.status()} if device.type == "cpu" else {}),

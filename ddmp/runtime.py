@@ -55,32 +55,32 @@ def resolve_device(device: Optional[Union[str, "torch.device"]]):  # noqa: F821
     return device
 
 
-@functools.lru_cache(maxsize=None)
-def cpu_flags() -> frozenset:
-    """The CPU's feature flags (``/proc/cpuinfo``; empty where that file is missing)."""
+def cpuinfo(field: str) -> str:
+    """The first processor's ``field`` in ``/proc/cpuinfo`` (``""`` where it or the file is missing)."""
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
-                if line.startswith("flags"):
-                    return frozenset(line.split(":", 1)[1].split())
+                key, sep, value = line.partition(":")
+                if sep and key.strip() == field:
+                    return value.strip()
     except OSError:
         pass
-    return frozenset()
+    return ""
+
+
+@functools.lru_cache(maxsize=None)
+def cpu_flags() -> frozenset:
+    """The CPU's feature flags (``/proc/cpuinfo``; empty where that file is missing)."""
+    return frozenset(cpuinfo("flags").split())
 
 
 def cpu_model() -> str:
     """The CPU's model name (Linux) and its widest matrix/vector unit, since the shared machines of
     one kind are not all the same chip, and two of them (with and without AMX) share one name."""
-    name = ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            name = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
-    except OSError:
-        pass
     flags = cpu_flags()
     unit = next((label for flag, label in (("amx_bf16", "AMX-BF16"), ("avx512f", "AVX-512, no AMX"),
                                            ("avx2", "AVX2")) if flag in flags), "")
-    name = name or platform.processor() or platform.machine()
+    name = cpuinfo("model name") or platform.processor() or platform.machine()
     return f"{name} [{unit}]" if unit else name
 
 

@@ -54,13 +54,9 @@ def fit_case(name: str):
 
 def chip() -> str:
     """The CPU's vendor and its AVX/AMX flags (two Xeons here share a model name, not their units)."""
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return platform.processor()
-    field = {ln.split(":", 1)[0].strip(): ln.split(":", 1)[1] for ln in reversed(lines) if ":" in ln}
-    isa = sorted({f for f in field.get("flags", "").split() if f.startswith(("avx", "amx"))})
-    return " ".join([field.get("vendor_id", "").strip(), *isa]).strip() or platform.processor()
+    from ddmp.runtime import cpu_flags, cpuinfo
+    isa = sorted(f for f in cpu_flags() if f.startswith(("avx", "amx")))
+    return " ".join([cpuinfo("vendor_id"), *isa]).strip() or platform.processor()
 
 
 def path_for(key: str) -> Path:

@@ -17,9 +17,11 @@ import pytest
 RECORDINGS = golden.recordings()
 
 
-def test_there_is_a_recording_and_this_chip_is_named():
+def test_there_is_a_recording_and_each_is_named_by_its_chip():
     assert RECORDINGS, f"no recording in {golden.FOLDER}"
-    assert golden.chip() and golden.path_for(golden.chip()).parent == golden.FOLDER
+    assert golden.chip()
+    for chip in RECORDINGS:
+        assert golden.path_for(chip).is_file(), chip
 
 
 @pytest.mark.parametrize("name", list(golden.CASES))
