@@ -21,6 +21,8 @@ from typing import Optional
 
 import torch
 
+from .runtime import cpuinfo
+
 
 def cache_dir() -> Path:
     return Path(os.environ.get("DDMP_CACHE") or Path.home() / ".cache" / "ddmp")
@@ -86,10 +88,6 @@ def load_once(source: Path, what: str, instead: str, switch: str = "DDMP_KERNELS
 
 
 def march_key() -> str:
-    """The chip's whole flags line of ``/proc/cpuinfo`` (what ``-march=native`` compiles for), as
+    """The chip's whole flags field of ``/proc/cpuinfo`` (what ``-march=native`` compiles for), as
     part of a library's cache key; :func:`ddmp.runtime.cpu_flags` is the parsed set, for decisions."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            return next((line for line in fh if line.startswith(("flags", "Features"))), platform.processor())
-    except OSError:
-        return platform.processor()
+    return cpuinfo("flags") or cpuinfo("Features") or platform.processor()  # Features: ARM's name for it
