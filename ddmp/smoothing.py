@@ -1,7 +1,6 @@
 """Initial smoothing: the base shape ``S(x_in)`` to which PosNet adds its displacement (Eq. 2)."""
 from __future__ import annotations
 
-import igl
 import numpy as np
 import scipy.sparse as sp
 
@@ -47,18 +46,54 @@ def laplacian_smooth(V: np.ndarray, F: np.ndarray, iterations: int = 30) -> np.n
     return X
 
 
-def cotangent_smooth(V: np.ndarray, F: np.ndarray, iterations: int = 3) -> np.ndarray:
-    """Cotangent-weighted Laplacian smoothing (``igl.cotmatrix``), weights recomputed each step.
+def _border_vertices(F: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(border edges [B, 2], per-vertex border mask [n])``: edges with one incident face."""
+    edges, counts = edge_face_counts(F)
+    border_edges = edges[counts == 1]
+    on_border = np.zeros(n, dtype=bool)
+    on_border[border_edges.ravel()] = True
+    return border_edges, on_border
 
-    Negative cotangent weights (obtuse angles) are clamped to zero so each step stays a convex
-    combination of neighbours.
+
+def cotangent_operator(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+    """One step of MeshLab's ``laplacian_smooth`` with cotangent weights (VCG ``VertexCoordLaplacian``).
+
+    Each face gives each of its edges ``(i, j)`` the cotangent of the angle opposite it, so an
+    interior edge weighs ``w_ij = cot(alpha_ij) + cot(beta_ij)`` (no 1/2), and the vertex itself
+    weighs 1: ``x_i <- (x_i + sum_j w_ij x_j) / (1 + sum_j w_ij)``. As in MeshLab, obtuse angles
+    give negative weights that are kept, a vertex whose ``sum_j w_ij <= 0`` stays where it is, and
+    a border vertex averages only its border neighbours (weight 1 each; :func:`uniform_operator`).
+    A degenerate face (zero area) contributes nothing. ``[N_v, 3], [N_f, 3] -> [N_v, N_v]``.
     """
+    n = V.shape[0]
+    rows, cols, weights = [], [], []
+    for k in range(3):
+        a, b, c = F[:, k], F[:, (k + 1) % 3], F[:, (k + 2) % 3]
+        u, v = V[a] - V[c], V[b] - V[c]
+        sin_area = np.linalg.norm(np.cross(u, v), axis=1)
+        cot = np.divide(np.einsum("ij,ij->i", u, v), sin_area, out=np.zeros(len(F)), where=sin_area > 0)
+        rows += [a, b]
+        cols += [b, a]
+        weights += [cot, cot]
+    i, j, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
+    border_edges, on_border = _border_vertices(F, n)
+    keep = ~on_border[i]
+    bi = np.concatenate([border_edges[:, 0], border_edges[:, 1]])
+    bj = np.concatenate([border_edges[:, 1], border_edges[:, 0]])
+    W = sp.csr_matrix((np.concatenate([w[keep], np.ones(len(bi))]),
+                       (np.concatenate([i[keep], bi]), np.concatenate([j[keep], bj]))), shape=(n, n))
+    total = np.asarray(W.sum(axis=1)).ravel()
+    moves = total > 0
+    scale = np.where(moves, 1.0 / (1.0 + np.where(moves, total, 0.0)), 1.0)
+    return sp.diags(scale) @ (sp.identity(n) + sp.diags(moves.astype(np.float64)) @ W)
+
+
+def cotangent_smooth(V: np.ndarray, F: np.ndarray, iterations: int = 3) -> np.ndarray:
+    """Table 4's LS-CW: ``iterations`` steps of :func:`cotangent_operator`, weights recomputed each step
+    from the current positions (paper: 3 steps)."""
     X = V.copy()
     for _ in range(iterations):
-        L = sp.csr_matrix(igl.cotmatrix(X, F))
-        W = L - sp.diags(L.diagonal())
-        W.data = np.maximum(W.data, 0.0)
-        X = _row_normalize(W) @ X
+        X = cotangent_operator(X, F) @ X
     return X
 
 

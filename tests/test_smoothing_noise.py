@@ -5,7 +5,7 @@ from ddmp import shapes
 from ddmp.mesh import mean_edge_length, vertex_normals
 from ddmp.metrics import aad
 from ddmp.noise import add_noise, gaussian_noise, impulsive_noise
-from ddmp.smoothing import laplacian_smooth, smooth
+from ddmp.smoothing import cotangent_smooth, laplacian_smooth, smooth
 from ddmp.topology import edge_face_counts
 
 
@@ -38,6 +38,60 @@ def test_border_vertices_average_border_neighbours_only():
     np.testing.assert_allclose(out[side], V[side], atol=1e-12)
     interior = np.setdiff1d(np.arange(len(V)), border)
     np.testing.assert_allclose(out[interior], V[interior], atol=1e-12)   # flat regular grid is a fixed point
+
+
+def _meshlab_cotangent_step_slow(V, F):
+    """VCG's VertexCoordLaplacian(cotangentWeight=True) face by face, with uniform_operator's border rule."""
+    edges, counts = edge_face_counts(F)
+    border_edges = {tuple(sorted(e)) for e in edges[counts == 1].tolist()}
+    on_border = {v for e in border_edges for v in e}
+    total, weight = np.zeros_like(V), np.zeros(len(V))
+    for f in F.tolist():
+        for k in range(3):
+            a, b, c = f[k], f[(k + 1) % 3], f[(k + 2) % 3]
+            u, v = V[a] - V[c], V[b] - V[c]
+            angle = np.arccos(np.dot(u, v) / (np.linalg.norm(u) * np.linalg.norm(v)))
+            w = np.tan(np.pi / 2 - angle)
+            for x, y in ((a, b), (b, a)):
+                if x not in on_border:
+                    total[x] += w * V[y]
+                    weight[x] += w
+    for a, b in border_edges:
+        total[a] += V[b]
+        total[b] += V[a]
+        weight[a] += 1
+        weight[b] += 1
+    out = V.copy()
+    for i in range(len(V)):
+        if weight[i] > 0:
+            out[i] = (V[i] + total[i]) / (1 + weight[i])
+    return out
+
+
+def test_cotangent_step_is_meshlabs(octa):
+    V, F = octa
+    # every angle is 60 deg and every edge is in two faces: w_ij = 2 cot 60 = 2 / sqrt(3) for the
+    # 4 neighbours, which sum to the origin, so x_i <- x_i / (1 + 8 / sqrt(3))
+    np.testing.assert_allclose(cotangent_smooth(V, F, 1), V / (1 + 8 / np.sqrt(3)), atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", ["ring", "grid"])
+def test_cotangent_smooth_matches_slow_meshlab_rule(shape):
+    V, F = shapes.flanged_ring(16) if shape == "ring" else shapes.grid(5, 4)
+    # large noise gives obtuse angles, so negative weights occur and must be kept, as in MeshLab
+    noisy = V + np.random.default_rng(0).normal(scale=0.3 * mean_edge_length(V, F), size=V.shape)
+    expected = _meshlab_cotangent_step_slow(_meshlab_cotangent_step_slow(noisy, F), F)
+    np.testing.assert_allclose(cotangent_smooth(noisy, F, 2), expected, atol=1e-10)
+
+
+def test_cotangent_border_averages_border_neighbours_only():
+    V, F = shapes.grid(6, 6)
+    edges, counts = edge_face_counts(F)
+    border = np.unique(edges[counts == 1])
+    bumped = V.copy()
+    bumped[:, 2] = np.where(np.isin(np.arange(len(V)), border), 0.0, 1.0)   # interior raised
+    out = cotangent_smooth(bumped, F, 1)
+    np.testing.assert_allclose(out[border, 2], 0.0, atol=1e-12)   # interior neighbours do not pull the border
 
 
 def test_flat_stays_flat():
