@@ -412,3 +412,22 @@ def test_the_fewest_candidate_with_cad_fasts_settings_is_the_cad_fast_preset():
     from ddmp.config import load_config
     assert load_config("cad-fast").replace(preset="cad") == load_config("cad", **table_rows.FEWEST["fast-it450"])
     assert load_config("cad-fast").replace(preset="cad") != load_config("cad", **table_rows.FEWEST["fast-it350"])
+
+
+def test_base_shapes_scores_each_table4_base_and_the_bnf_grid(results, data, capsys):
+    """experiments.base_shapes: the AAD of each base is the smoother's output scored directly,
+    and the BNF grid point at ``ddmp.smoothing``'s defaults is the BNF base."""
+    import experiments.base_shapes as base_shapes
+    from ddmp.metrics import aad
+    from ddmp.smoothing import smooth
+    assert base_shapes.main(["--mesh", "twelve", "--sigma-s", "0.35", "0.6", "--passes", "20",
+                             "--updates", "10", "--results", str(results)]) == 0
+    lines = [json.loads(x) for x in (results / "investigations" / "base_shapes_twelve.jsonl").open()]
+    assert [x["base"] for x in lines] == list(base_shapes.BASES) + ["BNF", "BNF"]
+    noisy, gt = table_rows.inputs(table_rows.configs(4, mesh="twelve")[0], results)
+    for x, (method, k) in zip(lines, base_shapes.BASES.values()):
+        assert x["aad_deg"] == pytest.approx(aad(smooth(noisy.V, noisy.F, method, k), gt.V, gt.F), abs=1e-4)
+    assert lines[0]["aad_deg"] > lines[2]["aad_deg"]   # smoothing the noisy ring helps
+    assert lines[4]["aad_deg"] == lines[1]["aad_deg"] and lines[5]["aad_deg"] != lines[1]["aad_deg"]
+    assert "twelve LS-CW (3 itr.): AAD" in capsys.readouterr().out
+    assert base_shapes.main(["--mesh", "block", "--results", str(results)]) == 2   # not in Table 4

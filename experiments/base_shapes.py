@@ -1,0 +1,77 @@
+"""AAD of Table 4's base shapes ``S(x_in)`` by themselves, before any fitting.
+
+    python -m experiments.base_shapes --mesh carter [--sigma-s 0.2 0.35 0.5] [--passes 20 60]
+                                      [--updates 10 30] [--results DIR]
+
+The paper notes that a base close to the output can leave the network an identity mapping, so a
+Table 4 row often ends near its base's AAD. This prints the AAD (and AHD) of each base on the
+row's own input: the input itself (No smooth), BNF with the defaults of ``ddmp.smoothing``,
+LS-CW (3 cotangent steps) and LS-no-CW (30 uniform steps), then the BNF base over a grid of
+range widths ``sigma_s``, filter passes and vertex updates. Writes the lines to
+``<results>/investigations/base_shapes_<mesh>.jsonl``:
+``{"base", "sigma_s", "passes", "updates", "aad_deg", "ahd"}``.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+
+from ddmp.errors import InputError
+from ddmp.filters import filter_normals_bnf, vertex_update
+from ddmp.metrics import evaluate
+from ddmp.smoothing import smooth
+
+from . import rows
+from .common import add_run_args, apply_run_args
+
+#: Table 4's bases and how ``ddmp.smoothing.smooth`` makes them
+BASES = {"No smooth": ("none", 0), "BNF": ("bnf", 0), "LS-CW (3 itr.)": ("cotangent", 3),
+         "LS-no-CW (30 itr.)": ("uniform", 30)}
+
+
+def base_lines(noisy, gt, sigma_s=(), passes=(), updates=()) -> list:
+    """One dict per base: Table 4's four, then BNF over ``sigma_s x passes x updates``."""
+    def score(V):
+        m = evaluate(V, noisy.F, gt.V, gt.F)
+        return {"aad_deg": round(m["aad_deg"], 4), "ahd": m["ahd"]}
+    out = [{"base": name, "sigma_s": None, "passes": None, "updates": None,
+            **score(smooth(noisy.V, noisy.F, method, k))} for name, (method, k) in BASES.items()]
+    for s, t in itertools.product(sigma_s, passes):
+        n = filter_normals_bnf(noisy.V, noisy.F, sigma_s=s, iterations=t)
+        for k in updates:
+            out.append({"base": "BNF", "sigma_s": s, "passes": t, "updates": k,
+                        **score(vertex_update(noisy.V, noisy.F, n, k))})
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mesh", required=True)
+    ap.add_argument("--sigma-s", type=float, nargs="*", default=[0.2, 0.35, 0.5])
+    ap.add_argument("--passes", type=int, nargs="*", default=[20, 60])
+    ap.add_argument("--updates", type=int, nargs="*", default=[10, 30])
+    args = apply_run_args(add_run_args(ap, iters=False).parse_args(argv))
+    cfgs = rows.configs(4, mesh=args.mesh)
+    if not cfgs:
+        print(f"{args.mesh}: not a Table 4 mesh", file=sys.stderr)
+        return 2
+    try:
+        noisy, gt = rows.inputs(cfgs[0], args.results)
+    except InputError as exc:
+        print(f"{args.mesh}: {exc}", file=sys.stderr)
+        return 2
+    lines = base_lines(noisy, gt, args.sigma_s, args.passes, args.updates)
+    path = args.results / "investigations" / f"base_shapes_{args.mesh}.jsonl"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    for x in lines:
+        grid = "" if x["sigma_s"] is None else f" sigma_s {x['sigma_s']}, {x['passes']} passes, {x['updates']} updates"
+        print(f"{args.mesh} {x['base']}{grid}: AAD {x['aad_deg']:.2f} deg, AHD {x['ahd'] * 1e3:.2f}e-3")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
