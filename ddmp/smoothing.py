@@ -18,6 +18,20 @@ def _row_normalize(W: sp.spmatrix) -> sp.csr_matrix:
     return sp.diags(inv) @ W + sp.diags(lonely.astype(np.float64))
 
 
+def _border_rule(edges: np.ndarray, counts: np.ndarray, n: int, i: np.ndarray, j: np.ndarray, w: np.ndarray):
+    """MeshLab's rule at open borders: a border vertex averages only its border neighbours (the
+    edges with one face), weight 1 each. Drops the entries ``(i, j, w)`` of border-vertex rows and
+    adds those of the border edges."""
+    border = edges[counts == 1]
+    on_border = np.zeros(n, dtype=bool)
+    on_border[border.ravel()] = True
+    keep = ~on_border[i]
+    bi = np.concatenate([border[:, 0], border[:, 1]])
+    bj = np.concatenate([border[:, 1], border[:, 0]])
+    return (np.concatenate([i[keep], bi]), np.concatenate([j[keep], bj]),
+            np.concatenate([w[keep], np.ones(len(bi))]))
+
+
 def uniform_operator(F: np.ndarray, n: int) -> sp.csr_matrix:
     """One step of MeshLab's uniform ``laplacian_smooth`` (VCG ``VertexCoordLaplacian``).
 
@@ -27,13 +41,11 @@ def uniform_operator(F: np.ndarray, n: int) -> sp.csr_matrix:
     only its boundary edges (weight 1 each), so open borders do not shrink inwards.
     """
     edges, counts = edge_face_counts(F)
-    on_border = np.zeros(n, dtype=bool)
-    on_border[edges[counts == 1].ravel()] = True
     i = np.concatenate([edges[:, 0], edges[:, 1]])
     j = np.concatenate([edges[:, 1], edges[:, 0]])
     w = np.concatenate([counts, counts]).astype(np.float64)
-    use = ~on_border[i] | (w == 1)
-    W = sp.coo_matrix((w[use], (i[use], j[use])), shape=(n, n)) + sp.identity(n)
+    i, j, w = _border_rule(edges, counts, n, i, j, w)
+    W = sp.coo_matrix((w, (i, j)), shape=(n, n)) + sp.identity(n)
     return _row_normalize(W)
 
 
@@ -44,15 +56,6 @@ def laplacian_smooth(V: np.ndarray, F: np.ndarray, iterations: int = 30) -> np.n
     for _ in range(iterations):
         X = W @ X
     return X
-
-
-def _border_vertices(F: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(border edges [B, 2], per-vertex border mask [n])``: edges with one incident face."""
-    edges, counts = edge_face_counts(F)
-    border_edges = edges[counts == 1]
-    on_border = np.zeros(n, dtype=bool)
-    on_border[border_edges.ravel()] = True
-    return border_edges, on_border
 
 
 def cotangent_operator(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
@@ -75,17 +78,12 @@ def cotangent_operator(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
         rows += [a, b]
         cols += [b, a]
         weights += [cot, cot]
-    i, j, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
-    border_edges, on_border = _border_vertices(F, n)
-    keep = ~on_border[i]
-    bi = np.concatenate([border_edges[:, 0], border_edges[:, 1]])
-    bj = np.concatenate([border_edges[:, 1], border_edges[:, 0]])
-    W = sp.csr_matrix((np.concatenate([w[keep], np.ones(len(bi))]),
-                       (np.concatenate([i[keep], bi]), np.concatenate([j[keep], bj]))), shape=(n, n))
-    total = np.asarray(W.sum(axis=1)).ravel()
-    moves = total > 0
-    scale = np.where(moves, 1.0 / (1.0 + np.where(moves, total, 0.0)), 1.0)
-    return sp.diags(scale) @ (sp.identity(n) + sp.diags(moves.astype(np.float64)) @ W)
+    edges, counts = edge_face_counts(F)
+    i, j, w = _border_rule(edges, counts, n, np.concatenate(rows), np.concatenate(cols), np.concatenate(weights))
+    W = sp.csr_matrix((w, (i, j)), shape=(n, n))
+    moves = np.asarray(W.sum(axis=1)).ravel() > 0
+    # rows of I + W sum to 1 + sum_j w_ij >= 1 where the vertex moves, to 1 where it stays
+    return _row_normalize(sp.identity(n) + sp.diags(moves.astype(np.float64)) @ W)
 
 
 def cotangent_smooth(V: np.ndarray, F: np.ndarray, iterations: int = 3) -> np.ndarray:
