@@ -18,6 +18,7 @@ import itertools
 import json
 import sys
 
+from ddmp.config import load_config
 from ddmp.errors import InputError
 from ddmp.filters import filter_normals_bnf, vertex_update
 from ddmp.metrics import evaluate
@@ -25,19 +26,27 @@ from ddmp.smoothing import smooth
 
 from . import rows
 from .common import add_run_args, apply_run_args
-
-#: Table 4's bases and how ``ddmp.smoothing.smooth`` makes them
-BASES = {"No smooth": ("none", 0), "BNF": ("bnf", 0), "LS-CW (3 itr.)": ("cotangent", 3),
-         "LS-no-CW (30 itr.)": ("uniform", 30)}
+from .variants import TABLES
 
 
-def base_lines(noisy, gt, sigma_s=(), passes=(), updates=()) -> list:
-    """One dict per base: Table 4's four, then BNF over ``sigma_s x passes x updates``."""
+def bases(cfgs: list) -> dict:
+    """``{variant: (smoothing method, iterations)}`` of Table 4 row configs, as their fits make the
+    base, in the table's column order."""
+    by_variant = {cfg["variant"]: cfg for cfg in cfgs}
+    out = {}
+    for name in (v for v in TABLES[4] if v in by_variant):
+        c = load_config(by_variant[name]["preset"], **by_variant[name].get("config", {}))
+        out[name] = (c.smoothing, c.smoothing_iterations)
+    return out
+
+
+def base_lines(noisy, gt, methods: dict, sigma_s=(), passes=(), updates=()) -> list:
+    """One dict per base of ``methods`` (:func:`bases`), then BNF over ``sigma_s x passes x updates``."""
     def score(V):
         m = evaluate(V, noisy.F, gt.V, gt.F)
         return {"aad_deg": round(m["aad_deg"], 4), "ahd": m["ahd"]}
     out = [{"base": name, "sigma_s": None, "passes": None, "updates": None,
-            **score(smooth(noisy.V, noisy.F, method, k))} for name, (method, k) in BASES.items()]
+            **score(smooth(noisy.V, noisy.F, method, k))} for name, (method, k) in methods.items()]
     for s, t in itertools.product(sigma_s, passes):
         n = filter_normals_bnf(noisy.V, noisy.F, sigma_s=s, iterations=t)
         for k in updates:
@@ -62,7 +71,7 @@ def main(argv=None) -> int:
     except InputError as exc:
         print(f"{args.mesh}: {exc}", file=sys.stderr)
         return 2
-    lines = base_lines(noisy, gt, args.sigma_s, args.passes, args.updates)
+    lines = base_lines(noisy, gt, bases(cfgs), args.sigma_s, args.passes, args.updates)
     path = args.results / "investigations" / f"base_shapes_{args.mesh}.jsonl"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("".join(json.dumps(x) + "\n" for x in lines))

@@ -423,11 +423,16 @@ def test_base_shapes_scores_each_table4_base_and_the_bnf_grid(results, data, cap
     assert base_shapes.main(["--mesh", "twelve", "--sigma-s", "0.35", "0.6", "--passes", "20",
                              "--updates", "10", "--results", str(results)]) == 0
     lines = [json.loads(x) for x in (results / "investigations" / "base_shapes_twelve.jsonl").open()]
-    assert [x["base"] for x in lines] == list(base_shapes.BASES) + ["BNF", "BNF"]
-    noisy, gt = table_rows.inputs(table_rows.configs(4, mesh="twelve")[0], results)
-    for x, (method, k) in zip(lines, base_shapes.BASES.values()):
+    cfgs = table_rows.configs(4, mesh="twelve")
+    methods = base_shapes.bases(cfgs)
+    assert methods == {"No smooth": ("none", 30), "BNF": ("bnf", 30), "LS-CW (3 itr.)": ("cotangent", 3),
+                       "LS-no-CW (30 itr.)": ("uniform", 30)}
+    assert [x["base"] for x in lines] == list(methods) + ["BNF", "BNF"]
+    noisy, gt = table_rows.inputs(cfgs[0], results)
+    for x, (method, k) in zip(lines, methods.values()):
         assert x["aad_deg"] == pytest.approx(aad(smooth(noisy.V, noisy.F, method, k), gt.V, gt.F), abs=1e-4)
-    assert lines[0]["aad_deg"] > lines[2]["aad_deg"]   # smoothing the noisy ring helps
-    assert lines[4]["aad_deg"] == lines[1]["aad_deg"] and lines[5]["aad_deg"] != lines[1]["aad_deg"]
+    named = {x["base"]: x["aad_deg"] for x in lines if x["sigma_s"] is None}
+    assert named["No smooth"] > named["LS-CW (3 itr.)"]   # smoothing the noisy ring helps
+    assert lines[-2]["aad_deg"] == named["BNF"] and lines[-1]["aad_deg"] != named["BNF"]
     assert "twelve LS-CW (3 itr.): AAD" in capsys.readouterr().out
     assert base_shapes.main(["--mesh", "block", "--results", str(results)]) == 2   # not in Table 4
