@@ -17,14 +17,21 @@ betas:
 grad_clip_nrm: 0.8
 lr_schedule: constant
 lr_final: 0.1
+lr_warmup: 0
+output_ema: 0.0
 seed: 0
+stop_window: 0
+stop_tol: 0.02
+stop_rule: loss
 smoothing: cotangent
 smoothing_iterations: 3
 networks: both
 output: posnet
 vertex_update_iterations: 10
 low_memory: false
+saved_precision: fp32
 precision: fp32
+fused_norm: false
 code_dim: 16
 widths:
 - 32
