@@ -124,6 +124,7 @@ class Progress:
     elapsed_s: float = 0.0                            # fitting wall time before this process (resumed)
     resumed_at: list = field(default_factory=list)    # the step counts it was resumed at
     machines: list = field(default_factory=list)      # what each part ran on (the first, then each resume)
+    threads: list = field(default_factory=list)       # the torch CPU threads of each part, likewise
 
     TENSORS = ("x_out", "n_out", "x_avg", "x_sampled")
 
@@ -166,10 +167,12 @@ class FitState:
             sched.load_state_dict(sd)
         # .get: a checkpoint from before a tensor was added to Progress
         tensors = {k: None if d.get(k) is None else d[k].to(device) for k in Progress.TENSORS}
+        # a checkpoint from before machines (threads) were recorded: its parts say so
+        unknown = ["not recorded"] * (len(d["resumed_at"]) + 1)
         self.progress = Progress(**tensors, iteration=d["iteration"], history=list(d["history"]),
                                  elapsed_s=d["elapsed_s"], resumed_at=[*d["resumed_at"], d["iteration"]],
-                                 machines=[*d.get("machines", ["not recorded"] * (len(d["resumed_at"]) + 1)),
-                                           machine(device)])
+                                 machines=[*d.get("machines", unknown), machine(device)],
+                                 threads=[*d.get("threads", unknown), torch.get_num_threads()])
         self._cache.clear()
 
     def fingerprint(self) -> dict:
@@ -247,7 +250,8 @@ def init_state(p: Problem, cfg: Config, frame: InputFrame) -> FitState:
     lrs = [cfg.lr_pos] * (posnet is not None) + [cfg.lr_nrm] * (normnet is not None)
     optimizers = [torch.optim.Adam(n.parameters(), lr=lr, betas=cfg.betas) for n, lr in zip(nets, lrs)]
     model = Model(posnet, normnet, z, optimizers, [lr_scheduler(o, cfg) for o in optimizers])
-    return FitState(cfg, p, frame, model, Progress(x_out=p.x_in, machines=[machine(device)]))
+    return FitState(cfg, p, frame, model, Progress(x_out=p.x_in, machines=[machine(device)],
+                                                     threads=[torch.get_num_threads()]))
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
@@ -521,7 +525,8 @@ def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, req
                "precision": cfg.precision, **({"precision_requested": requested} if requested != cfg.precision else {}),
                **times, "s_per_iteration": round(wall / max(pr.iteration, 1), 4),
                **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
-               **({"resumed_at": pr.resumed_at, "machines": pr.machines} if pr.resumed_at else {}),
+               **({"resumed_at": pr.resumed_at, "machines": pr.machines, "threads_per_part": pr.threads}
+                  if pr.resumed_at else {}),
                "device": str(device), "machine": pr.machines[-1],
                "threads": torch.get_num_threads(),
                **({"huge_pages": huge_pages_on(), "alloc_cache": run["alloc_cache"]} if cfg.low_memory else {}),

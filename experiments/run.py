@@ -112,6 +112,14 @@ def _input_row(mesh: str, m: dict) -> dict:
             "ahd_1e-3": s and s["ahd"] * 1e3}
 
 
+def _threads(metrics: dict) -> str:
+    """The torch threads of a run; of each part (``1+2``, ``?`` where not recorded) when its resumed
+    parts differ, since the wall time beside it is their sum."""
+    parts = metrics.get("threads_per_part") or [metrics.get("threads", "")]
+    parts = [p if isinstance(p, int) else "?" for p in parts] if len(parts) > 1 else parts
+    return "+".join(map(str, parts)) if len(set(parts)) > 1 else str(parts[0])
+
+
 def _fitted_row(cfg: dict, metrics: dict, row: dict, results: Path) -> dict:
     """Ours on a row that was run: the scores, the provenance, the seeds, the judgement."""
     ddmp = cfg["method"] == "ddmp"
@@ -119,7 +127,7 @@ def _fitted_row(cfg: dict, metrics: dict, row: dict, results: Path) -> dict:
     new = {"method": cfg["method"], "input_aad_deg": metrics.get("input_aad_deg"),
            "aad_deg": metrics["output_aad_deg"], "ahd_1e-3": metrics["output_ahd"] * 1e3,
            "iterations": metrics.get("iterations", ""), "wall_s": metrics["wall_time_s"],
-           "device": metrics.get("device", "cpu"), "threads": metrics.get("threads", ""),
+           "device": metrics.get("device", "cpu"), "threads": _threads(metrics),
            "commit": metrics.get("commit", "")}
     new["diff_deg"] = new["aad_deg"] - row["paper_aad_deg"]
     new["ahd_flag"] = "AHD high" if judging.ahd_high(new["ahd_1e-3"], row["paper_ahd_1e-3"]) else ""

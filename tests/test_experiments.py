@@ -436,3 +436,13 @@ def test_base_shapes_scores_each_table4_base_and_the_bnf_grid(results, data, cap
     assert lines[-2]["aad_deg"] == named["BNF"] and lines[-1]["aad_deg"] != named["BNF"]
     assert "twelve LS-CW (3 itr.): AAD" in capsys.readouterr().out
     assert base_shapes.main(["--mesh", "block", "--results", str(results)]) == 2   # not in Table 4
+
+
+def test_the_threads_column_names_each_part_where_a_resumed_fit_changed_them():
+    """The wall time beside it sums the parts, so ``2`` alone would overstate a 1+2-thread fit's speed."""
+    from experiments.run import _threads
+    assert _threads({"threads": 2}) == "2"
+    assert _threads({"threads": 2, "threads_per_part": [2, 2]}) == "2"
+    assert _threads({"threads": 2, "threads_per_part": [1, 2, 2]}) == "1+2+2"
+    assert _threads({"threads": 2, "threads_per_part": ["not recorded", 2]}) == "?+2"
+    assert _threads({}) == ""

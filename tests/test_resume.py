@@ -89,6 +89,29 @@ def test_the_metrics_name_the_machine_of_each_part_of_a_resumed_fit(tmp_path, mo
     assert fresh.metrics["machine"] == "another chip [AVX2]" and "machines" not in fresh.metrics
 
 
+def test_the_metrics_name_the_threads_of_each_part_of_a_resumed_fit(tmp_path):
+    """A resumed fit's wall time is the sum of its parts, so each part's thread count is kept."""
+    noisy, _ = part()
+    ckpt = tmp_path / "c.pt"
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        with pytest.raises(KeyboardInterrupt):
+            denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1, hooks=[StopAt(2)])
+        old = torch.load(ckpt, weights_only=False)
+        assert old["threads"] == [1]
+        torch.set_num_threads(2)
+        resumed = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1)
+        assert resumed.metrics["threads_per_part"] == [1, 2] and resumed.metrics["threads"] == 2
+        del old["threads"]                   # a checkpoint from before threads were recorded
+        torch.save(old, ckpt)
+        again = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1)
+        assert again.metrics["threads_per_part"] == ["not recorded", 2]
+        assert "threads_per_part" not in denoise(noisy, preset="cad", iterations=2).metrics
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_a_checkpoint_of_another_config_or_mesh_is_refused(tmp_path):
     noisy, _ = part()
     ckpt = tmp_path / "c.pt"
