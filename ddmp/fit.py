@@ -176,14 +176,19 @@ class FitState:
         self._cache.clear()
 
     def fingerprint(self) -> dict:
-        """What a checkpoint must agree on to be this fit's: the config, and a hash of the fit's
-        input (positions in the normalized frame, faces)."""
+        """What a checkpoint must agree on to be this fit's: the config, a hash of the fit's input
+        (positions in the normalized frame, faces) and PosNet's base ``S(x_in)``, which the code
+        makes from the two: an edit of the smoothing would otherwise resume onto another base.
+        The base is kept as its mean and RMS displacement, compared to a tolerance
+        (:func:`check_fingerprint`), since another chip rounds it in other bits."""
         if "fingerprint" not in self._cache:
             p = self.problem
             h = hashlib.sha256(p.x_in.detach().cpu().numpy().tobytes())
             h.update(p.faces.cpu().numpy().tobytes())
+            d = (p.x_smooth - p.x_in).detach().double().norm(dim=1)
             self._cache["fingerprint"] = {"input": f"{p.x_in.shape[0]} vertices, {p.faces.shape[0]} faces, "
-                                                   f"sha256 {h.hexdigest()[:16]}", "config": self.config.to_dict()}
+                                                   f"sha256 {h.hexdigest()[:16]}", "config": self.config.to_dict(),
+                                          "base": [d.mean().item(), d.square().mean().sqrt().item()]}
         return self._cache["fingerprint"]
 
     def output(self) -> torch.Tensor:
@@ -227,6 +232,15 @@ def check_fingerprint(mine: dict, theirs: dict, source: str) -> None:
     if changed:
         diffs = ", ".join(f"{k}: {old.get(k)!r} -> {ours.get(k)!r}" for k in changed)
         raise InputError(f"{source} was written with another config ({diffs}); delete it to start afresh")
+    # absent from a checkpoint written before the base was recorded: that one resumes as before
+    if "base" in theirs and not np.allclose(theirs["base"], mine["base"], rtol=1e-4, atol=1e-12):
+        raise InputError(f"{source} was written onto another smoothed base S(x_in) (mean, RMS displacement "
+                         f"{_pair(theirs['base'])} -> {_pair(mine['base'])}: was the smoothing code changed?); "
+                         "delete it to start afresh")
+
+
+def _pair(values: Sequence[float]) -> str:
+    return ", ".join(f"{v:.6g}" for v in values)
 
 
 def init_state(p: Problem, cfg: Config, frame: InputFrame) -> FitState:

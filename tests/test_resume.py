@@ -130,6 +130,23 @@ def test_a_checkpoint_of_another_config_or_mesh_is_refused(tmp_path):
         denoise(noisy, preset="cad", iterations=3, checkpoint=tmp_path / "d.pt", checkpoint_every=0)
 
 
+def test_a_checkpoint_onto_another_smoothed_base_is_refused(tmp_path, monkeypatch):
+    """Input and config agree, but the smoothing code that makes PosNet's base from them changed."""
+    import ddmp.fit
+    noisy, _ = part()
+    ckpt = tmp_path / "c.pt"
+    with pytest.raises(KeyboardInterrupt):
+        denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1, hooks=[StopAt(2)])
+    smooth = ddmp.fit.smooth
+    monkeypatch.setattr(ddmp.fit, "smooth", lambda V, F, kind, n: V + 1.01 * (smooth(V, F, kind, n) - V))
+    with pytest.raises(InputError, match=r"another smoothed base .*smoothing code changed"):
+        denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt)
+    old = torch.load(ckpt, weights_only=False)
+    del old["fingerprint"]["base"]           # a checkpoint from before the base was recorded resumes as before
+    torch.save(old, ckpt)
+    assert denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt).metrics["resumed_at"] == [1]
+
+
 def test_cli_resumes_a_stopped_fit_and_removes_the_checkpoint(tmp_path, cli, pair):
     noisy, gt = pair
     out = tmp_path / "out"
