@@ -542,7 +542,7 @@ def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, req
                **({"resumed_at": pr.resumed_at, "machines": pr.machines, "threads_per_part": pr.threads}
                   if pr.resumed_at else {}),
                "device": str(device), "machine": pr.machines[-1],
-               "threads": torch.get_num_threads(),
+               "threads": pr.threads[-1],
                **({"huge_pages": huge_pages_on(), "alloc_cache": run["alloc_cache"]} if cfg.low_memory else {}),
                **({"propagation": propagation.status()} if device.type == "cpu" else {}),
                **({"fused_norm": "compiled" if fused_norm.available() else "torch"}

@@ -115,9 +115,8 @@ def _input_row(mesh: str, m: dict) -> dict:
 def _threads(metrics: dict) -> str:
     """The torch threads of a run; of each part (``1+2``, ``?`` where not recorded) when its resumed
     parts differ, since the wall time beside it is their sum."""
-    parts = metrics.get("threads_per_part") or [metrics.get("threads", "")]
-    parts = [p if isinstance(p, int) else "?" for p in parts] if len(parts) > 1 else parts
-    return "+".join(map(str, parts)) if len(set(parts)) > 1 else str(parts[0])
+    parts = [p if isinstance(p, int) else "?" for p in metrics.get("threads_per_part", [])]
+    return "+".join(map(str, parts)) if len(set(parts)) > 1 else str(metrics.get("threads", ""))
 
 
 def _fitted_row(cfg: dict, metrics: dict, row: dict, results: Path) -> dict:
