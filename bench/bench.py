@@ -127,14 +127,14 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
             checkpoint: bool = False, prompt_release: bool = False) -> dict:
     import torch
 
+    from ddmp.accel.memory import checkpoint_blocks
     from ddmp.config import load_config
-    from ddmp.fit import prepare
     from ddmp.io.meshfile import load, save
-    from ddmp.memory import checkpoint_blocks
     from ddmp.mesh import Transform
-    from ddmp.nets import NormNet, PosNet
-    from ddmp.objective import loss_terms, weights
-    from ddmp.objective import total as total_loss
+    from ddmp.method.nets import NormNet, PosNet
+    from ddmp.method.objective import loss_terms, weights
+    from ddmp.method.objective import total as total_loss
+    from ddmp.method.problem import prepare
     from ddmp.runtime import release_freed_memory_promptly
 
     device = torch.device(device_name)
@@ -151,10 +151,10 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
         mesh, stage["load"] = _timed(lambda: load(Path(tmp) / "m.obj"), device)
     transform = Transform.fit(mesh.V, mesh.F)
     Vn = transform.apply(mesh.V)
-    from ddmp.smoothing import smooth
+    from ddmp.method.smoothing import smooth
     _, stage["normalize_and_smooth"] = _timed(
         lambda: smooth(Vn, mesh.F, cfg.smoothing, cfg.smoothing_iterations), device)
-    from ddmp.graphs import face_graph, vertex_graph
+    from ddmp.method.graphs import face_graph, vertex_graph
     _, stage["graph_build"] = _timed(lambda: (vertex_graph(mesh.F, mesh.n_vertices), face_graph(mesh.F)), device)
     p, stage["prepare_total"] = _timed(lambda: prepare(Vn, mesh.F, cfg, device), device)
 

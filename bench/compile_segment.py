@@ -7,7 +7,7 @@ Issue 25 item 3 asks for ``torch.compile`` of the dense segments between two pro
 whole-network compile gave nothing: the sparse products break the graph). The part of a segment
 that inductor can fuse is ``LeakyReLU(BN(h))`` with batch statistics, forward and backward (the
 matrix product beside it goes to the same BLAS call either way), which is what
-:func:`ddmp.fused_norm.batch_norm_leaky_relu` does by hand. Timed here on one ``[rows, C]``
+:func:`ddmp.accel.fused_norm.batch_norm_leaky_relu` does by hand. Timed here on one ``[rows, C]``
 activation, forward + backward, the three paths interleaved round by round (medians), one thread,
 with ``dynamic=False`` (one compile per shape: a network has 12 block shapes) and ``dynamic=True``
 (one compile for all). The first call's time, the compile included, is recorded too.
@@ -34,7 +34,7 @@ def main(argv=None) -> int:
     import torch
     from torch import nn
 
-    from ddmp.fused_norm import available, batch_norm_leaky_relu
+    from ddmp.accel.fused_norm import available, batch_norm_leaky_relu
     from ddmp.runtime import cpu_model
     torch.set_num_threads(args.threads)
 

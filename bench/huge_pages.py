@@ -9,14 +9,14 @@ Each run is a fresh process under ``/usr/bin/time -v`` on the same procedural pa
 noise 0.3, seed 0), the real-scan preset; ``DDMP_HUGE_PAGES=0`` is the mode without them, the
 default the one with them (the CLI runs itself again with ``GLIBC_TUNABLES=glibc.malloc.hugetlb=1``).
 ``--fused-norm`` runs the fits with batch norm fused (``on``, the default: part of ``--low-memory``
-since session 14; :mod:`ddmp.fused_norm`) or without it (``off``: ``--no-fused-norm``), or each
+since session 14; :mod:`ddmp.accel.fused_norm`) or without it (``off``: ``--no-fused-norm``), or each
 (``both``). ``--malloc`` compares glibc settings (issue 25 item 2, session 15): ``prompt``, the
 mode as it was (every freed block of 1 MiB or more unmapped at once,
 :func:`ddmp.runtime.release_freed_memory_promptly`); ``heap``, no mappings at all (``mmap_max=0``:
 every block from the heap, whose freed space is reused without faulting it in again) and the heap's
 top returned only beyond ``--trim-mb``; ``adaptive``, glibc's defaults (its mmap threshold rises as
 blocks are freed); ``cache``, the mode as shipped since then: ``prompt`` with the large freed blocks kept
-for reuse (:mod:`ddmp.allocator`; ``prompt`` is it with ``DDMP_ALLOC_CACHE=0``). The variants
+for reuse (:mod:`ddmp.accel.allocator`; ``prompt`` is it with ``DDMP_ALLOC_CACHE=0``). The variants
 alternate, so that a change of load hits all of them.
 """
 from __future__ import annotations

@@ -5,11 +5,11 @@
                             [--out bench/kernels_20k.json]
 
 The levers: ``propagation``, the CSR kernel against torch's sparse product (switched off with
-:func:`ddmp.propagation.torch_only`; the same bits either way, tests/test_propagation.py), and
-``fused_norm``, batch norm + LeakyReLU as one operator (:mod:`ddmp.fused_norm`) against torch's two
+:func:`ddmp.accel.propagation.torch_only`; the same bits either way, tests/test_propagation.py), and
+``fused_norm``, batch norm + LeakyReLU as one operator (:mod:`ddmp.accel.fused_norm`) against torch's two
 (the same formula, another rounding, so the two halves of the fit drift apart by rounding; the
 time of a step does not depend on it). One process per precision; the two paths alternate step by
-step on one fit (:func:`ddmp.fit.step`), so that both see the same load; the times are medians
+step on one fit (:func:`ddmp.run.loop.step`), so that both see the same load; the times are medians
 over ``--rounds`` steps each, after two warm-up steps each. ``compiled`` is the kernel's path,
 ``torch`` torch's.
 """
@@ -27,7 +27,7 @@ import time
 
 def switches(state, lever: str) -> dict:
     """``{"compiled": context, "torch": context}``: a step in the one runs the lever's kernel, in the other not."""
-    from ddmp import propagation
+    from ddmp.accel import propagation
     if lever == "propagation":
         return {"compiled": contextlib.nullcontext, "torch": propagation.torch_only}
     nets = [n for n in (state.model.posnet, state.model.normnet) if n is not None]
@@ -49,13 +49,15 @@ def run_one(faces: int, precision: str, rounds: int, preset: str, low_memory: bo
     import torch
 
     from bench.bench import ring_for
-    from ddmp import Mesh, fused_norm, propagation
+    from ddmp import Mesh
+    from ddmp.accel import fused_norm, propagation
     from ddmp.config import load_config
-    from ddmp.fit import setup, step
+    from ddmp.run.entry import setup
+    from ddmp.run.loop import step
     from ddmp.runtime import cpu_model, huge_pages_on, release_freed_memory_promptly
 
     V, F = ring_for(faces)
-    cfg = load_config(preset, precision=precision, low_memory=low_memory)
+    cfg = load_config(preset, precision=precision, recompute=low_memory)
     if low_memory:
         release_freed_memory_promptly()
     state = setup(Mesh(V, F, "ring"), cfg, torch.device("cpu"))

@@ -2,7 +2,7 @@
 
     python -m bench.largest --device cuda --start 1000000 --max 16000000 --out largest.json
 
-Each size is 3 iterations of the cad preset (``low_memory: true``); the first that runs out of
+Each size is 3 iterations of the cad preset (``recompute: true``); the first that runs out of
 memory ends the search. Every size that fitted is in ``--out`` as soon as it has run (faces,
 s per iteration, peak CUDA memory where on a GPU), so a search stopped by a time box keeps them.
 """
@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     while faces <= args.max:
         V, F = ring_for(faces)
         try:
-            r = denoise(Mesh(V, F, "ring"), preset="cad", iterations=3, device=args.device, low_memory=True)
+            r = denoise(Mesh(V, F, "ring"), preset="cad", iterations=3, device=args.device, recompute=True)
         # InputError: refused up front as too large for the memory left (on the CPU)
         except (FitError, InputError, MemoryError, torch.cuda.OutOfMemoryError) as exc:
             print(f"{F.shape[0]} faces: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}", flush=True)

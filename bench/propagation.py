@@ -3,8 +3,8 @@
     python -m bench.propagation [--faces 20000] [--widths 32 256 512] [--threads 1] [--repeats 20]
                                 [--dtype fp32|bf16] [--out bench/propagation.json]
 
-Paths: ``csr`` (``Â`` as a torch CSR tensor and torch's product, :class:`ddmp.nets.SymmetricSpMM`
-under :func:`ddmp.propagation.torch_only`), ``compiled`` (the same with the compiled kernel, the
+Paths: ``csr`` (``Â`` as a torch CSR tensor and torch's product, :class:`ddmp.method.nets.SymmetricSpMM`
+under :func:`ddmp.accel.propagation.torch_only`), ``compiled`` (the same with the compiled kernel, the
 default where it builds; a width it does not match torch's bits at stays with torch), ``pyg`` (PyG's
 message passing on ``edge_index`` with edge weights, its own scatter), ``torch_scatter`` (gather
 the neighbour rows, weight them, ``torch_scatter.segment_csr``; only where torch-scatter is
@@ -40,8 +40,8 @@ def paths(adj_t):
     import torch
     from torch_geometric.nn import MessagePassing
 
-    from ddmp import propagation
-    from ddmp.nets import SymmetricSpMM
+    from ddmp.accel import propagation
+    from ddmp.method.nets import SymmetricSpMM
 
     def torchs(x):
         with propagation.torch_only():
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     import torch
     torch.set_num_threads(args.threads)
     from bench.bench import ring_for
-    from ddmp.graphs import face_graph
+    from ddmp.method.graphs import face_graph
 
     V, F = ring_for(args.faces)
     adj_t = face_graph(F).adj_t

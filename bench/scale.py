@@ -41,14 +41,14 @@ def run_one(faces: int, iters: int, mode: str, precision: str = "fp32", device: 
     import torch
 
     from ddmp.config import load_config
-    from ddmp.fit import denoise
-    from ddmp.graphs import face_graph, vertex_graph
     from ddmp.io.cleanup import prepare_input
     from ddmp.io.meshfile import load, save
     from ddmp.mesh import Mesh, Transform
+    from ddmp.method.graphs import face_graph, vertex_graph
+    from ddmp.method.smoothing import smooth
     from ddmp.metrics import aad, ahd
     from ddmp.noise import gaussian_noise
-    from ddmp.smoothing import smooth
+    from ddmp.run.entry import denoise
 
     from .bench import ring_for
 
@@ -63,7 +63,7 @@ def run_one(faces: int, iters: int, mode: str, precision: str = "fp32", device: 
         noisy = load(noisy_path)
         t["load"] = time.perf_counter() - start
     gt = Mesh(V, F, "gt")
-    cfg = load_config("real-scan", iterations=iters, low_memory=mode.startswith("low_memory"),
+    cfg = load_config("real-scan", iterations=iters, recompute=mode.startswith("low_memory"),
                       saved_precision=mode.split("_")[-1] if mode.endswith(("fp16", "bf16")) else "fp32",
                       precision=precision)
     start = time.perf_counter()

@@ -8,10 +8,10 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "Config": "config", "load_config": "config",
     "DDMPError": "errors", "FitError": "errors", "InputError": "errors",
-    "DenoiseResult": "result", "denoise": "fit", "run_baseline": "baselines",
+    "DenoiseResult": "run.result", "denoise": "run.entry", "run_baseline": "baselines",
     "Mesh": "mesh", "load": "io.meshfile", "save": "io.meshfile",
     "aad": "metrics", "ahd": "metrics", "evaluate": "metrics",
-    "PosNet": "nets", "NormNet": "nets",
+    "PosNet": "method.nets", "NormNet": "method.nets",
 }
 __all__ = list(_EXPORTS)
 

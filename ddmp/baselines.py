@@ -2,7 +2,7 @@
 
 Each is ``(mesh, **params) -> Mesh`` and works in the mesh's own frame (all of them are
 scale-invariant); :data:`BASELINES` names them for the command line and :func:`run_baseline`.
-The two normal filters finish with :func:`ddmp.filters.vertex_update` (Sun et al. 2007, Eq. 8 of
+The two normal filters finish with :func:`ddmp.method.filters.vertex_update` (Sun et al. 2007, Eq. 8 of
 the DDMP paper). A new baseline is a function here and one entry in :data:`BASELINES`.
 """
 from __future__ import annotations
@@ -13,7 +13,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import InputError
-from .filters import (
+from .io.cleanup import prepare_input
+from .mesh import Mesh
+from .method.filters import (
     face_geometry,
     filter_normals_bnf,
     fixed_pattern,
@@ -21,12 +23,10 @@ from .filters import (
     vertex_ring_pairs,
     vertex_update,
 )
-from .graphs import face_edge_index
-from .io.cleanup import prepare_input
-from .mesh import Mesh
-from .result import DenoiseResult, as_mesh, load_ground_truth, score
+from .method.graphs import face_edge_index
+from .method.smoothing import cotangent_smooth, laplacian_smooth, uniform_operator
+from .run.result import DenoiseResult, as_mesh, load_ground_truth, score
 from .runtime import versions
-from .smoothing import cotangent_smooth, laplacian_smooth, uniform_operator
 
 # --------------------------------------------------------------------------- BNF
 

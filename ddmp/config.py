@@ -1,7 +1,7 @@
 """One config object with the paper's defaults; presets are YAML files that override it.
 
 Each field's annotation is its whole contract: the type, the choices (``Literal``) and the bounds
-(``Annotated[..., Min(...)]``). :meth:`Config.__post_init__` checks every value against its
+(``Annotated[..., Bounds(...)]``). :meth:`Config.__post_init__` checks every value against its
 annotation (:func:`check_field`), so a new field needs no validation code of its own.
 
 Light on purpose (yaml only): the command line reads the presets and choices from here
@@ -20,11 +20,12 @@ from typing import Annotated, Any, Literal, Mapping, Optional, Tuple, Union, get
 import yaml
 
 from .errors import InputError
+from .method.networks import NETWORKS
 
 
 @dataclass(frozen=True)
-class Min:
-    """A lower bound of a numeric field: ``value >= low`` (``value > low`` where ``strict``), and
+class Bounds:
+    """The bounds of a numeric field: ``value >= low`` (``value > low`` where ``strict``), and
     ``value < high`` where ``high`` is given."""
 
     low: float
@@ -40,10 +41,10 @@ class Min:
             raise InputError(f"config: {name} must not be negative, got {value!r}")
 
 
-NonNegative = Annotated[float, Min(0)]
-Positive = Annotated[float, Min(0, strict=True)]
-Count = Annotated[int, Min(0)]
-Unit = Annotated[float, Min(0, high=1)]
+NonNegative = Annotated[float, Bounds(0)]
+Positive = Annotated[float, Bounds(0, strict=True)]
+Count = Annotated[int, Bounds(0)]
+Unit = Annotated[float, Bounds(0, high=1)]
 #: the choice lists, defined here once (smoothing.py and the fit read them from here)
 Smoothing = Literal["uniform", "cotangent", "bnf", "none"]
 Networks = Literal["both", "posnet", "normnet"]
@@ -58,25 +59,30 @@ StopRule = Literal["loss", "movement"]
 WIDTHS = (32, 64, 128, 256, 256, 512, 512, 256, 256, 128, 64, 32)
 #: initial smoothing methods of PosNet's base shape (Table 4)
 SMOOTHING_METHODS = get_args(Smoothing)
-#: old field name -> new one; the old name is still read, with a warning
-RENAMED = {"checkpoint": "low_memory"}
-# The large-mesh mode (``ddmp denoise --low-memory``; measured in bench/scale.md): activation
-# checkpointing, one network's activations at a time, the saved ones in bf16, bf16 compute where
-# the chip has it, and batch norm + LeakyReLU fused (1.3x per iteration and 15 % less peak memory at
-# 250k and 1M faces; bench/NOTES.md, session 14).
-LARGE_MESH = {"low_memory": True, "saved_precision": "bf16", "precision": "auto", "fused_norm": True}
-# ``ddmp denoise --early-stop``: the stop chosen on the finished Table 1 fits
-# (experiments/results/time_to_result/early_stop.md)
+#: old field name -> new one; the old name is still read, with a one-line deprecation note
+RENAMED = {"checkpoint": "recompute", "low_memory": "recompute"}
+#: ``ddmp denoise --low-memory``, the bundle for large meshes (measured in bench/results/scale.md):
+#: activations recomputed, one network's at a time, the saved ones in bf16, bf16 compute where the
+#: chip has it, and batch norm + LeakyReLU fused (1.3x per iteration and 15 % less peak memory at
+#: 250k and 1M faces; bench/NOTES.md, "Fused batch norm")
+LOW_MEMORY = {"recompute": True, "saved_precision": "bf16", "precision": "auto", "fused_norm": True}
+# ``ddmp denoise --early-stop``: the stop chosen on the finished Table 1 fits (studies/early_stop/)
 EARLY_STOP = {"stop_window": 200, "stop_tol": 0.02}
-#: the early stop samples the loss every STOP_SAMPLE iterations (a saved curve's spacing; ddmp.stopping)
+#: the early stop samples the loss every STOP_SAMPLE iterations (a saved curve's spacing; ddmp.run.stopping)
 STOP_SAMPLE = 10
 
 
 @dataclass
 class Config:
-    """Everything that defines a DDMP fit. Defaults are the paper's non-CAD setting."""
+    """Everything that defines a DDMP fit. Defaults are the paper's non-CAD setting.
 
-    # loss weights K = (k1..k5) of Eq. (10); each error term of ddmp.objective.TERMS names its field
+    The fields come in the groups of :data:`GROUPS`: the paper's parameters, the method's choices
+    that the paper leaves open, the schedule and stopping levers, and the engine (how fast and in
+    how much memory it runs: never what it computes, except for rounding).
+    """
+
+    # ---- the paper's parameters (Sec. 3-4)
+    # loss weights K = (k1..k5) of Eq. (10); each error term of ddmp.method.objective.TERMS names its field
     k_pos: NonNegative = 3.0
     k_lap: NonNegative = 4.0
     k_nrm: NonNegative = 4.0
@@ -85,45 +91,49 @@ class Config:
     bnf_iterations: Count = 1        # t of Eq. (7): 5 for CAD, 1 for non-CAD
     bnf_sigma_s: Positive = 0.3
     bnf_warmup: Count = 100          # k_bnf is 0 for the first bnf_warmup iterations (Sec. 3.5)
-    bnf_target_grad: bool = True     # the gradient of E_bnf flows through the filtered target too
-    bnf_source: BnfSource = "normnet"  # filter NormNet's normals (Eq. 7) or the normals of PosNet's surface
-    # optimization (Sec. 4)
     iterations: Count = 1000
     lr_pos: Positive = 0.01
     lr_nrm: Positive = 0.01
     betas: Tuple[Unit, Unit] = (0.9, 0.999)
     grad_clip_nrm: Positive = 0.8    # gradient-norm clipping, NormNet only
+    seed: int = 0
+    smoothing: Smoothing = "uniform"  # PosNet's base shape S(x_in) (Table 4)
+    smoothing_iterations: Count = 30
+    # which networks are fitted, and how the output mesh is made (Table 3's variants)
+    networks: Networks = "both"
+    output: Output = "posnet"        # posnet: PosNet's positions | vertex_update: NormNet's normals applied by Eq. (8)
+    vertex_update_iterations: Count = 10
+    code_dim: Count = 16
+    widths: Tuple[Annotated[int, Bounds(1)], ...] = WIDTHS
+    negative_slope: NonNegative = 0.01
+
+    # ---- the method's choices that the paper leaves open
+    network: str = "gcn"             # the networks' variant: an entry of ddmp.method.networks.NETWORKS
+    bnf_target_grad: bool = True     # the gradient of E_bnf flows through the filtered target too
+    bnf_source: BnfSource = "normnet"  # filter NormNet's normals (Eq. 7) or the normals of PosNet's surface
+
+    # ---- the schedule and stopping levers (off in the paper's presets)
     lr_schedule: Schedule = "constant"  # constant (the paper) | cosine: from lr down to lr * lr_final over the run
     lr_final: NonNegative = 0.1
     lr_warmup: Count = 0             # a linear rise of the learning rate over the first lr_warmup iterations
     output_ema: Unit = 0.0           # the output is an exponential moving average of PosNet's positions with
     #                                  this decay, started at the first positions (so no bias correction);
     #                                  0: the last positions (the paper)
-    seed: int = 0
-    # early stop without ground truth (ddmp.stopping), decided every 10 iterations. loss: stop when the
+    # early stop without ground truth (ddmp.run.stopping), decided every 10 iterations. loss: stop when the
     # mean loss of the last stop_window iterations fell by less than stop_tol (relative) against the
     # window before; movement: when the output moved less than stop_tol mean edge lengths per iteration
     # over the last stop_window. 0: off, the fixed count of the paper. The schedule is still that of
     # `iterations`.
-    stop_window: Annotated[int, Min(0)] = 0
+    stop_window: Annotated[int, Bounds(0)] = 0
     stop_tol: Unit = 0.02
     stop_rule: StopRule = "loss"
-    # PosNet's base shape S(x_in)
-    smoothing: Smoothing = "uniform"
-    smoothing_iterations: Count = 30
-    # which networks are fitted, and how the output mesh is made (Table 3's variants)
-    networks: Networks = "both"
-    output: Output = "posnet"        # posnet: PosNet's positions | vertex_update: NormNet's normals applied by Eq. (8)
-    vertex_update_iterations: Count = 10
-    # speed and memory (off in the reference presets)
-    low_memory: bool = False         # activation checkpointing, freed memory returned at once
-    saved_precision: SavedPrecision = "fp32"  # low_memory: the dtype block inputs are kept in for the backward pass
+
+    # ---- the engine: speed and memory (ddmp.accel)
+    recompute: bool = False          # activations recomputed in the backward pass, one network's at a time
+    saved_precision: SavedPrecision = "fp32"  # recompute: the dtype block inputs are kept in for the backward pass
     precision: Precision = "fp32"    # tf32: CUDA matmuls; bf16: autocast; auto: bf16 where the chip has it
     fused_norm: bool = False         # batch norm + LeakyReLU as one compiled operator each way (CPU; other rounding)
-    # networks
-    code_dim: Count = 16
-    widths: Tuple[Annotated[int, Min(1)], ...] = WIDTHS
-    negative_slope: NonNegative = 0.01
+
     preset: str = "non-cad"          # informational: which preset this came from
 
     def __post_init__(self):
@@ -136,6 +146,8 @@ class Config:
         if self.stop_window and self.stop_rule == "movement" and self.networks == "normnet":
             raise InputError("config: stop_rule: movement needs PosNet (networks: both or posnet): it watches "
                              "PosNet's positions")
+        if self.network not in NETWORKS:
+            raise InputError(f"config: network must be one of {', '.join(NETWORKS)}, got '{self.network}'")
         if not self.widths:
             raise InputError("config: widths must not be empty")
         if self.output == "posnet" and self.networks == "normnet":
@@ -194,19 +206,46 @@ def check_field(name: str, value, hint):
 
 
 FIELDS = {f.name for f in dataclasses.fields(Config)}
-PRESETS = ("non-cad", "cad", "real-scan", "cad-fast", "non-cad-fast", "cad-hq", "non-cad-hq", "cad-hq-short")
+#: the fields of each group, in the order of :class:`Config`
+GROUPS = {
+    "paper": ("k_pos", "k_lap", "k_nrm", "k_bnf", "k_con", "bnf_iterations", "bnf_sigma_s", "bnf_warmup",
+              "iterations", "lr_pos", "lr_nrm", "betas", "grad_clip_nrm", "seed", "smoothing", "smoothing_iterations",
+              "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
+    "method": ("network", "bnf_target_grad", "bnf_source"),
+    "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_window", "stop_tol", "stop_rule"),
+    "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
+    "meta": ("preset",),
+}
 
 
-def from_dict(d: Mapping[str, Any], source: str = "config", cls: type = Config) -> Config:
+def presets() -> tuple:
+    """The shipped presets: the names of the files in ``ddmp/presets/``, sorted."""
+    folder = resources.files("ddmp").joinpath("presets")
+    return tuple(sorted(f.name[:-5] for f in folder.iterdir() if f.name.endswith(".yaml")))
+
+
+PRESETS = presets()
+
+
+def upgraded(d: Mapping[str, Any], source: Optional[str] = None) -> dict:
+    """``d`` with the old names of renamed fields (:data:`RENAMED`) replaced by the new ones; with a
+    ``source``, each old name found gives a one-line :class:`FutureWarning` naming it."""
     d = dict(d)
     for old, new in RENAMED.items():
         if old in d:
-            warnings.warn(f"{source}: config field '{old}' is now called '{new}'; the old name will go",
-                          FutureWarning, stacklevel=3)
+            if source is not None:
+                warnings.warn(f"{source}: config field '{old}' is now called '{new}'; the old name will go",
+                              FutureWarning, stacklevel=4)
             value = d.pop(old)
             if new in d and d[new] != value:
-                raise InputError(f"{source}: both '{old}' (old name) and '{new}' are set, to different values")
+                raise InputError(f"{source or 'config'}: both '{old}' (old name) and '{new}' are set, "
+                                 "to different values")
             d.setdefault(new, value)
+    return d
+
+
+def from_dict(d: Mapping[str, Any], source: str = "config", cls: type = Config) -> Config:
+    d = upgraded(d, source)
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(d) - known)
     if unknown:

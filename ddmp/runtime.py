@@ -124,7 +124,7 @@ def release_freed_memory_promptly() -> bool:
     activations come in many sizes, that held about 0.7-1 GB more at 50k faces (bench/NOTES.md).
     A fixed threshold turns the adjustment off: each activation gets its own mapping, unmapped when
     freed. The price is a page fault on every first touch (10-20 % per iteration), so this is part
-    of the opt-in low-memory mode (``low_memory: true``). Process-wide, and not undone.
+    of the opt-in low-memory mode (``recompute: true``). Process-wide, and not undone.
     ``DDMP_MALLOC=glibc`` leaves glibc's settings alone (those of ``GLIBC_TUNABLES``: for
     ``bench.huge_pages --malloc``, which compares them).
     """

@@ -5,7 +5,7 @@
 
 The paper notes that a base close to the output can leave the network an identity mapping, so a
 Table 4 row often ends near its base's AAD. This prints the AAD (and AHD) of each base on the
-row's own input: the input itself (No smooth), BNF with the defaults of ``ddmp.smoothing``,
+row's own input: the input itself (No smooth), BNF with the defaults of ``ddmp.method.smoothing``,
 LS-CW (3 cotangent steps) and LS-no-CW (30 uniform steps), then the BNF base over a grid of
 range widths ``sigma_s``, filter passes and vertex updates. Writes the lines to
 ``<results>/investigations/base_shapes_<mesh>.jsonl``:
@@ -20,9 +20,9 @@ import sys
 
 from ddmp.config import load_config
 from ddmp.errors import InputError
-from ddmp.filters import filter_normals_bnf, vertex_update
+from ddmp.method.filters import filter_normals_bnf, vertex_update
+from ddmp.method.smoothing import smooth
 from ddmp.metrics import evaluate
-from ddmp.smoothing import smooth
 
 from . import rows
 from .common import add_run_args, apply_run_args

@@ -1,10 +1,10 @@
-"""The early stop (``ddmp.stopping``) measured on the finished fits, without fitting anything.
+"""The early stop (``ddmp.run.stopping``) measured on the finished fits, without fitting anything.
 
     python -m experiments.early_stop [--results experiments/results]
 
 A stop only cuts a run short (the schedule is that of the full length), and it reads the loss every
 10 iterations, which is what a finished fit's ``curve.jsonl`` keeps, with the AAD of the output at
-the same iterations. So for every stop setting, replaying :func:`ddmp.stopping.should_stop` over
+the same iterations. So for every stop setting, replaying :func:`ddmp.run.stopping.should_stop` over
 a curve gives the iteration where that fit would have stopped and the AAD it would have returned
 (exactly, up to the curve's 4 significant digits of the loss). The fits: the quality preset's
 (``cad-hq`` / ``non-cad-hq``, 1000 iterations, every seed) on every Table 1 and Table 3 DDMP row
@@ -27,7 +27,7 @@ from pathlib import Path
 
 from ddmp.config import EARLY_STOP, load_config
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.runs import read_log
+from ddmp.run.folder import read_log
 
 from . import rows
 from .common import RESULTS

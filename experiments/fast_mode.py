@@ -56,7 +56,7 @@ def _aad_at(history: list, iteration: int):
 
 
 def table(cfgs: list, results: Path = RESULTS, out: Path = OUT) -> str:
-    from ddmp.runs import read_log
+    from ddmp.run.folder import read_log
     head = ["mesh", "preset", "reference AAD (1000 it)", "fast iterations", "reference AAD there", "fast AAD", "diff",
             "reference wall s", "fast wall s", "wall fraction", "s/it reference / fast", "target"]
     rows = []

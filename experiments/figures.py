@@ -8,7 +8,7 @@ from pathlib import Path
 from ddmp.apps.viz import plot_curves, render
 from ddmp.io.meshfile import load
 from ddmp.metrics import face_angle_errors
-from ddmp.runs import read_log
+from ddmp.run.folder import read_log
 
 HERE = Path(__file__).parent
 

@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.runs import read_log
+from ddmp.run.folder import read_log
 
 from . import rows
 from .common import RESULTS

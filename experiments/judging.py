@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ddmp.stopping import should_stop
+from ddmp.run.stopping import should_stop
 
 from . import rows
 

@@ -1,4 +1,4 @@
-"""The output-movement early stop (``stop_rule: movement``, :mod:`ddmp.stopping`) measured on new fits.
+"""The output-movement early stop (``stop_rule: movement``, :mod:`ddmp.run.stopping`) measured on new fits.
 
     python -m experiments.movement_stop fit [--mesh twelve] [--threads 1]
     python -m experiments.movement_stop collect
@@ -28,7 +28,7 @@ from pathlib import Path
 
 from ddmp.config import EARLY_STOP, load_config
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.runs import finished, fit_into, read_log
+from ddmp.run.folder import finished, fit_into, read_log
 
 from . import rows
 from .common import add_run_args, apply_run_args

@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.runs import finished
+from ddmp.run.folder import finished
 
 from . import judging, rows
 from .common import study_args

@@ -23,7 +23,7 @@ from ddmp.io.files import write_text_atomic
 from ddmp.io.meshfile import load, save
 from ddmp.mesh import Mesh
 from ddmp.noise import add_noise
-from ddmp.runs import fit_into
+from ddmp.run.folder import fit_into
 
 from .common import RESULTS
 from .make_configs import paper_rows, variant_of
@@ -78,7 +78,7 @@ def input_scores(cfg: dict) -> dict:
     ``ddmp/metrics.py`` and ``ddmp/noise.py``, so that a changed mesh, metric or noise is scored
     again; the entries of changed or vanished files are dropped."""
     from ddmp import metrics, noise
-    from ddmp.build import cache_dir
+    from ddmp.accel.build import cache_dir
     files = [find_mesh(cfg["mesh"], "gt")] + ([find_mesh(cfg["mesh"], "noise")] if cfg["input"] == "exact" else [])
     stamps = [(str(p.resolve()), p.stat().st_size, p.stat().st_mtime_ns) for p in files]
     ident = [cfg["mesh"], cfg["input"], cfg.get("noise_level"), cfg.get("noise_seed"), stamps,
@@ -143,7 +143,7 @@ def fit_row(cfg: dict, *, preset=None, device=None, progress: bool = False, resu
     """DDMP on a row's own input with the row's preset and config; ``preset`` and ``overrides``
     (config fields, e.g. ``seed``, ``iterations``, ``checkpoint``) replace the row's. Every script
     fits a row through this, so that all of them fit it the same way."""
-    from ddmp.fit import denoise
+    from ddmp.run.entry import denoise
     noisy, gt = inputs(cfg, results)
     code = commit()                     # the code that runs, not what HEAD is when it ends
     result = denoise(noisy, gt=gt, preset=preset or cfg["preset"], device=device, progress=progress,

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from ddmp.errors import DDMPError, InputError
 from ddmp.io.files import markdown_table, write_csv_atomic, write_text_atomic
-from ddmp.runs import finished, fit_into
+from ddmp.run.folder import finished, fit_into
 
 from . import judging, rows
 from .common import RESULTS, add_run_args, apply_run_args
@@ -30,7 +30,7 @@ from .variants import NOT_IMPLEMENTED, TABLES
 
 def run_one(cfg: dict, iters, device, force: bool, results: Path = RESULTS, progress: bool = True,
             precision: str = "fp32") -> dict:
-    """A row into its run folder (:func:`ddmp.runs.fit_into`): reused where finished (unless ``force``);
+    """A row into its run folder (:func:`ddmp.run.folder.fit_into`): reused where finished (unless ``force``);
     a DDMP row killed part-way (a session's end) continues from its checkpoint when run again."""
     want = iters or rows.full_iterations(cfg)
 

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.runs import fit_into
+from ddmp.run.folder import fit_into
 
 from . import rows
 from .common import add_run_args, apply_run_args

@@ -12,9 +12,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from ddmp.filters import vertex_update
-from ddmp.fit import denoise
+from ddmp.method.filters import vertex_update
 from ddmp.metrics import evaluate
+from ddmp.run.entry import denoise
 
 from .common import add_run_args, apply_run_args
 from .rows import configs, inputs

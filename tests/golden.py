@@ -29,7 +29,7 @@ CASES = {
     "posnet-only": ("cad", {"networks": "posnet"}),
     "normnet-vertex-update": ("cad", {"networks": "normnet", "output": "vertex_update"}),
     "ddmp-vertex-update": ("cad", {"output": "vertex_update", "k_con": 0.0}),
-    "low-memory": ("cad", {"low_memory": True}),
+    "low-memory": ("cad", {"recompute": True}),
 }
 
 

@@ -1,4 +1,4 @@
-"""The caching CPU allocator of the low-memory mode (ddmp.allocator): a freed large block is reused
+"""The caching CPU allocator of the low-memory mode (ddmp.accel.allocator): a freed large block is reused
 for the next allocation of its size, the cap holds, the peak stays that of the mode without it, and
 a fit computes the same bits with it. Each case runs in a subprocess: the allocator is process-wide."""
 import json
@@ -86,7 +86,7 @@ PEAK_AND_FIT = """
             del t
     rise = hwm() - base
     V, F = shapes.flanged_ring(40)
-    r = denoise((gaussian_noise(V, F, 0.3, seed=0), F), preset="cad", iterations=3, low_memory=True,
+    r = denoise((gaussian_noise(V, F, 0.3, seed=0), F), preset="cad", iterations=3, recompute=True,
                 saved_precision="bf16", fused_norm=True, memory_check=False)
     before = allocator.stats()
     t = torch.ones(4 << 20); del t                                # after the fit: nothing kept,

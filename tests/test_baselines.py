@@ -107,7 +107,7 @@ def test_cli_baseline(tmp_path, capsys):
 
 
 def test_bnf_initial_smoothing_option(ring):
-    from ddmp.smoothing import smooth
+    from ddmp.method.smoothing import smooth
     V, F = ring
     noisy = gaussian_noise(V, F, 0.3, seed=0)
     np.testing.assert_allclose(smooth(noisy, F, "bnf"), bnf(Mesh(noisy, F)).V)

@@ -1,5 +1,5 @@
-"""ddmp.build: one load per source and process, a clear line where it fails, a switch that builds nothing."""
-from ddmp import build
+"""ddmp.accel.build: one load per source and process, a clear line where it fails, a switch that builds nothing."""
+from ddmp.accel import build
 
 
 def test_a_failed_build_is_said_once_and_remembered(tmp_path, monkeypatch, capsys):

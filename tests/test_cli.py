@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-import ddmp.fit
+import ddmp.run.loop
 from ddmp import shapes
 from ddmp.apps.cli import main
 from ddmp.io.meshfile import load, save
-from ddmp.runs import read_log
+from ddmp.run.folder import read_log
 
 
 def test_denoise_writes_outputs(pair, tmp_path, cli):
@@ -62,7 +62,7 @@ def test_low_memory_flag_sets_the_large_mesh_mode(pair, tmp_path, cli):
                      "-o", tmp_path / "o")
     assert code == 0
     used = yaml.safe_load((tmp_path / "o" / "config.yaml").read_text())
-    assert used["preset"] == "cad" and used["low_memory"] is True and used["saved_precision"] == "bf16"
+    assert used["preset"] == "cad" and used["recompute"] is True and used["saved_precision"] == "bf16"
     assert used["precision"] == resolve_precision(LARGE_MESH["precision"], "cpu") and used["fused_norm"] is True
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["precision"] == used["precision"] and np.isfinite(metrics["wall_time_s"])
@@ -113,7 +113,7 @@ def test_gt_with_other_faces(pair, tmp_path, cli):
 
 def test_nan_during_fit_writes_nothing(pair, tmp_path, cli, monkeypatch):
     noisy, _ = pair
-    monkeypatch.setattr(ddmp.objective, "consistency_loss", lambda x, n, f: torch.tensor(float("inf")))
+    monkeypatch.setattr(ddmp.method.objective, "consistency_loss", lambda x, n, f: torch.tensor(float("inf")))
     code, _, err = cli("denoise", noisy, "--iters", 3, "--quiet", "-o", tmp_path / "out")
     assert code == 1 and "loss became inf" in err          # a fit that failed: 1, not the usage code 2
     # no mesh, metrics or config; only the log, which says what went wrong
@@ -196,7 +196,7 @@ def test_out_of_memory_during_the_fit_is_one_line_not_a_traceback(pair, tmp_path
 
     def no_memory(state, it):
         raise MemoryError()
-    monkeypatch.setattr(ddmp.fit, "step", no_memory)
+    monkeypatch.setattr(ddmp.run.loop, "step", no_memory)
     code, _, err = cli("denoise", noisy, "--iters", 3, "--quiet", "-o", tmp_path / "out")
     assert code == 1 and "out of memory at iteration 0" in err and "--low-memory" in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
@@ -208,7 +208,7 @@ def test_ctrl_c_during_a_fit_exits_130_and_writes_no_mesh(pair, tmp_path, cli, m
 
     def interrupted(state, it):
         raise KeyboardInterrupt
-    monkeypatch.setattr(ddmp.fit, "step", interrupted)
+    monkeypatch.setattr(ddmp.run.loop, "step", interrupted)
     code, _, err = cli("denoise", noisy, "--iters", 3, "--quiet", "-o", tmp_path / "out")
     assert code == 130 and err.strip() == "ddmp: interrupted; no mesh was written"
     assert not list((tmp_path / "out").glob("*.obj"))

@@ -416,10 +416,10 @@ def test_the_fewest_candidate_with_cad_fasts_settings_is_the_cad_fast_preset():
 
 def test_base_shapes_scores_each_table4_base_and_the_bnf_grid(results, data, capsys):
     """experiments.base_shapes: the AAD of each base is the smoother's output scored directly,
-    and the BNF grid point at ``ddmp.smoothing``'s defaults is the BNF base."""
+    and the BNF grid point at ``ddmp.method.smoothing``'s defaults is the BNF base."""
     import experiments.base_shapes as base_shapes
+    from ddmp.method.smoothing import smooth
     from ddmp.metrics import aad
-    from ddmp.smoothing import smooth
     assert base_shapes.main(["--mesh", "twelve", "--sigma-s", "0.35", "0.6", "--passes", "20",
                              "--updates", "10", "--results", str(results)]) == 0
     lines = [json.loads(x) for x in (results / "investigations" / "base_shapes_twelve.jsonl").open()]

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import torch
 
-import ddmp.fit
-import ddmp.objective
+import ddmp.method.objective
+import ddmp.run.loop
 from ddmp import Config, denoise, shapes
 from ddmp.errors import FitError, InputError
-from ddmp.hooks import SaveEvery
 from ddmp.io.meshfile import load
 from ddmp.mesh import Mesh, mean_edge_length
+from ddmp.method.objective import weights
 from ddmp.noise import gaussian_noise
-from ddmp.objective import weights
+from ddmp.run.hooks import SaveEvery
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +66,7 @@ def test_bnf_weight_is_zero_during_warmup():
 
 def test_nan_loss_stops_with_message(noisy_ring, monkeypatch, tmp_path):
     noisy, _ = noisy_ring
-    monkeypatch.setattr(ddmp.objective, "position_loss", lambda x, y: torch.tensor(float("nan")))
+    monkeypatch.setattr(ddmp.method.objective, "position_loss", lambda x, y: torch.tensor(float("nan")))
     with pytest.raises(FitError, match="loss became nan at iteration 0"):
         denoise(noisy, iterations=3, hooks=[SaveEvery(tmp_path / "it", 1)], log_path=tmp_path / "log.jsonl")
     assert not (tmp_path / "it").exists()
@@ -137,17 +137,18 @@ def test_invalid_variant_combinations():
 def test_low_memory_mode_gives_the_same_fit(noisy_ring):
     noisy, _ = noisy_ring
     a = denoise(noisy, iterations=3, seed=2).mesh.V
-    b = denoise(noisy, iterations=3, seed=2, low_memory=True).mesh.V
+    b = denoise(noisy, iterations=3, seed=2, recompute=True).mesh.V
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-4)
 
 
-def test_old_checkpoint_key_still_works_with_a_warning(noisy_ring):
-    with pytest.warns(FutureWarning, match="'checkpoint' is now called 'low_memory'"):
-        cfg = ddmp.load_config("cad", checkpoint=True)
-    assert cfg.low_memory is True and "checkpoint" not in cfg.to_dict()
-    with pytest.raises(InputError, match="both 'checkpoint'"):
+@pytest.mark.parametrize("old", ["checkpoint", "low_memory"])
+def test_the_old_names_of_recompute_still_work_with_a_warning(old):
+    with pytest.warns(FutureWarning, match=f"'{old}' is now called 'recompute'"):
+        cfg = ddmp.load_config("cad", **{old: True})
+    assert cfg.recompute is True and old not in cfg.to_dict()
+    with pytest.raises(InputError, match=f"both '{old}'"):
         with pytest.warns(FutureWarning):
-            ddmp.config.from_dict({"checkpoint": True, "low_memory": False})
+            ddmp.config.from_dict({old: True, "recompute": False})
 
 
 def test_bf16_stays_close_to_fp32(noisy_ring, fitted):
@@ -167,7 +168,7 @@ def test_bf16_stays_close_to_fp32(noisy_ring, fitted):
 def test_cosine_schedule_ends_at_lr_final():
     cfg = Config(iterations=11, lr_schedule="cosine", lr_final=0.1)
     opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=0.01)
-    sched = ddmp.fit.lr_scheduler(opt, cfg)
+    sched = ddmp.run.loop.lr_scheduler(opt, cfg)
     lrs = []
     for _ in range(11):
         lrs.append(opt.param_groups[0]["lr"])
@@ -178,7 +179,7 @@ def test_cosine_schedule_ends_at_lr_final():
 
 def _lrs(cfg, steps):
     opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=0.01)
-    sched = ddmp.fit.lr_scheduler(opt, cfg)
+    sched = ddmp.run.loop.lr_scheduler(opt, cfg)
     lrs = []
     for _ in range(steps):
         lrs.append(opt.param_groups[0]["lr"])
@@ -246,17 +247,17 @@ def test_low_memory_with_16_bit_saved_inputs_rounds_only_the_saved_inputs(ring, 
     """Keeping each checkpointed block's input in 16 bits changes a network's output by about that
     format's rounding carried through 12 blocks (measured here: fp16 7e-4, bf16 6e-3 relative) and
     its gradients by a few percent (fp16 3e-2, bf16 4e-2: batch norm's backward amplifies it)."""
-    from ddmp.graphs import vertex_graph
-    from ddmp.memory import checkpoint_blocks
-    from ddmp.nets import PosNet
+    from ddmp.accel.engine import Engine
+    from ddmp.method.graphs import vertex_graph
+    from ddmp.method.nets import PosNet
     V, F = ring
     adj = vertex_graph(F, len(V)).adj_t
     z = torch.randn(len(V), 16, generator=torch.Generator().manual_seed(0))
     out = {}
-    for name, kw in (("fp32", {}), ("saved", {"saved": saved})):
+    for name, kw in (("fp32", {}), ("saved", {"saved_precision": saved})):
         torch.manual_seed(0)
-        net = checkpoint_blocks(PosNet(), **kw)
-        y = net(z, adj)
+        net = PosNet()
+        y = Engine(recompute=True, **kw)(net, z, adj)
         y.pow(2).sum().backward()
         out[name] = (y.detach(), torch.cat([p.grad.ravel() for p in net.parameters() if p.grad is not None]))
     (y0, g0), (y1, g1) = out["fp32"], out["saved"]
@@ -268,15 +269,15 @@ def test_low_memory_with_16_bit_saved_inputs_rounds_only_the_saved_inputs(ring, 
 def test_low_memory_keeps_the_network_input_unrounded(ring, saved):
     """Only hidden activations are kept in 16 bits: the input (here PosNet's code) is saved as it is,
     so the recomputed first block sees exactly what the forward pass saw."""
-    from ddmp.graphs import vertex_graph
-    from ddmp.memory import checkpoint_blocks
-    from ddmp.nets import PosNet
+    from ddmp.accel.engine import Engine
+    from ddmp.method.graphs import vertex_graph
+    from ddmp.method.nets import PosNet
     V, F = ring
     adj = vertex_graph(F, len(V)).adj_t
     z = torch.randn(len(V), 16, generator=torch.Generator().manual_seed(0))
     kept = []
     with torch.autograd.graph.saved_tensors_hooks(lambda t: kept.append(t) or t, lambda t: t):
-        checkpoint_blocks(PosNet(), saved)(z, adj)
+        Engine(recompute=True, saved_precision=saved)(PosNet(), z, adj)
     hidden = [t for t in kept if t.dim() == 2 and t.shape[0] == len(V) and t.shape[1] in (64, 128, 256, 512)]
     assert any(t is z for t in kept)
     assert not any(t.shape == z.shape and t.dtype == saved for t in kept)
@@ -286,16 +287,17 @@ def test_low_memory_keeps_the_network_input_unrounded(ring, saved):
 def test_low_memory_step_has_the_default_steps_gradients_and_batch_norm_state(ring):
     """The low-memory step runs PosNet twice (once without autograd); the gradients, and the
     running statistics and batch counts of its batch norms, are those of the default step."""
-    from ddmp import fit as fitting
     from ddmp.config import load_config
     from ddmp.mesh import Transform
+    from ddmp.method.problem import prepare
     from ddmp.noise import gaussian_noise
+    from ddmp.run import loop as fitting
     V, F = ring
     Vn = Transform.fit(V, F).apply(gaussian_noise(V, F, 0.3, seed=0))
     out = {}
     for low in (False, True):
-        cfg = load_config("cad", iterations=1, low_memory=low)
-        p = fitting.prepare(Vn, F, cfg, torch.device("cpu"))
+        cfg = load_config("cad", iterations=1, recompute=low)
+        p = prepare(Vn, F, cfg, torch.device("cpu"))
         torch.manual_seed(0)
         state = fitting.init_state(p, cfg, None)
         fitting.step(state, 200)

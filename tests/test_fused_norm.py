@@ -4,10 +4,11 @@ import pytest
 import torch
 from torch import nn
 
-from ddmp import fused_norm, shapes
-from ddmp.graphs import vertex_graph
-from ddmp.memory import checkpoint_blocks
-from ddmp.nets import PosNet
+from ddmp import shapes
+from ddmp.accel import fused_norm
+from ddmp.accel.memory import checkpoint_blocks
+from ddmp.method.graphs import vertex_graph
+from ddmp.method.nets import PosNet
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -2,7 +2,7 @@ import torch
 from torch_geometric.nn import GCNConv
 
 from ddmp import shapes
-from ddmp.graphs import face_graph, vertex_graph
+from ddmp.method.graphs import face_graph, vertex_graph
 from ddmp.topology import edge_face_counts
 
 
@@ -55,7 +55,7 @@ def test_mean_adjacency_is_neighbour_mean(octa):
 
 def test_fast_gcn_path_equals_gcnconv(ring):
     """The optimized path gives the same outputs and gradients as PyG's GCNConv on edge_index."""
-    from ddmp.nets import PosNet
+    from ddmp.method.nets import PosNet
     V, F = ring
     g = face_graph(F)
     torch.manual_seed(0)
@@ -86,8 +86,8 @@ def test_gcn_stack_equals_the_plain_formula(ring):
     be zero."""
     import torch.nn.functional as fn
 
-    from ddmp.memory import checkpoint_blocks
-    from ddmp.nets import NormNet
+    from ddmp.accel.memory import checkpoint_blocks
+    from ddmp.method.nets import NormNet
     V, F = ring
     g = face_graph(F)
     A = g.adj_t.to(torch.float64).to_dense()

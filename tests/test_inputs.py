@@ -130,7 +130,7 @@ def test_cli_repair_writes_the_input_vertex_of_each_output_vertex(tmp_path, cli)
 @pytest.mark.parametrize("line,message", [
     ("k_pos: abc", "k_pos must be a finite number, got 'abc'"),
     ("iterations: 2.5", "iterations must be an integer, got 2.5"),
-    ("low_memory: 1", "low_memory must be true or false, got 1"),
+    ("recompute: 1", "recompute must be true or false, got 1"),
     ("widths: [32, x]", "widths must be a list of numbers"),
     ("lr_pos: -1", "lr_pos must be positive, got -1"),
 ])
@@ -164,11 +164,11 @@ def test_coordinates_near_float_overflow_are_named_at_load(tmp_path):
 def test_a_nan_loss_from_a_collapsed_component_says_so(monkeypatch):
     import torch
 
-    import ddmp.fit
+    import ddmp.run.loop
     V, F = shapes.flanged_ring(6)
     sliver = np.array([[30.0, 0, 0], [31, 0, 0], [30.5, 1e-8, 0]])
     mesh = Mesh(np.vstack([V, sliver]), np.vstack([F, [[len(V), len(V) + 1, len(V) + 2]]]), "sliver")
-    monkeypatch.setattr(ddmp.objective, "position_loss", lambda x, y: torch.tensor(float("nan")))
+    monkeypatch.setattr(ddmp.method.objective, "position_loss", lambda x, y: torch.tensor(float("nan")))
     with pytest.raises(FitError, match="smallest face has .* of the mean face area"):
         denoise(mesh, iterations=2)
 
@@ -231,7 +231,7 @@ def _forms(V, F):
 
 @pytest.mark.parametrize("form", list(_forms(*shapes.flanged_ring(8))))
 def test_denoise_takes_any_mesh_object_and_gives_numpy(form):
-    from ddmp.result import as_mesh
+    from ddmp.run.result import as_mesh
     V, F = shapes.flanged_ring(8)
     m = as_mesh(_forms(V, F)[form])
     assert m.V.dtype == np.float64 and m.F.dtype == np.int64

@@ -113,7 +113,7 @@ def test_the_core_and_io_do_not_import_the_apps():
 
 
 def test_io_does_not_import_the_method():
-    method = {"ddmp.fit", "ddmp.nets", "ddmp.losses", "ddmp.objective", "ddmp.memory", "ddmp.hooks", "ddmp.baselines"}
+    method = {"ddmp.run.loop", "ddmp.method.nets", "ddmp.method.losses", "ddmp.method.objective", "ddmp.accel.memory", "ddmp.run.hooks", "ddmp.baselines"}
     graph = import_graph("ddmp")
     assert not {m: sorted(deps & method) for m, deps in graph.items() if m.startswith("ddmp.io") and deps & method}
 

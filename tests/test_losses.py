@@ -5,9 +5,16 @@ import numpy as np
 import pytest
 import torch
 
-from ddmp.graphs import face_graph, vertex_graph
-from ddmp.losses import bilateral_filter, bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
 from ddmp.mesh import face_areas, face_centroids, face_normals
+from ddmp.method.graphs import face_graph, vertex_graph
+from ddmp.method.losses import (
+    bilateral_filter,
+    bilateral_loss,
+    consistency_loss,
+    laplacian_loss,
+    normal_loss,
+    position_loss,
+)
 
 
 def t(a):

@@ -7,8 +7,8 @@ import torch
 from ddmp import shapes
 from ddmp.config import Config, load_config, preset_dict
 from ddmp.errors import InputError
+from ddmp.method.nets import WIDTHS, NormNet, PosNet
 from ddmp.metrics import aad, ahd, evaluate
-from ddmp.nets import WIDTHS, NormNet, PosNet
 
 # --------------------------------------------------------------- metrics
 
@@ -99,7 +99,7 @@ def test_architecture_matches_official():
 
 
 def test_normnet_outputs_unit_normals(ring):
-    from ddmp.graphs import face_graph
+    from ddmp.method.graphs import face_graph
     V, F = ring
     g = face_graph(F)
     out = NormNet()(torch.randn(F.shape[0], 7), g.adj_t)
@@ -118,7 +118,7 @@ def test_precision_auto_follows_the_chip(monkeypatch, flags, want):
 
 def test_denoise_records_what_auto_resolved_to(monkeypatch, ring):
     from ddmp import runtime
-    from ddmp.fit import denoise
+    from ddmp.run.entry import denoise
     monkeypatch.setattr(runtime, "cpu_flags", lambda: frozenset({"avx2"}))
     V, F = ring
     m = denoise((V, F), preset="cad", iterations=1, precision="auto", device="cpu").metrics

@@ -1,4 +1,4 @@
-"""The table of error terms (ddmp.objective): what a fit computes is derived from it alone."""
+"""The table of error terms (ddmp.method.objective): what a fit computes is derived from it alone."""
 import dataclasses
 
 import numpy as np
@@ -6,9 +6,9 @@ import pytest
 import torch
 
 import ddmp
-from ddmp import objective
 from ddmp.config import Config, NonNegative
 from ddmp.errors import InputError
+from ddmp.method import objective
 
 
 def test_active_terms_follow_the_networks_each_term_needs():

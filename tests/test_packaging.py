@@ -81,7 +81,7 @@ def test_a_built_wheel_carries_the_presets_and_runs_from_a_fresh_venv(tmp_path):
     ``ddmp denoise --preset cad-fast`` with the wheel's own copy of ddmp."""
     import site
 
-    from ddmp.build import cache_dir
+    from ddmp.accel.build import cache_dir
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "-v", "--no-deps", "--no-build-isolation", "-w",
                             str(tmp_path / "dist"), str(ROOT)], capture_output=True, text=True, cwd=tmp_path)
     assert build.returncode == 0, build.stderr[-2000:]
@@ -116,7 +116,7 @@ def test_a_built_wheel_carries_the_presets_and_runs_from_a_fresh_venv(tmp_path):
                            cwd=tmp_path, check=True).stdout
     assert str(env) in where                                  # the wheel's copy ran, not the checkout's
     assert "preset: cad-fast" in (tmp_path / "out" / "config.yaml").read_text()
-    from ddmp import propagation
+    from ddmp.accel import propagation
     if propagation.compiled() is not None:                    # the wheel's kernel source found and loaded
         import json
         assert json.loads((tmp_path / "out" / "metrics.json").read_text())["propagation"] == "compiled"

@@ -33,7 +33,7 @@ def part(seed=0):
 # low_memory: checkpointed blocks and the one-network-at-a-time backward
 CASES = {"cosine": {"lr_schedule": "cosine"},
          "warmup-ema": {"lr_schedule": "cosine", "lr_warmup": 6, "output_ema": 0.8},
-         "low-memory": {"low_memory": True, "saved_precision": "bf16"}}
+         "low-memory": {"recompute": True, "saved_precision": "bf16"}}
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -68,14 +68,14 @@ def test_a_checkpoint_of_a_finished_fit_gives_its_result_without_fitting(tmp_pat
 
 def test_the_metrics_name_the_machine_of_each_part_of_a_resumed_fit(tmp_path, monkeypatch):
     """Timings are only comparable on one chip, and a stopped fit may go on on another machine."""
-    import ddmp.fit
+    import ddmp.run.checkpoint
     noisy, _ = part()
     ckpt = tmp_path / "c.pt"
     with pytest.raises(KeyboardInterrupt):
         denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1, hooks=[StopAt(2)])
     old = torch.load(ckpt, weights_only=False)
     assert old["machines"] == [runtime.machine("cpu")]
-    monkeypatch.setattr(ddmp.fit, "machine", lambda device: "another chip [AVX2]")
+    monkeypatch.setattr(ddmp.run.checkpoint, "machine", lambda device: "another chip [AVX2]")
     resumed = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1)
     assert resumed.metrics["machine"] == "another chip [AVX2]"
     assert resumed.metrics["machines"] == [runtime.machine("cpu"), "another chip [AVX2]"]
@@ -132,13 +132,13 @@ def test_a_checkpoint_of_another_config_or_mesh_is_refused(tmp_path):
 
 def test_a_checkpoint_onto_another_smoothed_base_is_refused(tmp_path, monkeypatch):
     """Input and config agree, but the smoothing code that makes PosNet's base from them changed."""
-    import ddmp.fit
+    import ddmp.method.problem
     noisy, _ = part()
     ckpt = tmp_path / "c.pt"
     with pytest.raises(KeyboardInterrupt):
         denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1, hooks=[StopAt(2)])
-    smooth = ddmp.fit.smooth
-    monkeypatch.setattr(ddmp.fit, "smooth", lambda V, F, kind, n: V + 1.01 * (smooth(V, F, kind, n) - V))
+    smooth = ddmp.method.problem.smooth
+    monkeypatch.setattr(ddmp.method.problem, "smooth", lambda V, F, kind, n: V + 1.01 * (smooth(V, F, kind, n) - V))
     with pytest.raises(InputError, match=r"another smoothed base .*smoothing code changed"):
         denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt)
     old = torch.load(ckpt, weights_only=False)
@@ -164,7 +164,7 @@ def test_cli_resumes_a_stopped_fit_and_removes_the_checkpoint(tmp_path, cli, pai
 def test_a_batch_job_resumes_its_stopped_fit(tmp_path, pair):
     """ddmp batch's worker function (called here without Ray) continues from the mesh's checkpoint."""
     from ddmp.apps.batch import Job, denoise_job
-    from ddmp.runs import CHECKPOINT_NAME as CHECKPOINT
+    from ddmp.run.folder import CHECKPOINT_NAME as CHECKPOINT
     noisy, gt = pair
     out = tmp_path / "part"
     job = Job("part", str(noisy), str(gt), str(out), preset="cad", overrides={"iterations": 4})

@@ -3,9 +3,9 @@ import pytest
 
 from ddmp import shapes
 from ddmp.mesh import mean_edge_length, vertex_normals
+from ddmp.method.smoothing import cotangent_smooth, laplacian_smooth, smooth
 from ddmp.metrics import aad
 from ddmp.noise import add_noise, gaussian_noise, impulsive_noise
-from ddmp.smoothing import cotangent_smooth, laplacian_smooth, smooth
 from ddmp.topology import edge_face_counts
 
 

@@ -1,4 +1,4 @@
-"""The early stop (ddmp.stopping): the rule against hand-computed cases, and a stopped fit is the
+"""The early stop (ddmp.run.stopping): the rule against hand-computed cases, and a stopped fit is the
 first part of the fixed-length one."""
 import json
 
@@ -12,7 +12,7 @@ from ddmp.config import EARLY_STOP, load_config
 from ddmp.errors import InputError
 from ddmp.mesh import Mesh
 from ddmp.noise import gaussian_noise
-from ddmp.stopping import movement, plateau, settled, should_stop
+from ddmp.run.stopping import movement, plateau, settled, should_stop
 
 
 def history(losses, every=10):
@@ -52,7 +52,7 @@ def test_movement_by_hand():
 
 
 def moves(values, every=10, first=20):
-    """Records 1..N with ``move`` at every sample from ``first`` on (as ddmp.fit records them)."""
+    """Records 1..N with ``move`` at every sample from ``first`` on (as ddmp.run.loop records them)."""
     last = first + every * (len(values) - 1)
     out = [{"iteration": i, "loss": 1.0} for i in range(1, last + 1)]
     for k, v in enumerate(values):

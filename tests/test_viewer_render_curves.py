@@ -78,8 +78,8 @@ def test_viewer_on_a_busy_port_moves_and_says_where(pair):
 
 def test_denoise_hands_meshes_to_on_mesh_in_the_input_frame(pair):
     from ddmp import denoise
-    from ddmp.hooks import OnMesh
     from ddmp.io.meshfile import load
+    from ddmp.run.hooks import OnMesh
     noisy = load(pair[0])
     shifted = Mesh(noisy.V * 7.0 + np.array([100.0, -5.0, 3.0]), noisy.F, name="shifted")
     seen = []

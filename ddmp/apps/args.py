@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..config import EARLY_STOP, LARGE_MESH, PRESETS
+from ..config import EARLY_STOP, LOW_MEMORY, PRESETS
 from ..errors import InputError
 
 
@@ -11,19 +11,19 @@ def add_fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", choices=PRESETS, default=None,
                    help="parameter preset (default: non-cad, or the one a --config file names)")
     p.add_argument("--config", metavar="FILE", help="YAML file overriding any config field")
-    p.add_argument("--iters", type=int, metavar="N", help="iterations (default: the preset's, 1000)")
+    p.add_argument("--iters", type=int, metavar="N", help="iterations (default: the preset's)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: cuda when available)")
     p.add_argument("--threads", type=int, metavar="N", help="torch CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--low-memory", action="store_true",
-                   help="the large-mesh mode: activations recomputed instead of kept, the kept ones in bf16, "
-                        "bf16 compute where the chip has it, batch norm fused (--fused-norm; overrides those "
-                        "fields of --config)")
+                   help="the bundle for large meshes: activations recomputed instead of kept (recompute), the kept "
+                        "ones in bf16, bf16 compute where the chip has it, batch norm fused (--fused-norm; "
+                        "overrides those fields of --config)")
     p.add_argument("--early-stop", action="store_true",
                    help=f"stop once the loss has stopped falling, without ground truth (stop_window: "
                         f"{EARLY_STOP['stop_window']}, stop_tol: {EARLY_STOP['stop_tol']}; measured in "
-                        "experiments/results/time_to_result/early_stop.md)")
+                        "studies/early_stop/)")
     p.add_argument("--fused-norm", action=argparse.BooleanOptionalAction, default=None,
                    help="batch norm + LeakyReLU as one compiled operator (CPU; faster, another rounding: "
                         "fused_norm: true, measured in bench/NOTES.md); --no-fused-norm turns it off, "
@@ -48,7 +48,7 @@ def fit_kwargs(args) -> dict:
         raise InputError(f"--iters must be at least 1, got {args.iters}")
     return dict(preset=args.preset, config=args.config, device=args.device, progress=not args.quiet,
                 iterations=args.iters, seed=args.seed, memory_check=not args.no_memory_check,
-                **{**(LARGE_MESH if args.low_memory else {}), **(EARLY_STOP if args.early_stop else {}),
+                **{**(LOW_MEMORY if args.low_memory else {}), **(EARLY_STOP if args.early_stop else {}),
                    **({} if args.fused_norm is None else {"fused_norm": args.fused_norm})})
 
 

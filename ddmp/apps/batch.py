@@ -164,7 +164,7 @@ def folder_jobs(folder, out, preset=None, config=None, device=None, memory_check
 def complete(job: Job) -> Optional[dict]:
     """The metrics of a finished run of ``job`` with the same preset and iterations, else None."""
     from ..config import load_config
-    from ..runs import finished
+    from ..run.folder import finished
     try:
         want = load_config(job.preset, job.config, **job.overrides)
     except InputError:
@@ -179,8 +179,8 @@ def row_of(metrics: dict, status: str, out_dir) -> dict:
 
 def denoise_job(job: Job, threads: int) -> dict:
     """Denoise one mesh of a folder batch (runs in a Ray worker)."""
-    from ..fit import denoise
-    from ..runs import fit_into
+    from ..run.entry import denoise
+    from ..run.folder import fit_into
     noisy = Path(job.noisy)
     out = Path(job.out_dir)
 
@@ -201,7 +201,7 @@ def write_csv(rows: Sequence[dict], path) -> Path:
 def batch_folder(folder, out, *, force: bool = False, cpus_per_run: float = 2, gpus_per_run: float = 0,
                  address: Optional[str] = None, progress: bool = True, **job_kwargs) -> list:
     """Denoise every ``*_noise`` mesh of ``folder`` on Ray; returns the rows written to ``out/batch.csv``."""
-    from ..runs import CHECKPOINT_NAME as CHECKPOINT
+    from ..run.folder import CHECKPOINT_NAME as CHECKPOINT
     jobs = folder_jobs(folder, out, **job_kwargs)
     rows, todo = [], []
     for job in jobs:

@@ -1,4 +1,4 @@
-"""``ddmp denoise`` and ``ddmp demo``: one fit into a run folder (:func:`ddmp.runs.fit_into`)."""
+"""``ddmp denoise`` and ``ddmp demo``: one fit into a run folder (:func:`ddmp.run.folder.fit_into`)."""
 from __future__ import annotations
 
 import sys
@@ -42,8 +42,8 @@ def register(sub) -> None:
 
 def denoise_command(args) -> int:
     from ..io.files import check_writable
-    from ..result import as_mesh, load_ground_truth
-    from ..runs import CHECKPOINT_NAME
+    from ..run.folder import CHECKPOINT_NAME
+    from ..run.result import as_mesh, load_ground_truth
     noisy = Path(args.noisy)
     out, mesh_path = output_paths(args.out, noisy)
     kwargs = fit_kwargs(args)
@@ -93,9 +93,9 @@ def _viewer(args, mesh, gt):
 
 
 def _fit(args, mesh, gt, out: Path, mesh_path, viewer, kwargs: dict) -> tuple:
-    from ..fit import denoise
-    from ..hooks import OnMesh, SaveEvery
-    from ..runs import fit_into
+    from ..run.entry import denoise
+    from ..run.folder import fit_into
+    from ..run.hooks import OnMesh, SaveEvery
     noisy = Path(args.noisy)
     hooks = [SaveEvery(out / "iterations", args.save_every, noisy.suffix.lower())] if args.save_every else []
     hooks += [OnMesh(viewer.update)] if viewer is not None else []
@@ -117,10 +117,10 @@ def _report(metrics: dict, paths: dict, out: Path) -> None:
 
 
 def demo_command(args) -> int:
-    from ..fit import denoise
     from ..io.files import check_writable
     from ..io.meshfile import save
     from ..noise import gaussian_noise
+    from ..run.entry import denoise
     from ..shapes import flanged_ring
     out = check_writable(args.out)
     V, F = flanged_ring(args.segments)

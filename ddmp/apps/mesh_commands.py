@@ -105,7 +105,7 @@ def baseline_params(method: str, extra: Sequence[str]) -> dict:
 def baseline_command(args, extra: Sequence[str] = ()) -> int:
     from ..baselines import run_baseline
     from ..io.files import check_writable
-    from ..runs import fit_into
+    from ..run.folder import fit_into
     noisy = Path(args.noisy)
     params = baseline_params(args.method, extra)
     out = check_writable(Path(args.out) if args.out else Path("ddmp_out") / f"{noisy.stem}_{args.method}")
@@ -140,7 +140,7 @@ def render_command(args) -> int:
 
 
 def curves_command(args) -> int:
-    from ..runs import read_log
+    from ..run.folder import read_log
     from .viz import plot_log
     records = read_log(args.run_dir)
     path = plot_log(records, args.out, title=str(args.run_dir))

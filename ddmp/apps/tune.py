@@ -87,7 +87,7 @@ def _trial(params: dict, meshes: Sequence[Validation], preset: str, iterations: 
     import torch
     from ray import tune
 
-    from ..fit import denoise
+    from ..run.entry import denoise
     torch.set_num_threads(max(1, threads))
     aads = []
     for i, v in enumerate(meshes):

@@ -1,7 +1,7 @@
 """A run folder: the files of one fit, and the one way to fill it (fit, resume, or reuse).
 
 A run folder holds the denoised mesh, ``metrics.json``, ``curve.jsonl``, ``config.yaml``
-(:meth:`ddmp.result.DenoiseResult.save`), while it runs ``checkpoint.pt``, and for the command
+(:meth:`ddmp.run.result.DenoiseResult.save`), while it runs ``checkpoint.pt``, and for the command
 line ``log.jsonl``. :func:`fit_into` is used by ``ddmp denoise``, ``ddmp batch`` and every
 experiments script; :func:`read_log` reads any run folder back.
 """
@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 from typing import Callable, Optional, Union
 
-from .errors import InputError
+from ..errors import InputError
 
 #: the checkpoint's file name in a run folder; removed once the result is written
 CHECKPOINT_NAME = "checkpoint.pt"

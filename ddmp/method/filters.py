@@ -1,6 +1,6 @@
 """Normal filters and the vertex update, shared by the losses, the smoothing, the fit and the baselines.
 
-Low-level on purpose: it imports only numpy, scipy, torch and :mod:`ddmp.graphs`, never a
+Low-level on purpose: it imports only numpy, scipy, torch and :mod:`ddmp.method.graphs`, never a
 baseline, so that everything above can use one copy of each filter.
 
 * :func:`bilateral_filter`: ``S_bnf`` of Eq. (7), in torch over edge-adjacent faces (the loss E_bnf);

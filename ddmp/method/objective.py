@@ -1,6 +1,6 @@
 """The loss of Eq. (10), ``E = sum_t k_t E_t``, from one table of error terms.
 
-Each :class:`Term` says which function computes it (:mod:`ddmp.losses`), which config field
+Each :class:`Term` says which function computes it (:mod:`ddmp.method.losses`), which config field
 holds its weight, which networks it needs and, optionally, which config field holds the number
 of iterations during which it is switched off. Everything else is derived from :data:`TERMS`:
 the terms a variant fits (:func:`active_terms`), their weights at an iteration (:func:`weights`),
@@ -16,7 +16,7 @@ from typing import Callable, Optional
 
 import torch
 
-from .errors import InputError
+from ..errors import InputError
 from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
 
 
@@ -25,7 +25,7 @@ class Term:
     """One error term of Eq. (10).
 
     ``fn(x_out [N_v, 3], n_out [N_f, 3] or None, problem, config) -> scalar``, where ``problem``
-    is the fit's :class:`ddmp.fit.Problem` (``x_in``, ``n_in``, ``faces``, both graphs).
+    is the fit's :class:`ddmp.method.problem.Problem` (``x_in``, ``n_in``, ``faces``, both graphs).
     """
 
     name: str                       # "pos": logged as E_pos

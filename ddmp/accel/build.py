@@ -21,7 +21,7 @@ from typing import Optional
 
 import torch
 
-from .runtime import cpuinfo
+from ..runtime import cpuinfo
 
 
 def cache_dir() -> Path:

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import torch
 
+from ..mesh import face_areas, face_centroids, face_normals
 from .filters import bilateral_filter
-from .mesh import face_areas, face_centroids, face_normals
 
 
 def root(s: torch.Tensor) -> torch.Tensor:
@@ -27,7 +27,7 @@ def position_loss(x_out: torch.Tensor, x_in: torch.Tensor) -> torch.Tensor:
 def laplacian_loss(x_out: torch.Tensor, mean_t: torch.Tensor) -> torch.Tensor:
     """E_Lap (Eq. 4): ``sqrt(1/N_v sum_i |x_i - mean_{j in N(i)} x_j|^2)``.
 
-    ``mean_t`` is the row-normalized vertex adjacency (:func:`ddmp.graphs.mean_adjacency`).
+    ``mean_t`` is the row-normalized vertex adjacency (:func:`ddmp.method.graphs.mean_adjacency`).
     """
     return root((x_out - mean_t @ x_out).pow(2).sum(dim=1).mean())
 

@@ -1,4 +1,5 @@
-"""Early stops without ground truth (``stop_window > 0``), by one of two rules (``stop_rule``).
+"""What ends a fit before its last iteration: an early stop without ground truth (``stop_window > 0``,
+by one of two rules, ``stop_rule``), or a failure (:func:`nonfinite_message`, :func:`out_of_memory_message`).
 
 Every ``SAMPLE`` iterations (the iterations a saved curve keeps, so that a finished fit's
 ``curve.jsonl`` tells where a stop would have come) the fit records its loss ``E`` of Eq. (10)
@@ -16,8 +17,7 @@ and, where PosNet is fitted, how far its output moved since the last sample (``"
 Only windows after E_bnf's warm-up count (the term's arrival moves the loss and the output). A
 stop only cuts the run short: the schedule is still that of ``iterations``, so a stopped fit is
 the first part of the fixed-length one, bit for bit. Measured on finished fits in
-``experiments/results/time_to_result/early_stop.md`` (``python -m experiments.early_stop``) and
-``movement_stop.md`` (``python -m experiments.movement_stop``).
+``studies/early_stop/`` (``python -m studies.early_stop``) and ``studies/movement_stop/``.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from typing import Sequence
 
 import torch
 
-from .config import STOP_SAMPLE as SAMPLE
+from ..config import STOP_SAMPLE as SAMPLE
 
 #: the record field each rule reads
 KEYS = {"loss": "loss", "movement": "move"}
@@ -62,7 +62,7 @@ def movement(now: torch.Tensor, then: torch.Tensor, mean_edge: float, steps: int
 def should_stop(history: Sequence[dict], stop_window: int, stop_tol: float, warmup: int,
                 rule: str = "loss") -> bool:
     """The rule ``rule`` of the module's docstring, after the record ``history[-1]`` (records are
-    1-based ``{"iteration", "loss", "move", ...}``, one per step, as :func:`ddmp.fit.fit` keeps them)."""
+    1-based ``{"iteration", "loss", "move", ...}``, one per step, as :func:`ddmp.run.loop.fit` keeps them)."""
     if stop_window <= 0 or not history or history[-1]["iteration"] % SAMPLE:
         return False
     key, span = KEYS[rule], 2 * stop_window if rule == "loss" else stop_window
@@ -75,3 +75,38 @@ def should_stop(history: Sequence[dict], stop_window: int, stop_tol: float, warm
         return False
     values, w = [value[i] for i in wanted], stop_window // SAMPLE
     return plateau(values, w, stop_tol) if rule == "loss" else settled(values, w, stop_tol)
+
+
+def sample_movement(state, record: dict) -> None:
+    """Add ``move`` to the record, how far PosNet's positions (their average where ``output_ema``
+    is on) moved per iteration since the last sample (:func:`movement`), and keep this sample's
+    positions for the next."""
+    pr = state.progress
+    x = pr.x_avg if pr.x_avg is not None else pr.x_out
+    if pr.x_sampled is not None:
+        record["move"] = movement(x, pr.x_sampled, state.mean_edge(), SAMPLE)
+    pr.x_sampled = x.clone()
+
+
+def out_of_memory_message(it: int, state) -> str:
+    p, device = state.problem, state.problem.x_in.device
+    hint = ("--low-memory (recompute: true with 16-bit saved activations) needs about a quarter of the memory"
+            if not state.config.recompute else
+            "activations are recomputed already (recompute: true): the mesh needs a machine with more memory")
+    return (f"out of memory at iteration {it} ({p.faces.shape[0]:,} faces on {device}); no mesh was written; "
+            f"{hint}")
+
+
+def nonfinite_message(it: int, record: dict, state) -> str:
+    """Why the loss became NaN or inf: the input where it can be told, else the optimization."""
+    terms = ", ".join(f"{k[2:]}={v:.4g}" for k, v in record.items() if k.startswith("E_"))
+    problem = f"loss became {record['loss']} at iteration {it} ({terms}); no mesh was written"
+    p = state.problem
+    if not torch.isfinite(p.x_in).all() or not torch.isfinite(p.features).all():
+        return f"{problem}. The cause is the input: its coordinates overflow float32 once normalized; rescale the mesh"
+    area = p.features[:, 6].double()
+    smallest = float(area.min() / area.mean()) if area.numel() else 1.0
+    if smallest < 1e-6:
+        return (f"{problem}. The cause is likely the input: its smallest face has {smallest:.2g} of the mean face "
+                "area (a collapsed component or sliver); --repair removes zero-area faces")
+    return f"{problem}. Try a lower learning rate or another seed"

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .config import SMOOTHING_METHODS as METHODS
+from ..config import SMOOTHING_METHODS as METHODS
+from ..topology import edge_face_counts
 from .filters import filter_normals_bnf, vertex_update
-from .topology import edge_face_counts
 
 
 def _row_normalize(W: sp.spmatrix) -> sp.csr_matrix:

@@ -1,0 +1,28 @@
+"""The network variants a fit can use: ``config.network`` names one entry of :data:`NETWORKS`.
+
+An entry is ``"module:function"`` (or the function itself), ``build(role, in_channels, config) ->
+nn.Module``, with ``role`` ``posnet`` (vertex graph; ``in_channels`` is the code size) or
+``normnet`` (face graph; the face features). The module's ``forward(x, adj_t)`` returns the
+displacement ``[N_v, 3]`` (PosNet) or unit normals ``[N_f, 3]`` (NormNet).
+
+A new variant is one module with its ``build`` and one line here. Torch-free, so that the config can
+check a name without loading torch.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Callable
+
+#: name -> the builder of a variant's networks
+NETWORKS = {
+    "gcn": "ddmp.method.nets:build",     # the paper's: 12 GCNConv -> BatchNorm -> LeakyReLU blocks and a head
+}
+
+
+def builder(name: str) -> Callable:
+    """The ``build`` function of the variant called ``name``."""
+    entry = NETWORKS[name]
+    if callable(entry):
+        return entry
+    module, _, attr = entry.partition(":")
+    return getattr(importlib.import_module(module), attr)

@@ -1,0 +1,161 @@
+"""``denoise``: one mesh in, the denoised mesh out, in the input's own coordinate frame.
+
+It welds (or repairs) the input, normalizes it (:class:`ddmp.mesh.Transform`), builds the fixed
+inputs (:func:`ddmp.method.problem.prepare`) and the fit (:func:`ddmp.run.loop.init_state`),
+resumes it from a checkpoint where one is given and exists, runs the loop with its hooks, and
+maps the result back (:class:`InputFrame`).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence, Union
+
+import numpy as np
+import torch
+
+from ..accel import allocator
+from ..config import Config, load_config
+from ..io.cleanup import InputMap, prepare_input
+from ..mesh import Mesh, Transform
+from ..method.problem import prepare
+from ..runtime import (
+    check_memory,
+    release_freed_memory_promptly,
+    resolve_device,
+    resolve_precision,
+    set_precision,
+    versions,
+)
+from .checkpoint import read_checkpoint
+from .hooks import Checkpoint, JsonlLog, ProgressBar, Score
+from .loop import FitState, fit, init_state
+from .provenance import fit_metrics
+from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
+
+
+@dataclass
+class InputFrame:
+    """Maps the fit's normalized positions back to the output mesh in the input's frame."""
+
+    map: InputMap             # fitted vertices <-> input vertices (welding, repair, unreferenced)
+    transform: Transform      # input frame -> the fit's normalized frame
+
+    def to_input(self, x: torch.Tensor) -> np.ndarray:
+        """``[K, 3]`` fitted positions -> the output's vertex positions in the input's frame."""
+        return self.map.positions(self.transform.invert(x.detach().cpu().double().numpy()))
+
+    @property
+    def faces(self) -> np.ndarray:
+        """The output's faces: the input's, or the repaired mesh's."""
+        return self.map.output_faces()
+
+
+def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str] = None,
+            config: Optional[Union[Config, str]] = None, *, device=None, hooks: Sequence = (),
+            progress: bool = False, log_path=None, eval_every: int = 10, repair: bool = False,
+            checkpoint=None, checkpoint_every: int = 50, memory_check: bool = True,
+            **overrides) -> DenoiseResult:
+    """Denoise one mesh with DDMP.
+
+    Args:
+        mesh: a path, a :class:`Mesh`, a ``(V, F)`` pair (arrays, lists or tensors), or a trimesh,
+            Open3D or one-mesh PyTorch3D object (:func:`ddmp.run.result.as_mesh`).
+        gt: optional ground truth with the same faces, used only to score (never to fit): the
+            history gets ``aad_deg`` every ``eval_every`` iterations, the metrics AAD and AHD.
+        preset: a shipped preset (:func:`ddmp.config.presets`; ``non-cad`` by default).
+        config: a :class:`Config`, or a YAML file overriding the preset.
+        device: ``cpu``, ``cuda`` or ``None`` (auto).
+        hooks: callables ``hook(iteration, record, state)`` run after each step (:mod:`ddmp.hooks`),
+            e.g. ``SaveEvery(folder, 100)`` or ``OnMesh(viewer.update)``.
+        progress: add a :class:`~ddmp.hooks.ProgressBar`.
+        log_path: add a :class:`~ddmp.hooks.JsonlLog` writing one JSON line per iteration there.
+        repair: fit a repaired copy (:func:`ddmp.io.cleanup.repair`) of a mesh with degenerate or
+            repeated faces or non-manifold edges; the result is then the repaired mesh, with
+            ``result.source`` the input vertex of each of its vertices, and ``metrics["repair"]``
+            what was changed.
+        checkpoint: a file (``.pt``) to write the fit's state to every ``checkpoint_every``
+            iterations and at the last; where it exists, the fit continues from it, bit for bit
+            the same as a fit never stopped (an :class:`InputError` when it belongs to another mesh
+            or config). It is left in place: delete it once the result is saved.
+        memory_check: on the CPU, refuse a fit whose expected peak memory
+            (:func:`ddmp.runtime.estimated_peak_bytes`) exceeds what is available, with the
+            estimate for the low-memory mode, instead of being killed part-way.
+        overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1`` (``None`` ignored).
+    """
+    mesh = as_mesh(mesh, topology=not repair)
+    gt_mesh = load_ground_truth(gt, mesh)
+    device = resolve_device(device)
+    cfg, requested = _resolve_config(preset, config, overrides, device)
+    if memory_check and device.type == "cpu":
+        check_memory(mesh.name, mesh.n_faces, cfg.recompute, cfg.saved_precision)
+    # freed blocks go back to the OS at once: the peak is what is live
+    prompt = cfg.recompute and release_freed_memory_promptly()
+
+    setup_start = time.perf_counter()
+    state = setup(mesh, cfg, device, repair)
+    if checkpoint is not None and Path(checkpoint).is_file():
+        state.load_state_dict(read_checkpoint(checkpoint, device), source=f"checkpoint {checkpoint}")
+    setup_s = time.perf_counter() - setup_start
+
+    own = _own_hooks(state, gt_mesh, eval_every, log_path, progress)
+    # last, after the hooks that add to a record
+    last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
+    start = time.perf_counter()
+    with allocator.keeping(prompt) as kept:     # and the large ones are first kept for reuse: no page faults
+        history = fit(state, [*own, *hooks, *last])
+    wall = state.provenance.elapsed_s + time.perf_counter() - start
+    run = {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3), "alloc_cache": kept or "off"}
+    return _result(state, mesh, gt_mesh, run, requested, history)
+
+
+def _own_hooks(state: FitState, gt_mesh: Optional[Mesh], eval_every: int, log_path, progress: bool) -> list:
+    """The hooks ``denoise`` adds by itself: the score against ``gt_mesh``, the log, the progress bar."""
+    frame, pr, device = state.frame, state.progress, state.problem.x_in.device
+    own = [] if gt_mesh is None else [Score(torch.as_tensor(frame.transform.apply(gt_mesh.V[frame.map.source]),
+                                                            device=device), eval_every)]
+    own += [JsonlLog(log_path, pr.history)] if log_path is not None else []
+    own += [ProgressBar(state.config.iterations, initial=pr.iteration)] if progress else []
+    return own
+
+
+def _resolve_config(preset, config, overrides: dict, device: torch.device) -> tuple:
+    """The fit's :class:`Config` (``precision`` resolved for ``device`` and set) and the precision asked for."""
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    cfg = (config.replace(**overrides) if overrides else config) if isinstance(config, Config) \
+        else load_config(preset, config, **overrides)
+    requested = cfg.precision
+    cfg = cfg.replace(precision=resolve_precision(cfg.precision, device))
+    set_precision(cfg.precision, device)
+    return cfg, requested
+
+
+def setup(mesh: Mesh, cfg: Config, device: torch.device, repair: bool = False) -> FitState:
+    """A fresh :class:`FitState` for ``mesh``: duplicate vertices welded (and the mesh repaired if
+    asked), unreferenced vertices left out, the normalized frame, the fixed inputs, the networks."""
+    work, input_map = prepare_input(mesh, repair)
+    transform = Transform.fit(work.V, work.F)
+    torch.manual_seed(cfg.seed)
+    p = prepare(transform.apply(work.V), work.F, cfg, device)
+    return init_state(p, cfg, InputFrame(input_map, transform))
+
+
+def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, requested: str,
+            history: list) -> DenoiseResult:
+    """The :class:`DenoiseResult` of a finished fit, in the input's frame, with its metrics; ``run``
+    is what the loop measured (``setup_time_s``, ``wall_time_s``, ``alloc_cache``)."""
+    cfg, pr, frame = state.config, state.progress, state.frame
+    out = Mesh(state.output_in_input_frame(), frame.faces.copy(), name=f"{mesh.name} (denoised)",
+               info=frame.map.carried(mesh.info))
+    normals = None if pr.n_out is None else pr.n_out.cpu().double().numpy()
+    positions = None if state.model.posnet is None else frame.to_input(pr.x_out)
+    metrics = {"input": mesh.name, **fit_metrics(state, run, requested),
+               "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
+    input_map = frame.map
+    if input_map.report:
+        metrics["repair" if input_map.repaired else "cleanup"] = input_map.report
+    restrict = input_map.restrict
+    metrics.update(score(restrict(mesh), out, None if gt_mesh is None else restrict(gt_mesh)))
+    return DenoiseResult(out, cfg, metrics, history, normals, positions,
+                         input_map.source if input_map.repaired else None)

@@ -1,0 +1,235 @@
+"""The fitting loop: the networks fitted to one noisy mesh, PosNet's positions out (Sec. 3, Fig. 2).
+
+Read top to bottom:
+
+* :func:`init_state` builds the :class:`Model` (the two networks of ``config.network``, PosNet's
+  fixed code ``z``, the optimizers) for a :class:`~ddmp.method.problem.Problem` (the fixed inputs);
+* :func:`step` is one iteration: forward, the loss of Eq. (10) (:mod:`ddmp.method.objective`),
+  backward, Adam. The networks run through the fit's :class:`~ddmp.accel.engine.Engine`, which
+  decides how (kernels, precision, recomputation); the step does not know;
+* :func:`fit` calls :func:`step` until ``iterations`` steps are taken, or the early stop says so,
+  and hands each record to the hooks (:mod:`ddmp.run.hooks`: score, log, progress bar, snapshots,
+  checkpoints, the viewer, or your own).
+
+:func:`ddmp.run.entry.denoise` does all of it for a file, in the input's own coordinate frame.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import torch
+
+from ..accel.engine import Engine
+from ..config import Config
+from ..errors import FitError
+from ..method import objective
+from ..method.filters import vertex_update
+from ..method.networks import builder
+from ..method.problem import Problem
+from . import checkpoint, stopping
+from .provenance import Provenance
+
+
+@dataclass
+class Model:
+    """What is fitted: the networks (``None`` where a variant leaves one out), PosNet's fixed code
+    ``z [N_v, code_dim]``, one Adam optimizer and one learning-rate schedule per network."""
+
+    posnet: Optional[torch.nn.Module]
+    normnet: Optional[torch.nn.Module]
+    z: torch.Tensor
+    optimizers: list
+    schedulers: list
+
+    def nets(self) -> dict:
+        return {"posnet": self.posnet, "normnet": self.normnet}
+
+
+@dataclass
+class Progress:
+    """What the loop tracks: the last forward pass, the output average, the steps and their records."""
+
+    x_out: torch.Tensor                               # [N_v, 3] PosNet's positions (detached)
+    n_out: Optional[torch.Tensor] = None              # [N_f, 3] NormNet's normals (detached)
+    x_avg: Optional[torch.Tensor] = None              # [N_v, 3] their moving average (config.output_ema)
+    x_sampled: Optional[torch.Tensor] = None          # [N_v, 3] the output positions at the last stop sample
+    iteration: int = 0                                # steps taken
+    history: list = field(default_factory=list)       # their records
+
+    TENSORS = ("x_out", "n_out", "x_avg", "x_sampled")
+
+
+@dataclass
+class FitState:
+    """One fit: its config, the fixed inputs, the way back to the input's frame
+    (:class:`ddmp.run.entry.InputFrame`), the :class:`Model`, the engine that runs it, the loop's
+    :class:`Progress` and where it ran (:class:`~ddmp.run.provenance.Provenance`)."""
+
+    config: Config
+    problem: Problem
+    frame: object
+    model: Model
+    engine: Engine
+    progress: Progress
+    provenance: Provenance
+    _cache: dict = field(default_factory=dict)
+
+    def state_dict(self) -> dict:
+        """Everything that changes during a fit (:func:`ddmp.run.checkpoint.state_dict`)."""
+        return checkpoint.state_dict(self)
+
+    def load_state_dict(self, d: dict, source: str = "checkpoint") -> None:
+        """Continue from :meth:`state_dict`, bit for bit (:func:`ddmp.run.checkpoint.load_state_dict`)."""
+        checkpoint.load_state_dict(self, d, source)
+
+    def fingerprint(self) -> dict:
+        if "fingerprint" not in self._cache:
+            self._cache["fingerprint"] = checkpoint.fingerprint(self)
+        return self._cache["fingerprint"]
+
+    def forget(self) -> None:
+        self._cache.clear()
+
+    def output(self) -> torch.Tensor:
+        """The output positions ``[N_v, 3]`` of the last forward pass, in the fit's frame: PosNet's
+        (or their moving average, ``config.output_ema``), or NormNet's normals applied to them by
+        Eq. (8). Computed once per iteration (Eq. (8) is not free)."""
+        if "x" not in self._cache:
+            pr = self.progress
+            x = pr.x_avg if pr.x_avg is not None else pr.x_out
+            if self.config.output == "posnet":
+                self._cache["x"] = x
+            else:
+                V = vertex_update(x.cpu().double().numpy(), self.problem.faces.cpu().numpy(),
+                                  pr.n_out.cpu().double().numpy(), self.config.vertex_update_iterations)
+                self._cache["x"] = torch.as_tensor(V, device=pr.x_out.device)
+        return self._cache["x"]
+
+    def mean_edge(self) -> float:
+        """The input's mean edge length in the fit's frame (the unit of :func:`ddmp.run.stopping.movement`)."""
+        if "edge" not in self._cache:
+            i, j = self.problem.vertex_graph.edge_index
+            self._cache["edge"] = float((self.problem.x_in[i] - self.problem.x_in[j]).norm(dim=1).mean())
+        return self._cache["edge"]
+
+    def output_in_input_frame(self):
+        """:meth:`output` as ``[N, 3]`` float64 positions of the input mesh, in its own frame."""
+        if "V" not in self._cache:
+            self._cache["V"] = self.frame.to_input(self.output())
+        return self._cache["V"]
+
+
+def init_state(p: Problem, cfg: Config, frame) -> FitState:
+    """Both networks (or the one a variant fits), the code ``z ~ N(0, 1)`` and one Adam each.
+
+    ``torch.manual_seed(cfg.seed)`` must have been called before this for a run to be
+    reproducible: the networks' initial weights come from the global generator.
+    """
+    device, build = p.x_in.device, builder(cfg.network)
+    posnet = build("posnet", cfg.code_dim, cfg).to(device) if cfg.networks != "normnet" else None
+    normnet = build("normnet", p.features.shape[1], cfg).to(device) if cfg.networks != "posnet" else None
+    nets = [n for n in (posnet, normnet) if n is not None]
+    gen = torch.Generator().manual_seed(cfg.seed)
+    z = torch.randn(p.x_in.shape[0], cfg.code_dim, generator=gen).to(device)
+    lrs = [cfg.lr_pos] * (posnet is not None) + [cfg.lr_nrm] * (normnet is not None)
+    optimizers = [torch.optim.Adam(n.parameters(), lr=lr, betas=cfg.betas) for n, lr in zip(nets, lrs)]
+    model = Model(posnet, normnet, z, optimizers, [lr_scheduler(o, cfg) for o in optimizers])
+    return FitState(cfg, p, frame, model, Engine.for_fit(cfg, nets), Progress(x_out=p.x_in),
+                    Provenance.here(device))
+
+
+def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
+    """Constant learning rate (the paper), or a cosine decay to ``lr * lr_final`` at the last
+    iteration; either after a linear warm-up over ``lr_warmup`` iterations when that is set."""
+    n = max(config.iterations - 1, 1)
+    if config.lr_warmup == 0:
+        if config.lr_schedule == "constant":
+            return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: 1.0)
+        # torch's CosineAnnealingLR; it stays at eta_min after T_max steps
+        eta_min = optimizer.defaults["lr"] * config.lr_final
+        return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=n, eta_min=eta_min)
+    w, low = config.lr_warmup, config.lr_final
+
+    def factor(it: int) -> float:
+        cosine = (1 + math.cos(math.pi * min(it, n) / n)) / 2
+        decay = 1.0 if config.lr_schedule == "constant" else low + (1 - low) * cosine
+        return min(1.0, (it + 1) / w) * decay
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def step(state: FitState, iteration: int) -> torch.Tensor:
+    """One iteration (0-based ``iteration``): forward both networks, the loss of Eq. (10),
+    backward, gradient clipping (NormNet), one Adam step each, the learning-rate schedule.
+
+    Returns the detached ``[1 + T]`` tensor ``(E, E_1, ..., E_T)`` on the device, in the order of
+    :func:`ddmp.method.objective.active_terms`; reading it is the step's only host synchronization.
+    """
+    cfg, p, m, run = state.config, state.problem, state.model, state.engine
+    state._cache.pop("x", None), state._cache.pop("V", None)
+    with run.precision(p.x_in.device):
+        x_out = p.x_in if m.posnet is None else p.x_smooth + run(m.posnet, m.z, p.vertex_graph.adj_t)   # Eq. (2)
+        n_out = None if m.normnet is None else run(m.normnet, p.features, p.face_graph.adj_t)
+    terms = objective.loss_terms(x_out, n_out, p, cfg)
+    loss = objective.total(terms, objective.weights(cfg, iteration))
+    for opt in m.optimizers:
+        opt.zero_grad(set_to_none=True)
+    run.backward(loss)
+    if m.normnet is not None:
+        torch.nn.utils.clip_grad_norm_(m.normnet.parameters(), cfg.grad_clip_nrm)
+    for opt, sched in zip(m.optimizers, m.schedulers):
+        opt.step()
+        sched.step()
+    _track(state.progress, x_out, n_out, cfg.output_ema if m.posnet is not None else 0.0)
+    return torch.stack([loss.detach(), *(v.detach() for v in terms.values())])
+
+
+def _track(progress: Progress, x_out: torch.Tensor, n_out: Optional[torch.Tensor], ema: float) -> None:
+    """Keep the step's outputs, and their moving average with decay ``ema`` where that is on."""
+    progress.x_out = x_out.detach()
+    progress.n_out = None if n_out is None else n_out.detach()
+    if ema:
+        # started at the first positions, so no bias correction; their weight is d^t by step t
+        x, avg = progress.x_out, progress.x_avg
+        progress.x_avg = x.clone() if avg is None else avg.mul_(ema).add_(x, alpha=1 - ema)
+
+
+def fit(state: FitState, hooks: Sequence = ()) -> list:
+    """Take steps until ``state.config.iterations`` are taken (from ``state.progress.iteration``: 0,
+    or where a resumed fit stopped), or until the early stop says so (:mod:`ddmp.run.stopping`);
+    after each, call every hook with ``(iteration, record, state)``. Returns the records of all
+    steps (``state.progress.history``).
+
+    Raises :class:`FitError` when the loss becomes non-finite or memory runs out; each hook's
+    ``close(error)`` is called in any case.
+    """
+    names = [f"E_{t.name}" for t in objective.active_terms(state.config)]
+    cfg, pr, error = state.config, state.progress, None
+    try:
+        for it in range(pr.iteration, cfg.iterations):
+            try:
+                values = step(state, it).tolist()
+            except (MemoryError, torch.cuda.OutOfMemoryError) as exc:
+                raise FitError(stopping.out_of_memory_message(it, state)) from exc
+            record = {"iteration": it + 1, "loss": values[0], **dict(zip(names, values[1:]))}
+            if not math.isfinite(values[0]):
+                raise FitError(stopping.nonfinite_message(it, record, state))
+            if state.model.posnet is not None and (it + 1) % stopping.SAMPLE == 0:
+                stopping.sample_movement(state, record)
+            # counted before the hooks run, so that a checkpoint written by one includes this step
+            pr.iteration = it + 1
+            pr.history.append(record)
+            for hook in hooks:
+                hook(it + 1, record, state)
+            if stopping.should_stop(pr.history, cfg.stop_window, cfg.stop_tol, cfg.bnf_warmup, cfg.stop_rule):
+                break
+    except BaseException as exc:
+        error = exc
+        raise
+    finally:
+        for hook in hooks:
+            close = getattr(hook, "close", None)
+            if close is not None:
+                close(error)
+    return pr.history

@@ -1,0 +1,44 @@
+"""Where and how a fit ran: its parts (a resumed fit has several), and the summary in ``metrics.json``."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from ..accel import fused_norm, propagation
+from ..runtime import huge_pages_on, machine
+
+
+@dataclass
+class Provenance:
+    """The wall time and machines of a fit's parts: the first, then one per resume."""
+
+    elapsed_s: float = 0.0                            # fitting wall time before this process (resumed)
+    resumed_at: list = field(default_factory=list)    # the step counts it was resumed at
+    machines: list = field(default_factory=list)      # what each part ran on
+    threads: list = field(default_factory=list)       # the torch CPU threads of each part
+
+    @classmethod
+    def here(cls, device: torch.device) -> "Provenance":
+        """A fit's first part, on this machine."""
+        return cls(machines=[machine(device)], threads=[torch.get_num_threads()])
+
+
+def fit_metrics(state, run: dict, requested: str) -> dict:
+    """The summary of a finished fit (before its scores): config, times, machine, versions; ``run``
+    is what the entry measured (``setup_time_s``, ``wall_time_s``, ``alloc_cache``)."""
+    cfg, pr, prov, device = state.config, state.progress, state.provenance, state.problem.x_in.device
+    wall = run["wall_time_s"]
+    cpu = device.type == "cpu"
+    return {"preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed, "precision": cfg.precision,
+            **({"precision_requested": requested} if requested != cfg.precision else {}),
+            "setup_time_s": run["setup_time_s"], "wall_time_s": wall,
+            "s_per_iteration": round(wall / max(pr.iteration, 1), 4),
+            **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
+            **({"resumed_at": prov.resumed_at, "machines": prov.machines, "threads_per_part": prov.threads}
+               if prov.resumed_at else {}),
+            "device": str(device), "machine": prov.machines[-1], "threads": prov.threads[-1],
+            **({"huge_pages": huge_pages_on(), "alloc_cache": run["alloc_cache"]} if cfg.recompute else {}),
+            **({"propagation": propagation.status()} if cpu else {}),
+            **({"fused_norm": "compiled" if fused_norm.available() else "torch"} if cfg.fused_norm and cpu else {})}
+
