@@ -127,7 +127,7 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
             checkpoint: bool = False, prompt_release: bool = False) -> dict:
     import torch
 
-    from ddmp.accel.memory import checkpoint_blocks
+    from ddmp.accel.engine import Engine
     from ddmp.config import load_config
     from ddmp.io.meshfile import load, save
     from ddmp.mesh import Transform
@@ -143,7 +143,7 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "threads": torch.get_num_threads(),
            "device": str(device), "fast_path": fast, "low_memory": checkpoint, "precision": cfg.precision,
            "load_before": os.getloadavg()}
-    # the low-memory mode of a fit (low_memory: true) also returns freed memory at once; so does the bench
+    # the low-memory mode of a fit (recompute: true) also returns freed memory at once; so does the bench
     rec["prompt_release"] = (checkpoint or prompt_release) and release_freed_memory_promptly()
     stage = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -159,9 +159,8 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     p, stage["prepare_total"] = _timed(lambda: prepare(Vn, mesh.F, cfg, device), device)
 
     torch.manual_seed(0)
-    posnet, normnet = PosNet(fast=fast).to(device), NormNet(fast=fast).to(device)
-    if checkpoint:
-        posnet, normnet = checkpoint_blocks(posnet), checkpoint_blocks(normnet)
+    posnet, normnet = PosNet().to(device), NormNet().to(device)
+    engine = Engine(fast=fast, recompute=checkpoint)
     z = torch.randn(mesh.n_vertices, cfg.code_dim, device=device)
     opt_p = torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos)
     opt_n = torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm)
@@ -171,8 +170,8 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     parts = {k: [] for k in ("posnet_forward", "normnet_forward", "losses", "backward", "optimizer_step", "iteration")}
     for it in range(warmup + iters):
         t_start = time.perf_counter()
-        x_out, a = _timed(lambda: p.x_smooth + posnet(z, p.vertex_graph.adj_t), device)
-        n_out, b = _timed(lambda: normnet(p.features, p.face_graph.adj_t), device)
+        x_out, a = _timed(lambda: p.x_smooth + engine(posnet, z, p.vertex_graph.adj_t), device)
+        n_out, b = _timed(lambda: engine(normnet, p.features, p.face_graph.adj_t), device)
 
         def losses():
             return total_loss(loss_terms(x_out, n_out, p, cfg), weights(cfg, 200))

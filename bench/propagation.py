@@ -3,7 +3,7 @@
     python -m bench.propagation [--faces 20000] [--widths 32 256 512] [--threads 1] [--repeats 20]
                                 [--dtype fp32|bf16] [--out bench/propagation.json]
 
-Paths: ``csr`` (``Â`` as a torch CSR tensor and torch's product, :class:`ddmp.method.nets.SymmetricSpMM`
+Paths: ``csr`` (``Â`` as a torch CSR tensor and torch's product, :class:`ddmp.accel.engine.SymmetricSpMM`
 under :func:`ddmp.accel.propagation.torch_only`), ``compiled`` (the same with the compiled kernel, the
 default where it builds; a width it does not match torch's bits at stays with torch), ``pyg`` (PyG's
 message passing on ``edge_index`` with edge weights, its own scatter), ``torch_scatter`` (gather
@@ -41,7 +41,7 @@ def paths(adj_t):
     from torch_geometric.nn import MessagePassing
 
     from ddmp.accel import propagation
-    from ddmp.method.nets import SymmetricSpMM
+    from ddmp.accel.engine import SymmetricSpMM
 
     def torchs(x):
         with propagation.torch_only():

@@ -24,7 +24,7 @@ def run(script: str, cache: bool = True) -> dict:
 def test_a_freed_block_is_reused_and_the_cap_holds():
     r = run("""
         import json, torch
-        from ddmp import allocator
+        from ddmp.accel import allocator
         from ddmp.runtime import release_freed_memory_promptly
         release_freed_memory_promptly()
         why = allocator.enable(cap=40 << 20)
@@ -72,7 +72,8 @@ def test_a_freed_block_is_reused_and_the_cap_holds():
 # without the cache is that block), then a small low-memory fit.
 PEAK_AND_FIT = """
     import hashlib, json, torch
-    from ddmp import allocator, denoise, shapes
+    from ddmp import denoise, shapes
+    from ddmp.accel import allocator
     from ddmp.noise import gaussian_noise
     from ddmp.runtime import release_freed_memory_promptly
     release_freed_memory_promptly()

@@ -6,7 +6,7 @@ from torch import nn
 
 from ddmp import shapes
 from ddmp.accel import fused_norm
-from ddmp.accel.memory import checkpoint_blocks
+from ddmp.accel.engine import Engine
 from ddmp.method.graphs import vertex_graph
 from ddmp.method.nets import PosNet
 
@@ -120,19 +120,20 @@ def test_a_network_with_it_is_the_network_in_float64_to_float32_rounding():
     gen = torch.Generator().manual_seed(4)
     x, t = torch.randn(V.shape[0], 16, generator=gen), torch.randn(V.shape[0], 3, generator=gen)
     torch.manual_seed(0)
-    fused = PosNet(fused_norm=True)
+    fused = PosNet()
     ref = PosNet().double()
     ref.load_state_dict(fused.state_dict())
-    out, want = fused(x, adj), ref(x.double(), adj.to_dense().double().to_sparse_csr())
+    out, want = Engine(fused_norm=True)(fused, x, adj), ref(x.double(), adj.to_dense().double().to_sparse_csr())
     torch.testing.assert_close(out.double(), want, rtol=0, atol=1e-5)
     got = torch.autograd.grad((out * t).sum(), [c.lin.weight for c in fused.convs])
     exact = torch.autograd.grad((want * t.double()).sum(), [c.lin.weight for c in ref.convs])
     for i, (g, e) in enumerate(zip(got, exact)):
         assert (g.double() - e).abs().max() <= 2e-5 * e.abs().max(), f"layer {i}"
     # recomputed in the backward pass (the low-memory mode), the fused blocks give the same gradients to the bit
-    again = checkpoint_blocks(PosNet(fused_norm=True))
+    again = PosNet()
     again.load_state_dict(fused.state_dict())
-    recomputed = torch.autograd.grad((again(x, adj) * t).sum(), [c.lin.weight for c in again.convs])
+    out_again = Engine(fused_norm=True, recompute=True)(again, x, adj)
+    recomputed = torch.autograd.grad((out_again * t).sum(), [c.lin.weight for c in again.convs])
     assert all(torch.equal(a, b) for a, b in zip(recomputed, got))
 
 

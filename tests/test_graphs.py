@@ -55,12 +55,13 @@ def test_mean_adjacency_is_neighbour_mean(octa):
 
 def test_fast_gcn_path_equals_gcnconv(ring):
     """The optimized path gives the same outputs and gradients as PyG's GCNConv on edge_index."""
+    from ddmp.accel.engine import Engine
     from ddmp.method.nets import PosNet
     V, F = ring
     g = face_graph(F)
     torch.manual_seed(0)
     fast = PosNet(code_dim=7).double()
-    ref = PosNet(code_dim=7, fast=False).double()
+    ref = PosNet(code_dim=7).double()       # run by its own plain forward
     for conv in fast.convs:
         conv.bias.data.normal_(0, 0.5)      # the fast path leaves biases out: they must cancel
     ref.load_state_dict(fast.state_dict())
@@ -68,7 +69,7 @@ def test_fast_gcn_path_equals_gcnconv(ring):
         conv.normalize = conv.add_self_loops = True   # GCNConv normalizes edge_index itself, every call
     x = torch.randn(F.shape[0], 7, dtype=torch.float64)
     adj = g.adj_t.to(torch.float64)
-    out_fast = fast(x, adj)
+    out_fast = Engine()(fast, x, adj)
     out_ref = ref(x, g.edge_index)          # GCNConv's own normalization and propagation
     torch.testing.assert_close(out_fast, out_ref, rtol=1e-5, atol=1e-8)
     (out_fast ** 2).sum().backward()
@@ -79,14 +80,15 @@ def test_fast_gcn_path_equals_gcnconv(ring):
 
 
 def test_gcn_stack_equals_the_plain_formula(ring):
-    """The network (fast path, in-place activation, checkpointing on or off) against the paper's
+    """The network (its own plain forward, and the engine's fast path with in-place activation and
+    recomputation on or off) against the paper's
     formula written out densely: H' = LeakyReLU(BN(Â H W + b)), then the head; same outputs and
     parameter gradients to 1e-5. The fast path leaves the GCN biases out (BatchNorm cancels them):
     with biases far from zero the outputs must still agree, and the formula's bias gradients must
     be zero."""
     import torch.nn.functional as fn
 
-    from ddmp.accel.memory import checkpoint_blocks
+    from ddmp.accel.engine import Engine
     from ddmp.method.nets import NormNet
     V, F = ring
     g = face_graph(F)
@@ -103,14 +105,13 @@ def test_gcn_stack_equals_the_plain_formula(ring):
         lin1, _, lin2 = net.head
         return fn.normalize(torch.tanh(lin2(fn.leaky_relu(lin1(h), 0.01))), dim=1)
 
-    for checkpoint in (False, True):
+    for checkpoint in (None, False, True):
         net = NormNet(7).double()
-        if checkpoint:
-            checkpoint_blocks(net)
         torch.manual_seed(1)
         for p in net.parameters():
             p.data.normal_(0, 0.3)
-        out = net(x, g.adj_t.to(torch.float64))
+        run = net if checkpoint is None else lambda *a: Engine(recompute=checkpoint)(net, *a)
+        out = run(x, g.adj_t.to(torch.float64))
         ref = plain(net)
         torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-8)
         params = list(net.parameters())
@@ -118,7 +119,7 @@ def test_gcn_stack_equals_the_plain_formula(ring):
         grads_ref = torch.autograd.grad((ref[:, 0] ** 3).sum(), params)
         biases = {id(conv.bias) for conv in net.convs}
         for (name, p), a, b in zip(net.named_parameters(), grads, grads_ref):
-            if id(p) in biases:
+            if id(p) in biases and checkpoint is not None:
                 assert a is None, name
                 torch.testing.assert_close(b, torch.zeros_like(b), rtol=0, atol=1e-8, msg=name)
             else:

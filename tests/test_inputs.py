@@ -1,5 +1,7 @@
 """Files as users bring them: every format, unwelded corners, tiny meshes, broken scans, bad
 configs and bad output paths."""
+from pathlib import Path
+
 import corrupt
 import numpy as np
 import pytest
@@ -151,6 +153,18 @@ def test_an_output_path_that_cannot_be_written_fails_before_the_fit(tmp_path, cl
     code, out, err = cli("denoise", p, "--iters", 2, "-o", tmp_path / "file" / "out")
     assert code == 2 and "cannot write the output there" in err and len(err.strip().splitlines()) == 1
     assert "iterations" not in out                               # no fit ran
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+@pytest.mark.parametrize("target", ["x", "x.obj"])
+def test_a_folder_the_file_system_refuses_is_bad_usage_too(tmp_path, cli, target):
+    """/proc passes os.access for root, but nothing can be made in it: exit 2 before the fit, not 1 after."""
+    from ddmp.io.meshfile import save
+    V, F = shapes.flanged_ring(6)
+    p = save(tmp_path / "m.obj", V, F)
+    code, out, err = cli("denoise", p, "--iters", 2, "-o", f"/proc/{target}")
+    assert code == 2 and "cannot write the output there" in err and len(err.strip().splitlines()) == 1
+    assert "iterations" not in out
 
 
 def test_coordinates_near_float_overflow_are_named_at_load(tmp_path):

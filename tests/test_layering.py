@@ -113,9 +113,48 @@ def test_the_core_and_io_do_not_import_the_apps():
 
 
 def test_io_does_not_import_the_method():
-    method = {"ddmp.run.loop", "ddmp.method.nets", "ddmp.method.losses", "ddmp.method.objective", "ddmp.accel.memory", "ddmp.run.hooks", "ddmp.baselines"}
     graph = import_graph("ddmp")
-    assert not {m: sorted(deps & method) for m, deps in graph.items() if m.startswith("ddmp.io") and deps & method}
+    bad = {m: sorted(d for d in deps if d.startswith(("ddmp.method", "ddmp.accel", "ddmp.run", "ddmp.baselines")))
+           for m, deps in graph.items() if m.startswith("ddmp.io")}
+    assert not {m: d for m, d in bad.items() if d}
+
+
+#: the paper (ddmp.method) and the machinery that makes it fast or small (ddmp.accel)
+METHOD, MACHINERY = ("ddmp.method",), ("ddmp.accel",)
+
+
+def crossings(graph: dict, method, machinery) -> dict:
+    """``{module: [imports]}`` where a method module imports a machinery module, or a machinery
+    module imports a method module (the networks' internals above all), or either imports the run."""
+    def of(m, group):
+        return any(m == g or m.startswith(g + ".") for g in group)
+    bad = {}
+    for m, deps in graph.items():
+        if of(m, method):
+            wrong = [d for d in deps if of(d, machinery) or of(d, ("ddmp.run",))]
+        elif of(m, machinery):
+            wrong = [d for d in deps if of(d, method) or of(d, ("ddmp.run",))]
+        else:
+            continue
+        if wrong:
+            bad[m] = sorted(wrong)
+    return bad
+
+
+def test_the_method_and_the_machinery_do_not_import_each_other():
+    graph = import_graph("ddmp")
+    assert any(m.startswith("ddmp.method.") for m in graph) and any(m.startswith("ddmp.accel.") for m in graph)
+    assert crossings(graph, METHOD, MACHINERY) == {}
+
+
+def test_the_crossing_rule_sees_the_old_nets_and_memory():
+    """The layout before the split, where the networks imported the kernels and the memory module
+    imported the networks back, breaks the rule."""
+    old = {"ddmp.nets": {"ddmp.fused_norm", "ddmp.propagation", "ddmp.config"},
+           "ddmp.memory": {"ddmp.nets"}, "ddmp.propagation": {"ddmp.build"}, "ddmp.losses": {"ddmp.filters"}}
+    assert crossings(old, ("ddmp.nets", "ddmp.losses", "ddmp.filters"),
+                     ("ddmp.memory", "ddmp.propagation", "ddmp.fused_norm", "ddmp.build")) == {
+        "ddmp.nets": ["ddmp.fused_norm", "ddmp.propagation"], "ddmp.memory": ["ddmp.nets"]}
 
 
 def test_experiment_scripts_import_the_rows_and_the_judging_never_each_other():

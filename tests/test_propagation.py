@@ -8,8 +8,8 @@ import torch
 
 from ddmp import shapes
 from ddmp.accel import propagation
+from ddmp.accel.engine import SymmetricSpMM
 from ddmp.method.graphs import face_graph, vertex_graph
-from ddmp.method.nets import SymmetricSpMM
 
 NETWORK_WIDTHS = (7, 16, 32, 64, 128, 256, 512)     # what the two networks propagate (the narrower side)
 
@@ -99,7 +99,8 @@ def _run(code: str, **env) -> subprocess.CompletedProcess:
                           env={**os.environ, **env})
 
 
-PRODUCT = ("import torch; from ddmp import propagation, shapes; from ddmp.method.graphs import face_graph;"
+PRODUCT = ("import torch; from ddmp import shapes; from ddmp.accel import propagation; "
+           "from ddmp.method.graphs import face_graph;"
            "a = face_graph(shapes.flanged_ring(8)[1]).adj_t; x = torch.randn(a.shape[0], 32);"
            "assert torch.equal(propagation.csr_product(a, x), propagation.torch_product(a, x));"
            "print(propagation.status())")

@@ -77,7 +77,7 @@ def is_gcn_stack(net: nn.Module) -> bool:
 
 
 class Engine:
-    """Runs networks for a fit: ``engine(net, x, adj_t) -> float32 output`` inside
+    """Runs networks for a fit: ``engine(net, x, adj_t) -> output`` (16-bit made float32) inside
     ``engine.precision()``, and ``engine.backward(loss)``.
 
     Args:
@@ -115,9 +115,9 @@ class Engine:
         if id(net) in self.deferred and torch.is_grad_enabled():
             def again():
                 with self.precision(x.device):
-                    return self.forward(net, x, adj_t).float()
-            return self.two_pass.first(lambda: self.forward(net, x, adj_t, update_stats=False).float(), again)
-        return self.forward(net, x, adj_t).float()
+                    return full(self.forward(net, x, adj_t))
+            return self.two_pass.first(lambda: full(self.forward(net, x, adj_t, update_stats=False)), again)
+        return full(self.forward(net, x, adj_t))
 
     def backward(self, loss: torch.Tensor) -> None:
         """``loss.backward()``, then the deferred networks' own backward passes."""

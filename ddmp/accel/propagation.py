@@ -44,7 +44,7 @@ def csr_product(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     in ``x``'s dtype; by the compiled kernel where it gives torch's bits for ``x``'s dtype and width
     (see the module's docstring)."""
     # the compiled op has no autograd formula of its own: a product that autograd must see is torch's
-    # (ddmp.method.nets.SymmetricSpMM calls this inside its own forward and backward, where it sees none)
+    # (ddmp.accel.engine.SymmetricSpMM calls this inside its own forward and backward, where it sees none)
     differentiable = torch.is_grad_enabled() and x.requires_grad
     if x.device.type == "cpu" and x.dim() == 2 and adj.dtype == torch.float32 and adj.layout == torch.sparse_csr \
             and adj.crow_indices().dtype == torch.int64 and x.shape[0] == adj.shape[1] and not differentiable \

@@ -144,11 +144,12 @@ class Job:
 def folder_jobs(folder, out, preset=None, config=None, device=None, memory_check: bool = True,
                 **overrides) -> list:
     """A :class:`Job` for every ``*_noise.<ext>`` in ``folder`` (sorted)."""
+    from ..io.formats import suffixes
     from ..io.meshfile import MESH_SUFFIXES
     folder = Path(folder)
     noisy = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.stem.endswith("_noise"))
     if not noisy:
-        raise InputError(f"{folder}: no *_noise.obj (or .ply/.off/.stl) meshes in it")
+        raise InputError(f"{folder}: no *_noise.<{suffixes()}> meshes in it")
     jobs = []
     for p in noisy:
         name = p.stem[: -len("_noise")]

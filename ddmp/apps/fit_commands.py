@@ -5,15 +5,16 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from ..io.formats import names, suffixes
 from .args import add_fit_args, fit_kwargs, summary
 
 
 def register(sub) -> None:
     d = sub.add_parser("denoise", help="denoise one mesh")
-    d.add_argument("noisy", help="noisy mesh (OBJ, PLY, OFF, STL)")
+    d.add_argument("noisy", help=f"noisy mesh ({names()})")
     d.add_argument("--gt", help="ground truth with the same faces, for scoring only")
     d.add_argument("-o", "--out", metavar="DIR|MESH",
-                   help="output folder (default: ddmp_out/<name>), or a mesh file NAME.obj|ply|off|stl: the mesh "
+                   help=f"output folder (default: ddmp_out/<name>), or a mesh file NAME.{suffixes()}: the mesh "
                         "is written there and the run's files (metrics, curve, config, log) in NAME_run/ beside it")
     d.add_argument("--save-every", type=int, default=0, metavar="N", help="also write the mesh every N iterations")
     d.add_argument("--checkpoint-every", type=int, default=0, metavar="N",

@@ -22,7 +22,16 @@ from ..errors import InputError
 from ..io.files import write_csv_atomic, write_text_atomic
 from .args import add_ray_args
 
-WEIGHTS = ("k_pos", "k_lap", "k_nrm", "k_bnf", "k_con")
+#: the paper's ranges of its five weights; a weight of another term is searched log-uniform in DEFAULT_RANGE
+RANGES = {"k_pos": (0.5, 10.0), "k_lap": [0.0, 0.5, 1.0, 2.0, 4.0, 8.0], "k_nrm": (0.5, 10.0),
+          "k_bnf": (0.5, 10.0), "k_con": (0.2, 5.0)}
+DEFAULT_RANGE = (0.2, 10.0)
+
+
+def weight_fields() -> tuple:
+    """The weight field of every error term of :data:`ddmp.method.objective.TERMS`, in its order."""
+    from ..method.objective import TERMS
+    return tuple(t.weight for t in TERMS)
 
 
 @dataclass(frozen=True)
@@ -67,19 +76,16 @@ def validation_set(specs: Sequence[str]) -> list:
 
 
 def search_space(base=None) -> dict:
-    """Ranges around the paper's presets (non-CAD 3,4,4,4,1 with 1 pass; CAD 3,0,3,4,2 with 5).
+    """The weight of every error term, with ranges around the paper's presets (non-CAD 3,4,4,4,1
+    with 1 pass; CAD 3,0,3,4,2 with 5), and the bilateral pass count.
 
-    Log-uniform where a weight scales a term; ``k_lap`` may be 0, as in the CAD preset.
+    Log-uniform where a weight scales a term (:data:`RANGES`, else :data:`DEFAULT_RANGE`); a list
+    is a choice (``k_lap`` may be 0, as in the CAD preset).
     """
     from ray import tune
-    return {
-        "k_pos": tune.loguniform(0.5, 10.0),
-        "k_lap": tune.choice([0.0, 0.5, 1.0, 2.0, 4.0, 8.0]),
-        "k_nrm": tune.loguniform(0.5, 10.0),
-        "k_bnf": tune.loguniform(0.5, 10.0),
-        "k_con": tune.loguniform(0.2, 5.0),
-        "bnf_iterations": tune.randint(1, 6),               # 1..5
-    }
+    ranges = {k: RANGES.get(k, DEFAULT_RANGE) for k in weight_fields()}
+    space = {k: tune.choice(r) if isinstance(r, list) else tune.loguniform(*r) for k, r in ranges.items()}
+    return {**space, "bnf_iterations": tune.randint(1, 6)}               # 1..5
 
 
 def _trial(params: dict, meshes: Sequence[Validation], preset: str, iterations: int, device=None, threads: int = 1):
@@ -92,7 +98,7 @@ def _trial(params: dict, meshes: Sequence[Validation], preset: str, iterations: 
     aads = []
     for i, v in enumerate(meshes):
         r = denoise(v.noisy, gt=v.gt, preset=preset, device=device, iterations=iterations,
-                    **{k: params[k] for k in (*WEIGHTS, "bnf_iterations")})
+                    **{k: params[k] for k in (*weight_fields(), "bnf_iterations")})
         aads.append(r.metrics["output_aad_deg"])
         tune.report({"mean_aad": sum(aads) / len(aads), "meshes_done": i + 1,
                      **{f"aad_{m.name}": a for m, a in zip(meshes, aads)}})
@@ -120,7 +126,7 @@ def tune(meshes: Sequence[Validation], out, *, preset: str = "non-cad", trials: 
     base = load_config(preset)                      # fails early on a bad preset name
     out = Path(out).resolve()
     # the first trial is the base preset itself: the search is judged against it on the same budget
-    start = {k: getattr(base, k) for k in (*WEIGHTS, "bnf_iterations")}
+    start = {k: getattr(base, k) for k in (*weight_fields(), "bnf_iterations")}
     check_resources(init_ray(address), cpus_per_trial, gpus_per_trial, "trial")
     trainable = rtune.with_resources(
         rtune.with_parameters(_trial, meshes=list(meshes), preset=preset, iterations=iterations, device=device,
@@ -143,7 +149,7 @@ def _trial_row(r, start: dict, meshes: Sequence[Validation], error_text) -> dict
     """One row of ``<out>.trials.csv`` from a Ray Tune result."""
     m = r.metrics or {}
     return {"trial": "preset" if all(r.config.get(k) == v for k, v in start.items()) else "search",
-            **{k: r.config.get(k) for k in (*WEIGHTS, "bnf_iterations")},
+            **{k: r.config.get(k) for k in (*weight_fields(), "bnf_iterations")},
             "mean_aad": m.get("mean_aad"), "meshes_done": m.get("meshes_done", 0),
             "status": "error" if r.error else ("complete" if m.get("meshes_done") == len(meshes) else "stopped early"),
             "error": "" if not r.error else error_text(r.error),
@@ -160,7 +166,7 @@ def _best(rows: list, meshes: Sequence[Validation], base, preset: str, iteration
         raise InputError(f"no trial finished all {len(meshes)} meshes" + (f": {'; '.join(errors)}" if errors else ""))
     best = min(finished, key=lambda r: r["mean_aad"])
     params = {k: (int(best[k]) if k == "bnf_iterations" else round(float(best[k]), 4))
-              for k in (*WEIGHTS, "bnf_iterations")}
+              for k in (*weight_fields(), "bnf_iterations")}
     text = (f"# ddmp tune: best of {len(rows)} trials, mean AAD {best['mean_aad']:.3f} deg over "
             f"{', '.join(v.name for v in meshes)} at {iterations} iterations (base preset {preset})\n"
             + base.replace(**params).to_yaml())
@@ -172,7 +178,7 @@ def _best(rows: list, meshes: Sequence[Validation], base, preset: str, iteration
 
 
 def _write_trials(rows: Sequence[dict], out: Path) -> Path:
-    names = list(rows[0]) if rows else list(WEIGHTS)
+    names = list(rows[0]) if rows else list(weight_fields())
     # means over more meshes first: a mean over one mesh is not comparable with one over four
     ordered = sorted(rows, key=lambda r: (-(r["meshes_done"] or 0), r["mean_aad"] is None, r["mean_aad"] or 0))
     return write_csv_atomic(out.with_suffix(".trials.csv"), ordered, names)

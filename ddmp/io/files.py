@@ -39,8 +39,9 @@ def write_text_atomic(path: PathLike, text: str) -> Path:
 
 
 def check_writable(folder: PathLike) -> Path:
-    """Check, without creating anything, that ``folder`` exists as a writable folder or can be
-    created, so that a bad output path is reported before a fit starts, not after it.
+    """Check, leaving nothing behind, that ``folder`` exists as a writable folder or can be
+    created, so that a bad output path is reported before a fit starts, not after it: a folder
+    the permissions allow but the file system refuses (``/proc/x``) included.
     Raises :class:`ddmp.InputError`."""
     from ..errors import InputError
     folder = Path(folder)
@@ -51,6 +52,10 @@ def check_writable(folder: PathLike) -> Path:
         raise InputError(f"{folder}: cannot write the output there ({existing} is a file, not a folder)")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise InputError(f"{folder}: cannot write the output there (no permission to write in {existing})")
+    try:                                        # a probe, removed at once: some file systems refuse what access() allows
+        os.rmdir(tempfile.mkdtemp(prefix=".ddmp-probe-", dir=existing))
+    except OSError as exc:
+        raise InputError(f"{folder}: cannot write the output there ({exc.strerror or exc} in {existing})") from None
     return folder
 
 

@@ -1,10 +1,12 @@
 """Mesh files in and out: the reader of each format, :func:`load` and :func:`save`.
 
-A new input format is one module with ``read_<fmt>(data: bytes) -> (V [N, 3], F [M, 3])`` (see
-:mod:`ddmp.io.obj`) and one line in :data:`READERS`.
+A new format is one module ``ddmp/io/<fmt>.py`` with ``read_<fmt>(data: bytes, info) -> (V [N, 3],
+F [M, 3])`` and ``write_<fmt>(V, F, info) -> bytes`` (see :mod:`ddmp.io.obj`) and one line in
+:data:`ddmp.io.formats.FORMATS`; :data:`READERS` and :data:`WRITERS` are made from it.
 """
 from __future__ import annotations
 
+import importlib
 import os
 from pathlib import Path
 from typing import Optional, Union
@@ -15,17 +17,15 @@ from ..errors import InputError
 from ..mesh import Mesh
 from .cleanup import validate
 from .files import atomic_path
-from .obj import read_obj, write_obj
-from .off import read_off, write_off
-from .ply import read_ply, write_ply
-from .stl import read_stl, write_stl
+from .formats import FORMATS
 from .text import ReadError
 
 #: file suffix -> reader: ``(bytes, info dict) -> (V float64 [N, 3], F int64 [M, 3])``; the reader
 #: puts into ``info`` what its writer needs to write a denoised copy as the file came in
-READERS = {".obj": read_obj, ".off": read_off, ".ply": read_ply, ".stl": read_stl}
+_MODULES = {suffix: importlib.import_module(f".{name}", __package__) for suffix, name in FORMATS.items()}
+READERS = {suffix: getattr(m, f"read_{FORMATS[suffix]}") for suffix, m in _MODULES.items()}
 #: file suffix -> writer: ``(V, F, info or None) -> bytes``
-WRITERS = {".obj": write_obj, ".off": write_off, ".ply": write_ply, ".stl": write_stl}
+WRITERS = {suffix: getattr(m, f"write_{FORMATS[suffix]}") for suffix, m in _MODULES.items()}
 MESH_SUFFIXES = tuple(READERS)
 PathLike = Union[str, os.PathLike]
 
@@ -40,7 +40,7 @@ def read(path, info: Optional[dict] = None) -> tuple[np.ndarray, np.ndarray]:
 
 
 def load(path: PathLike, validate_mesh: bool = True) -> Mesh:
-    """Read an OBJ, PLY, OFF or STL file (:data:`READERS`; polygons are fan-triangulated)
+    """Read a mesh file of any format of :data:`READERS` (polygons are fan-triangulated)
     and check it (:func:`ddmp.io.cleanup.validate`). The vertices and faces are the file's, in its order."""
     path = Path(path)
     name = str(path)
