@@ -53,7 +53,7 @@ def test_version(capsys):
 def test_low_memory_flag_sets_the_large_mesh_mode(pair, tmp_path, cli):
     import yaml
 
-    from ddmp.config import LARGE_MESH
+    from ddmp.config import LOW_MEMORY
     from ddmp.runtime import resolve_precision
     noisy, _ = pair
     config = tmp_path / "c.yaml"
@@ -63,7 +63,7 @@ def test_low_memory_flag_sets_the_large_mesh_mode(pair, tmp_path, cli):
     assert code == 0
     used = yaml.safe_load((tmp_path / "o" / "config.yaml").read_text())
     assert used["preset"] == "cad" and used["recompute"] is True and used["saved_precision"] == "bf16"
-    assert used["precision"] == resolve_precision(LARGE_MESH["precision"], "cpu") and used["fused_norm"] is True
+    assert used["precision"] == resolve_precision(LOW_MEMORY["precision"], "cpu") and used["fused_norm"] is True
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["precision"] == used["precision"] and np.isfinite(metrics["wall_time_s"])
     code, _, _ = cli("denoise", noisy, "--low-memory", "--no-fused-norm", "--iters", 1, "--quiet", "-o", tmp_path / "p")

@@ -93,7 +93,8 @@ def test_a_built_wheel_carries_the_presets_and_runs_from_a_fresh_venv(tmp_path):
     assert {n for n in names if n.startswith("ddmp/presets/")} == {f"ddmp/presets/{p}.yaml" for p in PRESETS}
     assert any(n.endswith("/LICENSE") for n in names)
     # the kernels build from the wheel
-    assert {"ddmp/propagation.cpp", "ddmp/fused_norm.cpp", "ddmp/bf16.h"} <= set(names)
+    kernels = {f"ddmp/accel/{f}" for f in ("propagation.cpp", "fused_norm.cpp", "allocator.cpp", "bf16.h")}
+    assert kernels <= set(names)
     env = tmp_path / "env"
     venv.create(env, with_pip=False)
     py = env / "bin" / "python"

@@ -61,7 +61,7 @@ def test_batch_reports_the_broken_mesh_and_finishes_the_others(tmp_path, cli):
 
 def test_batch_of_an_empty_folder_is_a_clear_error(tmp_path, cli):
     code, _, err = cli("batch", tmp_path, "--quiet")
-    assert code == 2 and "no *_noise.obj" in err
+    assert code == 2 and "no *_noise.<obj|off|ply|stl> meshes" in err
 
 
 def test_tune_writes_a_preset_that_denoise_accepts(tmp_path, cli, monkeypatch):

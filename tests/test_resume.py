@@ -68,14 +68,14 @@ def test_a_checkpoint_of_a_finished_fit_gives_its_result_without_fitting(tmp_pat
 
 def test_the_metrics_name_the_machine_of_each_part_of_a_resumed_fit(tmp_path, monkeypatch):
     """Timings are only comparable on one chip, and a stopped fit may go on on another machine."""
-    import ddmp.run.checkpoint
+    import ddmp.run.provenance
     noisy, _ = part()
     ckpt = tmp_path / "c.pt"
     with pytest.raises(KeyboardInterrupt):
         denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1, hooks=[StopAt(2)])
     old = torch.load(ckpt, weights_only=False)
     assert old["machines"] == [runtime.machine("cpu")]
-    monkeypatch.setattr(ddmp.run.checkpoint, "machine", lambda device: "another chip [AVX2]")
+    monkeypatch.setattr(ddmp.run.provenance, "machine", lambda device: "another chip [AVX2]")
     resumed = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1)
     assert resumed.metrics["machine"] == "another chip [AVX2]"
     assert resumed.metrics["machines"] == [runtime.machine("cpu"), "another chip [AVX2]"]

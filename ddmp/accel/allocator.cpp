@@ -2,7 +2,7 @@
 //
 // The low-memory mode makes glibc unmap every freed block of 1 MiB or more at once (so its peak is
 // what is live), and each new activation then faults all of its pages in again: at 250k-1M faces a
-// third of the fit's CPU time was the kernel's (bench/NOTES.md, session 15). A fit allocates the
+// third of the fit's CPU time was the kernel's (bench/NOTES.md, "The low-memory mode's page faults"). A fit allocates the
 // same sizes in every iteration, so a block kept at its free is reused at the next allocation of its
 // size, already resident. The rule that keeps the peak where it was:
 //

@@ -13,7 +13,7 @@ Two implementations of the same arithmetic:
 width, gives the same bits as torch's product on a probe (:func:`_probe`, once per process and
 width), so switching it on changes no result.
 Otherwise, or with ``DDMP_KERNELS=0``, or off the CPU, it is torch's product. The measured gain is
-in bench/NOTES.md (session 13).
+in bench/NOTES.md ("Propagation in the activations' own dtype").
 """
 from __future__ import annotations
 
@@ -82,9 +82,9 @@ def torch_only():
 def _same_bits(op: Callable, dtype: torch.dtype, width: int) -> bool:
     """Whether ``op`` gives torch's bits at this dtype and width, probed once per process.
 
-    torch's product (MKL on x86) has its own code for some narrow widths (on the Xeon of session 13:
+    torch's product (MKL on x86) has its own code for some narrow widths (on the Intel Xeon without AMX:
     multiples of 4 up to 24), with another order of summation; those stay with torch. On the AMD
-    EPYC of session 21 it sums rows of more than 4 entries in another order at every width.
+    EPYC (AVX2) it sums rows of more than 4 entries in another order at every width.
 
     bf16 needs the float32 probe too: torch's bf16 product is its float32 product rounded, so the
     kernel gives its bits for every input exactly where the float32 sums agree. Where they do not,

@@ -52,7 +52,8 @@ def check_writable(folder: PathLike) -> Path:
         raise InputError(f"{folder}: cannot write the output there ({existing} is a file, not a folder)")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise InputError(f"{folder}: cannot write the output there (no permission to write in {existing})")
-    try:                                        # a probe, removed at once: some file systems refuse what access() allows
+    # a probe, removed at once: some file systems refuse what access() allows (/proc for root)
+    try:
         os.rmdir(tempfile.mkdtemp(prefix=".ddmp-probe-", dir=existing))
     except OSError as exc:
         raise InputError(f"{folder}: cannot write the output there ({exc.strerror or exc} in {existing})") from None

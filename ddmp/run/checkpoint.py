@@ -17,7 +17,6 @@ import torch
 
 from ..config import Config, upgraded
 from ..errors import InputError
-from ..runtime import machine
 
 
 def state_dict(state) -> dict:
@@ -47,12 +46,7 @@ def load_state_dict(state, d: dict, source: str = "checkpoint") -> None:
     progress = type(state.progress)
     tensors = {k: None if d.get(k) is None else d[k].to(device) for k in progress.TENSORS}
     state.progress = progress(**tensors, iteration=d["iteration"], history=list(d["history"]))
-    # a checkpoint from before machines (threads) were recorded: its parts say so
-    unknown = ["not recorded"] * (len(d["resumed_at"]) + 1)
-    state.provenance = type(state.provenance)(
-        elapsed_s=d["elapsed_s"], resumed_at=[*d["resumed_at"], d["iteration"]],
-        machines=[*d.get("machines", unknown), machine(device)],
-        threads=[*d.get("threads", unknown), torch.get_num_threads()])
+    state.provenance = type(state.provenance).resumed(d, device)
     state.forget()
 
 
