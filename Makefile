@@ -1,4 +1,5 @@
 # Two commands set everything up on a fresh machine: `make demo` and `make test`.
+# The studies (studies/<name>/) run by `python -m studies.<name>`, as each one's README says.
 PYTHON     ?= python3
 VENV       ?= .venv
 # CPU wheel by default; for CUDA e.g. make install TORCH_SPEC="torch==2.13.0" TORCH_INDEX=<a CUDA wheel index URL>
@@ -10,7 +11,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test test-times data clean table1 table3 table4 bench bench-scale bench-bf16 real-scans fast-mode quality quality-preset time-to-result bench-kernels early-stop bench-memory movement-stop fewest
+.PHONY: install install-extras bench-viewer demo test test-times data clean table1 table3 table4 bench bench-scale real-scans bench-kernels bench-memory
 
 install: $(STAMP)
 
@@ -73,53 +74,6 @@ bench-memory: install
 # the 1M size needs about an hour and most of 24 GB here. ARGS="--faces 50000 100000" for a part of it.
 bench-scale: install
 	$(BIN)/python -m bench.scale $(ARGS)
-
-# bf16 against fp32 on fandisk and block, cad-fast and cad (bench/bf16/bf16.md; about 1.5 h on one core here)
-bench-bf16: install
-	$(BIN)/python -m experiments.bf16 $(ARGS)
-
-# Time to result: cad-fast / non-cad-fast against the Table 1 reference runs (bench/fast_mode/fast_mode.md)
-fast-mode: install
-	$(BIN)/python -m experiments.fast_mode $(ARGS)
-
-# Choosing the quality preset (experiments/results/quality/quality.md): STAGE=select fits every candidate on
-# sharp-sphere and twelve; STAGE=confirm ARGS="--candidates NAME --seeds 0 1" the chosen one on every row with data
-STAGE ?= select
-quality: install
-	$(BIN)/python -m experiments.quality $(STAGE) $(ARGS)
-
-# The quality preset's column of tables 1, 3 and 4 (cad-hq / non-cad-hq, seeds 0 and 1 on every row with data;
-# about 4 h on one core for the small meshes, 2-2.5 h per seed for each of nicolo, carter and grayloc).
-# ARGS="--mesh fandisk" for one mesh; finished fits are reused.
-quality-preset: install
-	$(BIN)/python -m experiments.quality confirm --seeds 0 1 $(ARGS)
-	for t in 1 3 4; do $(BIN)/python -m experiments.run --table $$t --collect-only || exit 1; done
-
-# Time to result on fandisk and block: paper preset, fast preset, quality preset (cad-hq) and cad-hq-short,
-# one run (experiments/results/time_to_result/time_to_result.md; about 2 h on one core here, plus 20-30 min
-# per cad-hq-short fit);
-# ARGS="--only short" fits only that one and keeps the other rows.
-time-to-result: install
-	$(BIN)/python -m experiments.time_to_result $(ARGS)
-
-# Where the finished fits first reach the paper's AAD, and the early stop replayed over their curves
-# (experiments/results/time_to_result/first_reach.md, early_stop.md; seconds, nothing is fitted)
-early-stop: install
-	$(BIN)/python -m experiments.first_reach
-	$(BIN)/python -m experiments.early_stop
-
-# The output-movement early stop: the quality preset fitted again with the output's movement recorded, then
-# the rule replayed (experiments/results/time_to_result/movement_stop.md; 0.5-2 h per mesh on one core here;
-# finished fits are reused, a stopped one continues). STAGE=collect only replays.
-movement-stop: install
-	$(BIN)/python -m experiments.movement_stop $(if $(filter collect,$(STAGE)),collect,fit) $(ARGS)
-
-# The shortest CAD fit that still reaches the paper (experiments/results/fewest/fewest.md): the candidates
-# of experiments/rows.py FEWEST (fewer iterations, other rates, warm-up, half-width networks) on twelve, then
-# sharp-sphere where twelve met the paper; 4-45 min per fit on one core here; STAGE=confirm the chosen one
-# (rows.FEWEST_PRESET, shipped as cad-hq-short) on Table 1's CAD rows, STAGE=collect the table only.
-fewest: install
-	$(BIN)/python -m experiments.fewest $(if $(filter confirm collect,$(STAGE)),$(STAGE),select) $(ARGS)
 
 # The official meshes (astaka-pe/Dual-DMP); needs the internet. Nothing partial is left behind.
 data:

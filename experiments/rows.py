@@ -1,5 +1,5 @@
-"""The rows of the paper's tables and of the studies built on them: configs, inputs, paper values,
-run folders and the fit of a row. What every experiments script reads; no script imports another.
+"""The rows of the paper's tables: configs, inputs, paper values, run folders and the fit of a row.
+What the reproduction's scripts (and the studies in ``studies/``) read; no script imports another.
 
 A row config (``experiments/configs/table<N>/<mesh>__<slug>.yaml``, written by
 ``make_configs.py``) names the mesh, the variant, the method (``ddmp`` or a baseline), the input
@@ -14,6 +14,7 @@ import json
 import subprocess
 import time
 from pathlib import Path
+from typing import Optional
 
 import yaml
 
@@ -23,12 +24,17 @@ from ddmp.io.files import write_text_atomic
 from ddmp.io.meshfile import load, save
 from ddmp.mesh import Mesh
 from ddmp.noise import add_noise
-from ddmp.run.folder import fit_into
 
 from .common import RESULTS
 from .make_configs import paper_rows, variant_of
 
 HERE = Path(__file__).parent
+#: the two studies whose fits the tables show: the quality preset's (its column) and the other
+#: network seeds' (the seed medians); read where they are, in the studies' results
+QUALITY_FITS = HERE.parent / "studies" / "quality" / "results"
+SEED_FITS = HERE.parent / "studies" / "seeds" / "results"
+#: the candidate of the quality study that the shipped quality presets are made of: its fits are the column
+PRESET_CANDIDATE = "cosine-ema"
 
 
 def commit() -> str:
@@ -152,18 +158,6 @@ def fit_row(cfg: dict, *, preset=None, device=None, progress: bool = False, resu
     return result
 
 
-def fit_candidate(cfg: dict, candidate: str, settings: dict, seed: int, folder: Path, *, results: Path = RESULTS,
-                  device=None, progress: bool = True) -> dict:
-    """A study's candidate (``settings``: config overrides) on a row, into ``folder``: checkpointed
-    every 25 iterations, a finished fit reused, only the metrics (with the candidate) kept."""
-    def run(checkpoint):
-        result = fit_row(cfg, device=device, progress=progress, results=results, seed=seed,
-                         checkpoint=checkpoint, checkpoint_every=25, **settings)
-        result.metrics["candidate"] = {"name": candidate, **settings}
-        return result
-    metrics, _ = fit_into(folder, run, stem=f"{cfg['mesh']}_{candidate}", reuse=True, keep_mesh=False)
-    return metrics
-
 def baseline_row(cfg: dict, results: Path = RESULTS):
     """A baseline row (BNF, GNF, ...) on its own input."""
     from ddmp.baselines import run_baseline
@@ -185,12 +179,13 @@ def paper_aad(cfg: dict):
     return float(want) if want not in (None, "") else None
 
 
-def seed_values(cfg: dict, metrics: dict, results: Path = RESULTS) -> dict:
+def seed_values(cfg: dict, metrics: dict, seeds: Optional[Path] = None) -> dict:
     """``{seed: AAD}`` of a full-length DDMP row: the row's own run, and the other network seeds
-    that ``experiments.seeds`` fitted on the same input with the same preset and length."""
+    that ``studies.seeds`` fitted on the same input with the same preset and length (in ``seeds``,
+    by default :data:`SEED_FITS`)."""
     seed0 = int(cfg.get("config", {}).get("seed", metrics.get("seed", 0)))
     out = {seed0: metrics["output_aad_deg"]}
-    path = results / "investigations" / f"{cfg['slug']}_{cfg['mesh']}_seeds.jsonl"
+    path = (seeds or SEED_FITS) / f"{cfg['slug']}_{cfg['mesh']}_seeds.jsonl"
     if path.is_file():
         for line in path.read_text().splitlines():
             r = json.loads(line)
@@ -200,94 +195,18 @@ def seed_values(cfg: dict, metrics: dict, results: Path = RESULTS) -> dict:
                 out.setdefault(int(r["seed"]), r["output_aad_deg"])
     return out
 
-# --------------------------------------------------------------------------- the quality preset's study
 
 
-# overrides on the row's preset; the cosine decay is the fast presets' lever at full length
-CANDIDATES = {
-    "cosine": {"lr_schedule": "cosine", "lr_final": 0.1},
-    "cosine-0.03": {"lr_schedule": "cosine", "lr_final": 0.03},
-    "cosine-ema": {"lr_schedule": "cosine", "lr_final": 0.1, "output_ema": 0.98},
-    "cosine-warmup": {"lr_schedule": "cosine", "lr_final": 0.1, "lr_warmup": 50},
-    "cosine-bnf200": {"lr_schedule": "cosine", "lr_final": 0.1, "bnf_warmup": 200},
-    "ema": {"output_ema": 0.98},           # averaging alone, at the paper's constant rate
-}
-COMMON = {"iterations": 1000, "precision": "auto"}
-SELECT = ("sharp-sphere", "twelve")
-# The candidate the shipped quality presets are made of (``ddmp/presets/<preset>-hq.yaml`` = the
-# row preset + COMMON + its overrides, tested): the one judging.choose picks from the select fits.
-PRESET_CANDIDATE = "cosine-ema"
-HQ_PRESET = {"cad": "cad-hq", "non-cad": "non-cad-hq"}
-FAST_PRESET = {"cad": "cad-fast", "non-cad": "non-cad-fast"}
-# the quality schedule over the fewest iterations that reached the paper (experiments.fewest): CAD only
-SHORT_PRESET = {"cad": "cad-hq-short"}
-
-
-# The shortest-fit study (experiments.fewest): overrides on a CAD row's preset, the quality preset's
-# schedule and average over fewer iterations. it300 (the schedule compressed) ended where the
-# 1000-iteration fit is at its 300th (sharp-sphere 5.78 against 5.81). Larger steps were worse per
-# iteration than the quality fit (twelve at 400: lr 0.03 2.82, at half width 3.19, against 1.84),
-# and the cosine decay had already reached the paper sooner than the paper's constant rate, so the
-# later candidates take smaller steps, or the quality schedule over 600 iterations. On fandisk the
-# average lags in a short fit (cad-fast, without it, was at 1.87 deg at its 400th iteration, the
-# quality fit at 2.45), so the last two are cad-fast's own settings (no average) and a shorter cad-fast.
-_FAST = {"lr_schedule": "cosine", "lr_final": 0.1, "precision": "auto"}
-_SHORT = {"lr_schedule": "cosine", "lr_final": 0.1, "output_ema": 0.98, "precision": "auto"}
-HALF_WIDTHS = (16, 32, 64, 128, 128, 256, 256, 128, 128, 64, 32, 16)
-FEWEST = {                                  # in the order they were fitted
-    "it300": {**_SHORT, "iterations": 300},
-    "narrow-lr3-it400": {**_SHORT, "iterations": 400, "lr_pos": 0.03, "lr_nrm": 0.03, "widths": HALF_WIDTHS},
-    "narrow-lr2-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.02, "lr_nrm": 0.02, "widths": HALF_WIDTHS},
-    "lr3-it400": {**_SHORT, "iterations": 400, "lr_pos": 0.03, "lr_nrm": 0.03},
-    "lr2-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.02, "lr_nrm": 0.02},
-    "lr05-it500": {**_SHORT, "iterations": 500, "lr_pos": 0.005, "lr_nrm": 0.005},
-    "it600": {**_SHORT, "iterations": 600},
-    "fast-it450": {**_FAST, "iterations": 450},
-    "fast-it350": {**_FAST, "iterations": 350},
-    # half width at the quality preset's own rate and length: 2.7x less per iteration on twelve (0.62
-    # against 1.65-1.75 s), to tell the width from the larger rates above (it still lost: 1.34)
-    "narrow-it1000": {**_SHORT, "iterations": 1000, "widths": HALF_WIDTHS},
-    # the quality schedule over a length the 1000-iteration cad-hq fit had passed the paper at (its
-    # 700th: twelve 0.97, sharp-sphere 4.52), since a compressed schedule ended where the long fit
-    # was after as many iterations (it300, it600); and with the quality study's 50-iteration warm-up
-    # of the rate, which was ahead of the plain cosine decay at 600 in that study (twelve 1.07
-    # against 1.27, sharp-sphere 4.51 against 4.77)
-    "it700": {**_SHORT, "iterations": 700},
-    "warmup-it600": {**_SHORT, "iterations": 600, "lr_warmup": 50},
-    # the warm-up at cad-fast's settings and shorter: in the quality study it put twelve at its 300th
-    # iteration (1.72 deg) where the plain decay was at its 500th (1.69; 2.62 at its 300th), and
-    # fandisk needed about 420 cad-fast iterations, where the 150 s target allows about 250
-    "fast-warmup-it350": {**_FAST, "iterations": 350, "lr_warmup": 50},
-    # which ended twelve at 1.43 deg (fast-it350: 2.04, cad-fast's 450: 1.52); so cad-fast's length with it
-    "fast-warmup-it450": {**_FAST, "iterations": 450, "lr_warmup": 50},
-    # fandisk only (the 150 s target's mesh; twelve missed at 350 already): how few iterations of
-    # cad-fast with the warm-up end at the paper there (350 ended at 1.77, its curve 1.84 at 300)
-    "fast-warmup-it300": {**_FAST, "iterations": 300, "lr_warmup": 50},
-    "fast-warmup-it250": {**_FAST, "iterations": 250, "lr_warmup": 50},
-}
-#: the candidate the shipped ``cad-hq-short`` preset is made of (SHORT_PRESET), as ``select`` chose
-FEWEST_PRESET = "warmup-it600"
-
-
-def quality_rows(stage: str, mesh=None) -> list:
-    """The DDMP rows a stage of the quality study fits: Table 3's on the selection meshes
-    (``select``), or every row of Tables 1 and 3 with data (``confirm``)."""
-    if stage == "select":
-        return [c for c in configs(3, None, "ddmp") if c["mesh"] in SELECT and (mesh is None or c["mesh"] == mesh)]
+def preset_rows(mesh=None) -> list:
+    """The rows the quality preset was fitted on: every DDMP row of Tables 1 and 3 with data."""
     found = [c for c in configs(1, mesh, "ddmp") if c["input"] != "no data"]
     return found + [c for c in configs(3, mesh, "ddmp") if c["input"] != "no data"]
 
 
-def quality_dir(cfg: dict, candidate: str, seed: int, results: Path, iters=None) -> Path:
-    """``quality/<mesh>/<candidate>-s<seed>``; a shorter run (``--iters``, a smoke test)
-    ``<candidate>-it<N>-s<seed>``, which the tables leave out."""
-    short = f"-it{iters}" if iters is not None and iters != COMMON["iterations"] else ""
-    return results / "quality" / cfg["mesh"] / f"{candidate}{short}-s{seed}"
-
-
-def quality_fits(cfg: dict, candidate: str, results: Path) -> dict:
-    """``{seed: metrics}`` of a candidate's full-length fits on a row."""
-    found = sorted((results / "quality" / cfg["mesh"]).glob(f"{candidate}-s*/metrics.json"))
+def quality_fits(cfg: dict, candidate: str, quality: Optional[Path] = None) -> dict:
+    """``{seed: metrics}`` of a quality-study candidate's full-length fits on a row (in ``quality``,
+    by default :data:`QUALITY_FITS`: ``<mesh>/<candidate>-s<seed>/``)."""
+    found = sorted(((quality or QUALITY_FITS) / cfg["mesh"]).glob(f"{candidate}-s*/metrics.json"))
     return {int(p.parent.name.rsplit("-s", 1)[1]): json.loads(p.read_text()) for p in found}
 
 
@@ -298,37 +217,14 @@ def _fit_key(cfg: dict) -> str:
 
 
 @functools.lru_cache(maxsize=None)
-def _confirmed_fits() -> frozenset:
-    return frozenset(_fit_key(c) for c in quality_rows("confirm"))
+def _preset_fits() -> frozenset:
+    return frozenset(_fit_key(c) for c in preset_rows())
 
 
-def preset_aads(cfg: dict, results: Path):
+def preset_aads(cfg: dict, quality: Optional[Path] = None):
     """``{seed: AAD}`` of the quality preset's fits on a table row (empty while none has
-    finished), where the row is one that ``confirm`` (or ``select``) fits, i.e. the same input
-    and base settings; None for any other row."""
-    if _fit_key(cfg) not in _confirmed_fits():
+    finished), where the row is one that it was fitted on, i.e. the same input and base settings;
+    None for any other row."""
+    if _fit_key(cfg) not in _preset_fits():
         return None
-    return {seed: m["output_aad_deg"] for seed, m in quality_fits(cfg, PRESET_CANDIDATE, results).items()}
-
-
-def reference_rows() -> list:
-    """The DDMP row of every mesh with data and a paper AAD, one per mesh: Table 1's, else Table 3's.
-    The rows whose finished curves the time-to-result studies read."""
-    out, seen = [], set()
-    for cfg in configs(1, variant="ddmp") + configs(3, variant="ddmp"):
-        if cfg["input"] == "no data" or paper_aad(cfg) is None or cfg["mesh"] in seen:
-            continue
-        seen.add(cfg["mesh"])
-        out.append(cfg)
-    return out
-
-
-def curve_runs(cfg: dict, results: Path = RESULTS) -> tuple:
-    """``(quality, reference)``: the run folders of the quality preset's finished fits on the row
-    that kept a curve (by seed), and the row's own run at the paper's settings (``None`` without
-    a finished curve)."""
-    def finished(f: Path) -> bool:
-        return (f / "curve.jsonl").is_file() and (f / "metrics.json").is_file()
-    quality = [f for f in sorted((results / "quality" / cfg["mesh"]).glob(f"{PRESET_CANDIDATE}-s*")) if finished(f)]
-    ref = run_dir(cfg, results=results)
-    return quality, (ref if finished(ref) else None)
+    return {seed: m["output_aad_deg"] for seed, m in quality_fits(cfg, PRESET_CANDIDATE, quality).items()}

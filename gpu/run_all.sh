@@ -73,7 +73,8 @@ for t in $TABLES; do
       $PY -m experiments.run --table "$t" --device "$DEVICE" --quiet --results "$RESULTS" $it $only
 done
 stage "$TOTAL_S" "quality presets, seeds 0 and 1, rows without them" \
-    $PY -m experiments.quality confirm --seeds 0 1 --device "$DEVICE" --quiet --results "$RESULTS" $it $only
+    $PY -m studies.quality confirm --seeds 0 1 --device "$DEVICE" --quiet --results "$RESULTS" --out "$RESULTS/quality" \
+    $it $only
 mkdir -p "$RESULTS/runs" "$RESULTS/quality"
 tar czf "$OUT/runs.tgz" --exclude='*.obj' --exclude=checkpoint.pt -C "$RESULTS" runs quality \
     $(cd "$RESULTS" && ls table*.csv table*.md 2>/dev/null)

@@ -74,8 +74,8 @@ def find_circle(graph: dict):
     return None
 
 
-def test_no_import_circle_in_ddmp_or_experiments():
-    circle = find_circle(import_graph("ddmp", "experiments"))
+def test_no_import_circle_in_ddmp_experiments_or_studies():
+    circle = find_circle(import_graph("ddmp", "experiments", "studies"))
     assert circle is None, " -> ".join(circle)
 
 
@@ -98,9 +98,9 @@ def test_lazy_imports_are_in_the_graph(tmp_path, monkeypatch):
     assert find_circle(import_graph("pkg")) == ["pkg.a", "pkg.b", "pkg.a"]
 
 
-def test_nothing_in_the_package_imports_experiments_bench_or_tests():
-    graph = import_graph("ddmp", "experiments", "bench", "tests")
-    bad = {m: sorted(d for d in deps if d.split(".")[0] in ("experiments", "bench", "tests"))
+def test_nothing_in_the_package_imports_experiments_studies_bench_or_tests():
+    graph = import_graph("ddmp", "experiments", "studies", "bench", "tests")
+    bad = {m: sorted(d for d in deps if d.split(".")[0] in ("experiments", "studies", "bench", "tests"))
            for m, deps in graph.items() if m.startswith("ddmp")}
     assert not {m: d for m, d in bad.items() if d}
 
@@ -164,6 +164,31 @@ def test_experiment_scripts_import_the_rows_and_the_judging_never_each_other():
     bad = {m: sorted(d for d in deps if d.startswith("experiments") and d not in shared)
            for m, deps in graph.items()}
     assert not {m: d for m, d in bad.items() if d}
+
+
+def test_the_reproduction_does_not_import_the_studies_and_no_study_imports_another():
+    graph = import_graph("experiments", "studies")
+    reproduction = {m: sorted(d for d in deps if d.startswith("studies"))
+                    for m, deps in graph.items() if m.startswith("experiments")}
+    assert not {m: d for m, d in reproduction.items() if d}
+    common = {"studies", "studies.shared", "studies.testing"}
+
+    def study(m):
+        return m.split(".")[1] if m.startswith("studies.") and m not in common else None
+    crossing = {m: sorted(d for d in deps if study(d) and study(d) != study(m))
+                for m, deps in graph.items() if m.startswith("studies")}
+    assert not {m: d for m, d in crossing.items() if d}
+
+
+def test_experiments_holds_the_reproduction_alone():
+    """The table runner, the real scans and what they are built of; a study has its own folder."""
+    scripts = {p.stem for p in (ROOT / "experiments").glob("*.py")}
+    assert scripts == {"__init__", "run", "real_scans", "rows", "judging", "variants", "make_configs", "common",
+                       "figures"}
+    for folder in (ROOT / "studies").iterdir():
+        if folder.is_dir() and (folder / "study.py").is_file():
+            assert {"__init__.py", "__main__.py", "README.md"} <= {p.name for p in folder.iterdir()}, folder.name
+            assert list(folder.glob("test_*.py")), f"{folder.name} has no test"
 
 
 def test_no_function_in_ddmp_is_over_60_lines():

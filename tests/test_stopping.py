@@ -103,8 +103,8 @@ def test_a_stopped_fit_is_the_first_part_of_the_full_one(noisy, tmp_path):
     short = denoise(mesh, **{**kw, "iterations": first})
     assert np.array_equal(stopped.mesh.V, short.mesh.V)
     assert "stopped_at" not in full.metrics
-    # the saved curve replays to the same stop (what experiments.early_stop relies on)
-    from experiments.judging import stop_iteration
+    # the saved curve replays to the same stop (what studies.early_stop relies on)
+    from studies.shared import stop_iteration
     stopped.save(tmp_path)
     curve = [json.loads(line) for line in (tmp_path / "curve.jsonl").read_text().splitlines()]
     assert stop_iteration(curve, 10, 0.5, 5) == first
@@ -156,44 +156,3 @@ def test_early_stop_flag(cli, tmp_path):
     assert f"stop_window: {EARLY_STOP['stop_window']}" in cfg and f"stop_tol: {EARLY_STOP['stop_tol']}" in cfg
 
 
-def test_the_two_studies_read_the_curves(tmp_path):
-    """experiments.first_reach and experiments.early_stop on a made-up fandisk curve: the loss falls
-    by 0.01 per iteration to 6.0 at iteration 400, then stays; the AAD falls by 0.01 from 5.0."""
-    from experiments import early_stop, first_reach
-    run = tmp_path / "quality" / "fandisk" / "cosine-ema-s0"
-    run.mkdir(parents=True)
-    its = [1] + list(range(10, 1001, 10))
-    (run / "curve.jsonl").write_text("".join(json.dumps(
-        {"iteration": i, "loss": max(10 - 0.01 * i, 6.0), "aad_deg": round(max(5 - 0.01 * i, 1.0), 4)}) + "\n"
-        for i in its))
-    (run / "metrics.json").write_text(json.dumps({"iterations": 1000, "s_per_iteration": 2.0, "setup_time_s": 1.0,
-                                                  "output_aad_deg": 1.0, "precision": "fp32", "threads": 1}))
-    assert first_reach.main(["--results", str(tmp_path)]) == 0
-    table = (tmp_path / "time_to_result" / "first_reach.md").read_text()
-    # paper 1.93: first at iteration 310 (AAD 1.90), 621 s there
-    assert "| fandisk | 1.93 | quality (cad-hq) | 1 | 1000 | 310 | 31 % | 621 | 1.00 |" in table
-    assert early_stop.main(["--results", str(tmp_path)]) == 0
-    table = (tmp_path / "time_to_result" / "early_stop.md").read_text()
-    # window 200, tol 0.02: at 720 the windows' means are 6.14 and 6.0 (2.3 %), at 730 6.105 and 6.0 (1.7 %)
-    assert "| fandisk | cad-hq | 0 | 1.93 | 730 | 27 % | 1.00 | 1.00 | +0.00 |" in table
-
-
-def test_the_movement_study_reads_its_fits(tmp_path):
-    """experiments.movement_stop on made-up twelve and fandisk fits: the output moves 1e-3 edges per
-    iteration to iteration 500, then 1e-4; the AAD falls by 0.01 from 5.0 to 1.0 at 400."""
-    from experiments import movement_stop
-    its = [1] + list(range(10, 1001, 10))
-    for mesh in ("twelve", "fandisk"):
-        run = tmp_path / "time_to_result" / "movement" / f"{mesh}-s0"
-        run.mkdir(parents=True)
-        (run / "curve.jsonl").write_text("".join(json.dumps(
-            {"iteration": i, "loss": max(10 - 0.01 * i, 6.0), "aad_deg": round(max(5 - 0.01 * i, 1.0), 4),
-             **({"move": 1e-3 if i <= 500 else 1e-4} if i >= 20 else {})}) + "\n" for i in its))
-        (run / "metrics.json").write_text(json.dumps({"iterations": 1000, "output_aad_deg": 1.0}))
-    assert movement_stop.main(["collect", "--results", str(tmp_path)]) == 0
-    table = (tmp_path / "time_to_result" / "movement_stop.md").read_text()
-    # tol 1e-3 stops every window at 510, the first sample of 1e-4 (window 200: 19 moves of 1e-3 and one
-    # of 1e-4, mean 9.55e-4); a smaller tol stops later (5e-4 with window 200 at 620), so 510 is the most
-    # saved; ties go to the smallest tol, then the largest window. The loss rule stops at 730 (test above).
-    assert "window 200, tol 0.001" in table
-    assert "| fandisk | confirm | 1.93 | 1000 | 1.00 | 510 | 1.00 | +0.00 | 730 | 1.00 | +0.00 |" in table
