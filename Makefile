@@ -49,7 +49,7 @@ RAY ?=
 table1 table3 table4: install $(if $(RAY),$(EXTRAS_STAMP))
 	$(BIN)/python -m experiments.run --table $(subst table,,$@) --figures $(if $(RAY),--ray) $(ARGS)
 
-# Fit time with and without the live viewer (bench/viewer_overhead.json)
+# Fit time with and without the live viewer (bench/results/viewer_overhead.json)
 bench-viewer: install $(EXTRAS_STAMP)
 	$(BIN)/python -m bench.viewer_overhead $(ARGS)
 
@@ -61,16 +61,16 @@ bench: install
 	$(BIN)/python -m bench.bench $(ARGS)
 
 # Whole iterations with the compiled propagation kernel against torch's sparse product, interleaved
-# (bench/kernels_20k.json; ARGS="--faces 250000 --preset real-scan --low-memory --threads 2 --out ...")
+# (bench/results/kernels_20k.json; ARGS="--faces 250000 --preset real-scan --low-memory --threads 2 --out ...")
 bench-kernels: install
 	$(BIN)/python -m bench.kernels $(ARGS)
 
 # The low-memory mode's allocator and glibc settings: user/system time, page faults, peak RSS of fresh
-# processes (bench/alloc_cache_250k.json; ARGS="--faces 1000000 --iters 1 --out ..." for 1M, about 20 min)
+# processes (bench/results/alloc_cache_250k.json; ARGS="--faces 1000000 --iters 1 --out ..." for 1M, about 20 min)
 bench-memory: install
-	$(BIN)/python -m bench.huge_pages --only huge --malloc cache prompt --out bench/alloc_cache_250k.json $(ARGS)
+	$(BIN)/python -m bench.huge_pages --only huge --malloc cache prompt --out bench/results/alloc_cache_250k.json $(ARGS)
 
-# How load, set-up, s/iteration, peak RSS and evaluation grow from 50k to 1M faces (bench/scale.json, .md);
+# How load, set-up, s/iteration, peak RSS and evaluation grow from 50k to 1M faces (bench/results/scale.json, .md);
 # the 1M size needs about an hour and most of 24 GB here. ARGS="--faces 50000 100000" for a part of it.
 bench-scale: install
 	$(BIN)/python -m bench.scale $(ARGS)

@@ -1,7 +1,7 @@
 """Benchmark of one DDMP fit: stage times, s/iteration against the dense-matmul floor, peak memory.
 
     python -m bench.bench [--faces 5000 20000 50000] [--iters 20] [--threads 2] [--device cpu]
-                          [--out bench/results.json]
+                          [--out bench/results/results.json]
 
 It writes the JSON to ``--out`` and the table, with the command and the machine, beside it (``.md``).
 
@@ -237,7 +237,7 @@ def main(argv=None):
     ap.add_argument("--iters", type=int, default=20)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--out", default="bench/results.json")
+    ap.add_argument("--out", default="bench/results/results.json")
     ap.add_argument("--reference-path", action="store_true", help="GCNConv.forward instead of the fast path")
     ap.add_argument("--low-memory", action="store_true", dest="checkpoint",
                     help="the low-memory mode: activation checkpointing, freed memory returned at once")

@@ -1,7 +1,7 @@
 """torch.compile of a block's batch norm + LeakyReLU against torch's eager operators and the hand-fused one.
 
     python -m bench.compile_segment [--rows 20000] [--widths 64 512] [--rounds 15]
-                                    [--out bench/compile_segment_20k.json]
+                                    [--out bench/results/compile_segment_20k.json]
 
 Issue 25 item 3 asks for ``torch.compile`` of the dense segments between two propagations (the
 whole-network compile gave nothing: the sparse products break the graph). The part of a segment
@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--widths", type=int, nargs="+", default=[64, 512])
     ap.add_argument("--rounds", type=int, default=15)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--out", default="bench/compile_segment_20k.json")
+    ap.add_argument("--out", default="bench/results/compile_segment_20k.json")
     args = ap.parse_args(argv)
 
     import torch

@@ -3,7 +3,7 @@ faults and peak RSS of ``ddmp denoise --low-memory`` (bench/NOTES.md, session 12
 
     python -m bench.huge_pages --faces 250000 --iters 2 --threads 1 [--repeats 1] [--only huge|plain]
                                [--fused-norm on|off|both] [--malloc cache prompt heap adaptive]
-                               [--out bench/huge_pages.json]
+                               [--out bench/results/huge_pages.json]
 
 Each run is a fresh process under ``/usr/bin/time -v`` on the same procedural part (Gaussian
 noise 0.3, seed 0), the real-scan preset; ``DDMP_HUGE_PAGES=0`` is the mode without them, the
@@ -86,7 +86,7 @@ def main(argv=None) -> int:
     ap.add_argument("--malloc", nargs="+", choices=("cache", "prompt", "heap", "adaptive"),
                     default=["cache"])
     ap.add_argument("--trim-mb", type=int, default=256, help="heap: return the heap's top beyond this")
-    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "huge_pages.json")
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "huge_pages.json")
     args = ap.parse_args(argv)
     from bench.bench import ring_for
     from ddmp.io.meshfile import save

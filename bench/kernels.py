@@ -2,7 +2,7 @@
 
     python -m bench.kernels [--lever propagation|fused_norm] [--faces 20000] [--precision fp32 bf16]
                             [--rounds 8] [--threads 1] [--preset cad] [--low-memory]
-                            [--out bench/kernels_20k.json]
+                            [--out bench/results/kernels_20k.json]
 
 The levers: ``propagation``, the CSR kernel against torch's sparse product (switched off with
 :func:`ddmp.accel.propagation.torch_only`; the same bits either way, tests/test_propagation.py), and
@@ -92,7 +92,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--preset", default="cad")
     ap.add_argument("--low-memory", action="store_true")
-    ap.add_argument("--out", default="bench/kernels_20k.json")
+    ap.add_argument("--out", default="bench/results/kernels_20k.json")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:

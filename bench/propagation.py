@@ -1,7 +1,7 @@
 """Graph propagation ``Â X`` (forward and backward) by each available path, on the face graph.
 
     python -m bench.propagation [--faces 20000] [--widths 32 256 512] [--threads 1] [--repeats 20]
-                                [--dtype fp32|bf16] [--out bench/propagation.json]
+                                [--dtype fp32|bf16] [--out bench/results/propagation.json]
 
 Paths: ``csr`` (``Â`` as a torch CSR tensor and torch's product, :class:`ddmp.accel.engine.SymmetricSpMM`
 under :func:`ddmp.accel.propagation.torch_only`), ``compiled`` (the same with the compiled kernel, the
@@ -71,7 +71,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--dtype", choices=("fp32", "bf16"), default="fp32")
-    ap.add_argument("--out", default="bench/propagation.json")
+    ap.add_argument("--out", default="bench/results/propagation.json")
     args = ap.parse_args(argv)
     import torch
     torch.set_num_threads(args.threads)

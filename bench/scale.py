@@ -2,7 +2,7 @@
 
     python -m bench.scale [--faces 50000 100000 250000 500000 1000000] [--iters 2] [--threads 2]
                           [--mode low_memory|low_memory_fp16|low_memory_bf16|default]
-                          [--precision fp32|bf16] [--device cpu|cuda] [--out bench/scale.json]
+                          [--precision fp32|bf16] [--device cpu|cuda] [--out bench/results/scale.json]
 
 For each size, a fresh subprocess makes the procedural part with about that many faces
 (``bench.bench.ring_for``) and its Gaussian-noise copy (0.3 mean edge lengths), writes both as
@@ -17,7 +17,7 @@ OBJ, and times
 * ``aad``, ``ahd``: the two scores of the output against the ground truth;
 
 and the process's peak RSS. Each figure's growth exponent ``a`` in ``figure ~ faces^a`` is a
-least-squares fit over the sizes run (``bench/scale.md``); a stage near 1 is linear. The load
+least-squares fit over the sizes run (``bench/results/scale.md``); a stage near 1 is linear. The load
 average is recorded before and after each size, since the machine is shared.
 """
 from __future__ import annotations
@@ -133,7 +133,7 @@ def main(argv=None) -> int:
     ap.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
                     help="compute precision of the fit (bf16: autocast; pays on CPUs with AMX-BF16)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
-    ap.add_argument("--out", default="bench/scale.json")
+    ap.add_argument("--out", default="bench/results/scale.json")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     import torch

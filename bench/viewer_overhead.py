@@ -5,7 +5,7 @@
 Fits the same procedural part with and without ``--viewer`` (interleaved, so that a change in the
 machine's load hits both), reports the median seconds per iteration of each and their ratio,
 and the viewer worker's own time per update (colouring, GLB encoding, sending). Writes
-``bench/viewer_overhead.json``.
+``bench/results/viewer_overhead.json``.
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("--iters", type=int, default=60)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "viewer_overhead.json")
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "viewer_overhead.json")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     from ddmp.apps.viewer import Viewer

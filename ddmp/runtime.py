@@ -172,9 +172,9 @@ def huge_pages_on() -> bool:
 
 
 #: Peak resident memory of a CPU fit, about ``BASE + per face x faces``, measured on this project's
-#: machine: the default mode 0.81 / 1.72 / 3.06 GB at 5k / 20k / 50k faces (bench/results.md; 44 KB
+#: machine: the default mode 0.81 / 1.72 / 3.06 GB at 5k / 20k / 50k faces (bench/results/results.md; 44 KB
 #: per face between the two largest, rounded up to 45), the low-memory mode with the block inputs
-#: in fp32 5.0 GB at 250k (bench/NOTES.md), and in 16 bits 1.05-11.4 GB over 50k-1M (bench/scale.md;
+#: in fp32 5.0 GB at 250k (bench/NOTES.md), and in 16 bits 1.05-11.4 GB over 50k-1M (bench/results/scale.md;
 #: 10.7-10.9 KB per face between neighbouring sizes, rounded up). Above 50k faces the default mode is
 #: extrapolated.
 MEMORY_BASE = 0.6e9

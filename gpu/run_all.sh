@@ -28,13 +28,14 @@ ROW_MESH=${ROW_MESH:-}                    # empty: every mesh with data; else on
 DATA=${DATA:-$PWD/data}
 RESULTS=${RESULTS:-experiments/results}   # finished full-length rows there are reused, not rerun
 PY=${PY:-python3}
+STAGE_S=${STAGE_S:-}                      # every stage's time box (a rehearsal); empty: each its own budget
 mkdir -p "$OUT"
 START=$(date +%s)
 log() { echo "[$(date +%T)] $*" | tee -a "$OUT/run_all.log"; }
 left() { echo $(( TOTAL_S - ($(date +%s) - START) )); }
 # stage BUDGET_S NAME COMMAND...: run COMMAND for at most min(BUDGET_S, what is left) seconds
 stage() {
-  local budget=$1 name=$2; shift 2
+  local budget=${STAGE_S:-$1} name=$2; shift 2
   local t; t=$(left); (( budget < t )) && t=$budget
   if (( t < 5 )); then log "$name: skipped, $(left) s left"; return 0; fi
   log "$name (at most $t s)"

@@ -28,10 +28,19 @@ def test_bench_writes_json_and_table_with_its_command(tmp_path, monkeypatch):
     result = json.loads(out.read_text())
     (row,) = result["rows"]
     assert row["faces"] >= 300 and row["threads"] == 1
-    # every part of an iteration is timed (no ratio of timings is asserted: a busy machine moves them)
+    # the mesh is the procedural ring of about that size (closed, genus 1: V = F / 2)
+    assert 2 * row["vertices"] == row["faces"] and row["iterations_timed"] == 1
+    # every part of an iteration is timed, and with one timed iteration the whole spans its parts
+    # (no ratio of timings between runs is asserted: a busy machine moves them)
     it = row["iteration_s"]
-    parts = ("posnet_forward", "normnet_forward", "losses", "backward", "optimizer_step", "iteration")
-    assert set(it) == set(parts) and all(it[k] > 0 for k in parts), it
+    parts = ("posnet_forward", "normnet_forward", "losses", "backward", "optimizer_step")
+    assert set(it) == {*parts, "iteration"} and all(it[k] > 0 for k in parts), it
+    assert it["iteration"] >= sum(it[k] for k in parts) - 5e-4            # 4-digit rounding of each
+    assert all(v > 0 for v in row["stages_s"].values())
+    # the ratios are what they say, of the numbers beside them
+    assert row["ratio_to_floor"] == pytest.approx(it["iteration"] / row["floor_s"], abs=2e-3)
+    assert row["ratio_bound_unfused"] == pytest.approx((row["floor_s"] + row["traffic_floor_s"]) / row["floor_s"],
+                                                       abs=2e-3)
     # no implementation can be faster than the dense GEMM floor plus the least traffic on top of it
     assert row["floor_s"] > 0 and row["traffic_floor_s"] > 0 and row["ratio_bound_unfused"] > 1
     table = out.with_suffix(".md").read_text()

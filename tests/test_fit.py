@@ -134,11 +134,16 @@ def test_invalid_variant_combinations():
         Config(networks="posnet", output="vertex_update")
 
 
-def test_low_memory_mode_gives_the_same_fit(noisy_ring):
-    noisy, _ = noisy_ring
-    a = denoise(noisy, iterations=3, seed=2).mesh.V
-    b = denoise(noisy, iterations=3, seed=2, recompute=True).mesh.V
-    np.testing.assert_allclose(a, b, rtol=0, atol=1e-4)
+def test_recomputation_gives_the_default_fit_bit_for_bit():
+    """Recomputing the activations (saved in fp32) and running PosNet's backward in a second pass
+    repeat the default mode's arithmetic exactly: every loss and the output are the same bits, for
+    12 iterations with every term on (so any change of what is computed shows; the same-seed
+    recordings of both modes agree on both recorded chips)."""
+    V, F = shapes.flanged_ring(12)
+    noisy = (gaussian_noise(V, F, 0.3, seed=0), F)
+    a, b = (denoise(noisy, preset="cad", iterations=12, seed=2, bnf_warmup=5, recompute=r) for r in (False, True))
+    assert [h["loss"] for h in a.history] == [h["loss"] for h in b.history]
+    assert np.array_equal(a.mesh.V, b.mesh.V)
 
 
 @pytest.mark.parametrize("old", ["checkpoint", "low_memory"])
@@ -151,18 +156,42 @@ def test_the_old_names_of_recompute_still_work_with_a_warning(old):
             ddmp.config.from_dict({old: True, "recompute": False})
 
 
-def test_bf16_stays_close_to_fp32(noisy_ring, fitted):
-    """bf16 autocast gives about the fp32 result: AAD within 2 deg after 60 iterations on an
-    832-face part whose input AAD is about 28 deg. Measured apart: 0.01 deg when it was written, 1.07 deg
-    on the AMD EPYC (fp32 6.84, bf16 5.77; 0.14 with seed 1): at 60 iterations the AAD is still
-    falling fast, and any change of rounding moves it by about a degree."""
+def test_bf16_rounds_the_networks_outputs_by_its_precision_only(noisy_ring):
+    """Under bf16 autocast (first and last blocks and the heads in float32) the networks' first
+    outputs are fp32's to bf16 rounding carried through 12 blocks. Measured on the AMD EPYC,
+    seeds 0-2: NormNet 0.77, 1.16 and 0.46 deg from fp32's normals (mean 0.80; 1.73 with every
+    block in bf16), PosNet 0.9-1.4 % of its displacement. A fit's AAD is no measure of this: at 60
+    iterations it is still falling fast, and any change of rounding moves it by about a degree."""
+    from ddmp.accel.engine import Engine
+    from ddmp.config import load_config
+    from ddmp.run.entry import setup
+    noisy, _ = noisy_ring
+    angles, errors = [], []
+    for seed in (0, 1, 2):
+        state = setup(noisy, load_config("cad", seed=seed), torch.device("cpu"))
+        p, m = state.problem, state.model
+        out = {}
+        for precision in ("fp32", "bf16"):
+            engine = Engine(precision)
+            with torch.no_grad(), engine.precision(p.x_in.device):
+                out[precision] = (engine.forward(m.normnet, p.features, p.face_graph.adj_t, update_stats=False),
+                                  engine.forward(m.posnet, m.z, p.vertex_graph.adj_t, update_stats=False))
+        (n32, d32), (n16, d16) = out["fp32"], out["bf16"]
+        angles.append(torch.rad2deg(torch.acos((n32 * n16).sum(1).clamp(-1, 1))).mean().item())
+        errors.append(((d16 - d32).norm() / d32.norm()).item())
+    assert 0 < np.mean(angles) < 1.2 and max(angles) < 2.0, angles
+    assert 0 < max(errors) < 0.025, errors
+
+
+def test_a_bf16_fit_fits(noisy_ring, fitted):
     noisy, gt = noisy_ring
-    fp32 = fitted
-    bf16 = denoise(noisy, gt=gt, preset="cad", iterations=60, seed=0, precision="bf16")
-    assert np.isfinite(bf16.mesh.V).all()
-    assert bf16.metrics["output_aad_deg"] < 0.5 * bf16.metrics["input_aad_deg"]
-    assert abs(bf16.metrics["output_aad_deg"] - fp32.metrics["output_aad_deg"]) < 2.0
-    assert not np.array_equal(bf16.mesh.V, fp32.mesh.V)          # it did run in another precision
+    # 20 iterations: bf16 is emulated, slower than fp32, on a chip without AMX (measured: 27.7 -> 17.1 deg)
+    bf16 = denoise(noisy, gt=gt, preset="cad", iterations=20, seed=0, precision="bf16")
+    assert bf16.metrics["precision"] == "bf16" and np.isfinite(bf16.mesh.V).all()
+    assert bf16.metrics["output_aad_deg"] < 0.75 * bf16.metrics["input_aad_deg"]
+    # the first loss is the same forward pass in another rounding (measured: 13.532 and 13.537)
+    assert bf16.history[0]["loss"] == pytest.approx(fitted.history[0]["loss"], rel=5e-3)
+    assert bf16.history[0]["loss"] != fitted.history[0]["loss"]
 
 
 def test_cosine_schedule_ends_at_lr_final():

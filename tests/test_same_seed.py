@@ -8,7 +8,8 @@ numbers on both Xeons. On a chip with a recording the outputs must be identical 
 On a chip without one, torch's kernels sum in another order, and these fits are chaotic: on the
 AMD EPYC a relative change of 1e-7 in the input moved the loss by 6 % at iteration 6, the same
 size as the AMX recording's distance from the AMD one. Only the first two losses (the first
-forward pass and the one after a single Adam step) are then comparable, to float32 round-off.
+forward pass and the one after a single Adam step) are then comparable, to float32 round-off;
+and the fit made twice must give the same bits, which is what a recording would hold it to.
 """
 import golden
 import numpy as np
@@ -34,4 +35,5 @@ def test_same_seed_gives_the_recorded_output(name):
         return
     for chip, rec in RECORDINGS.items():
         np.testing.assert_allclose(losses[:2], rec[f"{name}/loss"][:2], rtol=1e-4, err_msg=chip)
-    assert np.isfinite(V).all() and losses[-1] < losses[0]
+    V_again, losses_again = golden.fit_case(name)
+    assert np.array_equal(losses, losses_again) and np.array_equal(V, V_again), f"{name}: not reproducible here"

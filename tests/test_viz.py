@@ -13,10 +13,13 @@ def test_render_draws_the_mesh(tmp_path):
     V, F = shapes.flanged_ring(24)
     errors = np.linspace(0, 30, len(F))
     path = render([dict(V=V, F=F, errors=errors, title="a"), dict(V=V, F=F)], tmp_path / "r.png", size=(3, 3))
-    img = mpimg.imread(path)
+    img = mpimg.imread(path)[:, :, :3]
     assert img.shape[:2] == (300, 600)
-    left = img[:, :300, :3]
-    assert (np.abs(left - 1.0).sum(axis=2) > 0.1).mean() > 0.05     # not all white background
+    for half, coloured in ((img[:, :300], True), (img[:, 300:], False)):
+        drawn = (np.abs(half - 1.0).sum(axis=2) > 0.1).mean()         # measured: 0.26 and 0.28
+        saturated = (half.max(axis=2) - half.min(axis=2) > 0.3).mean()  # measured: 0.25 and 0.02
+        assert drawn > 0.15, "each panel shows its mesh"
+        assert (saturated > 0.15) if coloured else (saturated < 0.05), "errors in colour, the plain mesh in grey"
 
 
 def test_error_colours_land_where_the_error_is(tmp_path):
@@ -44,5 +47,11 @@ def test_plot_curves_draws_both_lines(tmp_path):
     import matplotlib.image as mpimg
     p = plot_curves({"run": ([10, 20, 30], [9.0, 5.0, 3.0])}, tmp_path / "c.png", reference={"ref": ([20], [4.0])})
     img = mpimg.imread(p)[:, :, :3]
-    coloured = np.abs(img - img.mean(axis=2, keepdims=True)).sum(axis=2) > 0.2    # not white, grey or black
-    assert coloured.sum() > 200
+    width = img.shape[1]
+
+    def columns(rgb):                       # the image columns with pixels of matplotlib's C0 / C1 colour
+        return np.nonzero((np.abs(img - np.array(rgb) / 255).sum(axis=2) < 0.15).any(axis=0))[0]
+    line, point = columns((0x1F, 0x77, 0xB4)), columns((0xFF, 0x7F, 0x0E))
+    # the curve runs across the axes (and is in the legend); the reference point sits in the middle
+    assert line.size and line.min() < 0.2 * width and line.max() > 0.8 * width
+    assert ((point > 0.35 * width) & (point < 0.65 * width)).any(), "the reference point is drawn"

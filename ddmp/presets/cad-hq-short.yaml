@@ -2,7 +2,7 @@
 # 600 iterations, a linear warm-up of the learning rate over the first 50, a cosine decay to a
 # tenth, and the output averaged (decay 0.98). Chosen on sharp-sphere and twelve among twelve
 # candidates (shorter schedules, larger and smaller rates, half-width networks, the fast preset's
-# settings; experiments/fewest.py, experiments/results/fewest/fewest.md), then fitted unchanged on
+# settings; studies/fewest/study.py, studies/fewest/results/fewest.md), then fitted unchanged on
 # Table 1's CAD rows.
 base: cad
 iterations: 600

@@ -1,10 +1,10 @@
 # Quality mode for CAD models: the cad preset at the paper's 1000 iterations, a cosine decay of the
 # learning rate to a tenth, and the output an exponential moving average (decay 0.98) of PosNet's
-# positions. Chosen on sharp-sphere and twelve among six candidates (experiments/quality.py,
-# experiments/results/quality/quality.md), then confirmed unchanged on the Table 1 meshes.
+# positions. Chosen on sharp-sphere and twelve among six candidates (studies/quality/study.py,
+# studies/quality/results/quality.md), then confirmed unchanged on the Table 1 meshes.
 base: cad
 lr_schedule: cosine
 lr_final: 0.1
 output_ema: 0.98
-# bf16 where the chip has it (AMX-BF16, or CUDA 8.0+); fp32 elsewhere (bench/bf16/bf16.md)
+# bf16 where the chip has it (AMX-BF16, or CUDA 8.0+); fp32 elsewhere (studies/bf16/results/bf16.md)
 precision: auto

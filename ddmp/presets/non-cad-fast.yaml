@@ -1,11 +1,11 @@
 # Opt-in fast mode for non-CAD models: the non-cad preset, 450 iterations, and a cosine decay of
 # the learning rate to a tenth (as cad-fast does for the CAD weights). 400 iterations
-# left ankylosaurus 0.25 deg above its reference (bench/fast_mode/400it); 450 still leaves room
+# left ankylosaurus 0.25 deg above its reference (studies/fast_mode/results/400it); 450 still leaves room
 # under half the reference's wall time for set-up and a busier machine.
 base: non-cad
 iterations: 450
 lr_schedule: cosine
 lr_final: 0.1
 # bf16 where the chip has it (AMX-BF16, or CUDA 8.0+); fp32 elsewhere. Within 0.05 deg of fp32 on fandisk
-# and block, cad-fast and cad, one seed each (bench/bf16/bf16.md).
+# and block, cad-fast and cad, one seed each (studies/bf16/results/bf16.md).
 precision: auto
