@@ -269,8 +269,9 @@ def _read_yaml(text: str, source: str) -> dict:
 def preset_dict(name: str, _seen: tuple = ()) -> dict:
     """The overrides of a shipped preset (``ddmp/presets/<name>.yaml``), with those of the preset
     it names as its ``base:`` underneath (``cad-fast`` is ``cad`` plus its own lines)."""
-    if name not in PRESETS:
-        raise InputError(f"unknown preset '{name}' (choose from {', '.join(PRESETS)})")
+    known = presets()
+    if name not in known:
+        raise InputError(f"unknown preset '{name}' (choose from {', '.join(known)})")
     if name in _seen:
         raise InputError(f"preset {name}: its bases form a circle ({' -> '.join((*_seen, name))})")
     text = resources.files("ddmp").joinpath("presets", f"{name}.yaml").read_text()

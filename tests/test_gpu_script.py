@@ -57,8 +57,9 @@ def test_a_stage_past_its_time_box_is_stopped_and_the_script_goes_on(tmp_path):
     r = subprocess.run(["bash", "gpu/run_all.sh"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     log = (tmp_path / "out" / "run_all.log").read_text()
-    stages = ("fandisk, cad", "fandisk, cad-fast", "benchmark", "largest procedural mesh", "table 1 rows", "quality presets")
+    stages = ("fandisk, cad,", "fandisk, cad-fast,", "benchmark", "largest procedural mesh", "table 1 rows",
+              "quality presets")
     for name in stages:
-        assert f"{name}" in log and "(at most 5 s)" in log, name
+        assert any(name in line and "(at most 5 s)" in line for line in log.splitlines()), name
     assert log.count("stopped at its time box") == len(stages), log[-2000:]
     assert "done in" in log

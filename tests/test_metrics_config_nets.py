@@ -124,3 +124,29 @@ def test_denoise_records_what_auto_resolved_to(monkeypatch, ring):
     m = denoise((V, F), preset="cad", iterations=1, precision="auto", device="cpu").metrics
     assert m["precision"] == "fp32" and m["precision_requested"] == "auto"
     assert "precision_requested" not in denoise((V, F), preset="cad", iterations=1, device="cpu").metrics
+
+
+def test_the_config_groups_hold_every_field_once_in_the_dataclass_order():
+    import dataclasses
+
+    from ddmp.config import GROUPS, Config
+    names = [f.name for f in dataclasses.fields(Config)]
+    grouped = [n for group in GROUPS.values() for n in group]
+    assert grouped == names
+
+
+def test_the_presets_are_the_files_of_the_presets_folder(tmp_path, monkeypatch):
+    """A new preset is one file: the list is read from the folder, not kept beside it."""
+    from importlib import resources
+
+    import ddmp.config
+    folder = resources.files("ddmp").joinpath("presets")
+    assert set(ddmp.config.presets()) == {p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml")}
+    fake = tmp_path / "ddmp" / "presets"
+    fake.mkdir(parents=True)
+    (fake / "mine.yaml").write_text("base: cad\niterations: 7\n")
+    (fake / "cad.yaml").write_text((folder / "cad.yaml").read_text())
+    monkeypatch.setattr(resources, "files", lambda package: tmp_path / "ddmp")
+    assert ddmp.config.presets() == ("cad", "mine")
+    cfg = ddmp.config.load_config("mine")
+    assert cfg.iterations == 7 and cfg.k_lap == 0.0 and cfg.preset == "mine"

@@ -174,3 +174,22 @@ def test_a_batch_job_resumes_its_stopped_fit(tmp_path, pair):
     # the stop came in step 3 before its checkpoint was written (the checkpoint hook runs last)
     assert row["status"] == "ok" and json.loads((out / "metrics.json").read_text())["resumed_at"] == [2]
     assert not (out / CHECKPOINT).exists()
+
+
+@pytest.mark.parametrize("old", ["low_memory", "checkpoint"])
+def test_a_checkpoint_written_under_an_old_field_name_resumes(tmp_path, old):
+    """A checkpoint from before ``recompute`` was named so (its config says ``low_memory`` or, older,
+    ``checkpoint``) is the same fit's, and continues it."""
+    noisy, _ = part()
+    ckpt = tmp_path / "c.pt"
+    kw = dict(preset="cad", iterations=4, recompute=True)
+    whole = denoise(noisy, **kw)
+    with pytest.raises(KeyboardInterrupt):
+        denoise(noisy, checkpoint=ckpt, checkpoint_every=1, hooks=[StopAt(3)], **kw)
+    saved = torch.load(ckpt, weights_only=True)
+    config = saved["fingerprint"]["config"]
+    config[old] = config.pop("recompute")
+    config.pop("network")                       # a field added since: its default is the old behaviour
+    torch.save(saved, ckpt)
+    resumed = denoise(noisy, checkpoint=ckpt, **kw)
+    assert resumed.metrics["resumed_at"] == [2] and np.array_equal(resumed.mesh.V, whole.mesh.V)
