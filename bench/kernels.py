@@ -30,17 +30,15 @@ def switches(state, lever: str) -> dict:
     from ddmp.accel import propagation
     if lever == "propagation":
         return {"compiled": contextlib.nullcontext, "torch": propagation.torch_only}
-    nets = [n for n in (state.model.posnet, state.model.normnet) if n is not None]
+    engine = state.engine                  # the fused norm is the engine's choice, not the networks'
 
     @contextlib.contextmanager
     def fused(flag: bool):
-        for net in nets:
-            net.fused_norm = flag
+        engine.fused_norm = flag
         try:
             yield
         finally:
-            for net in nets:
-                net.fused_norm = state.config.fused_norm
+            engine.fused_norm = state.config.fused_norm
     return {"compiled": lambda: fused(True), "torch": lambda: fused(False)}
 
 

@@ -20,7 +20,6 @@ from typing import Annotated, Any, Literal, Mapping, Optional, Tuple, Union, get
 import yaml
 
 from .errors import InputError
-from .method.networks import NETWORKS
 
 
 @dataclass(frozen=True)
@@ -108,7 +107,7 @@ class Config:
     negative_slope: NonNegative = 0.01
 
     # ---- the method's choices that the paper leaves open
-    network: str = "gcn"             # the networks' variant: an entry of ddmp.method.networks.NETWORKS
+    network: str = "gcn"             # the networks' variant: an entry of ddmp.method.networks.NETWORKS (checked there)
     bnf_target_grad: bool = True     # the gradient of E_bnf flows through the filtered target too
     bnf_source: BnfSource = "normnet"  # filter NormNet's normals (Eq. 7) or the normals of PosNet's surface
 
@@ -146,8 +145,6 @@ class Config:
         if self.stop_window and self.stop_rule == "movement" and self.networks == "normnet":
             raise InputError("config: stop_rule: movement needs PosNet (networks: both or posnet): it watches "
                              "PosNet's positions")
-        if self.network not in NETWORKS:
-            raise InputError(f"config: network must be one of {', '.join(NETWORKS)}, got '{self.network}'")
         if not self.widths:
             raise InputError("config: widths must not be empty")
         if self.output == "posnet" and self.networks == "normnet":

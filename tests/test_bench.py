@@ -82,3 +82,26 @@ def test_cpu_model_tells_the_chips_with_and_without_amx_apart(monkeypatch):
         seen[unit] = ddmp.runtime.cpu_model()
         assert seen[unit].endswith(" " + unit)
     assert len({name.rsplit(" [", 1)[0] for name in seen.values()}) == 1
+
+
+def test_the_kernel_bench_switches_what_the_engine_runs():
+    """bench.kernels times a step with a lever on against one with it off: the fused norm must be
+    on in one and off in the other (it rounds otherwise, so the first losses differ in their bits)."""
+    import torch
+
+    from bench.kernels import switches
+    from ddmp import Mesh, shapes
+    from ddmp.accel import fused_norm
+    from ddmp.run.entry import setup
+    from ddmp.run.loop import step
+    if not fused_norm.available():
+        pytest.skip("the fused norm did not build here")
+    V, F = shapes.flanged_ring(12)
+    losses = {}
+    for name in ("compiled", "torch"):
+        state = setup(Mesh(V, F, "ring"), load_config("cad"), torch.device("cpu"))
+        with switches(state, "fused_norm")[name]():
+            assert state.engine.fused_norm is (name == "compiled")
+            losses[name] = step(state, 0)[0].item()
+        assert state.engine.fused_norm is False                    # the config's own setting again
+    assert losses["compiled"] != losses["torch"] and losses["compiled"] == pytest.approx(losses["torch"], rel=1e-5)

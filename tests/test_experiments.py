@@ -8,26 +8,6 @@ from experiments.make_configs import paper_rows, variant_of
 from experiments.variants import NOT_IMPLEMENTED, TABLES
 
 
-@pytest.fixture
-def results(tmp_path):
-    return tmp_path / "results"
-
-
-@pytest.fixture
-def data(tmp_path, monkeypatch):
-    """Procedural ground truths under the paper's mesh names (their inputs are synthesized from
-    them), first on the data path: the runners run end to end on any clone, with or without the
-    paper's meshes, in seconds."""
-    from ddmp import shapes
-    from ddmp.io.meshfile import save
-    root = tmp_path / "data"
-    V, F = shapes.flanged_ring(8)
-    for mesh in ("twelve", "part-lp"):
-        save(root / mesh / f"{mesh}_gt.obj", V, F)
-    monkeypatch.setenv("DDMP_DATA", str(root))
-    return root
-
-
 @pytest.mark.parametrize("table", sorted(TABLES))
 def test_every_paper_row_has_a_config_or_a_reason(table):
     have = {(c["mesh"], c["variant"]) for c in table_rows.configs(table)}

@@ -246,7 +246,7 @@ def test_output_ema_is_the_moving_average_of_posnets_positions(noisy_ring):
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_low_memory_mode_returns_freed_memory():
-    """low_memory: true also fixes glibc's mmap threshold: a freed 16 MiB activation leaves the
+    """recompute: true also fixes glibc's mmap threshold: a freed 16 MiB activation leaves the
     process at once; by default, or with DDMP_MALLOC=glibc, the second one of that size stays
     resident (in a subprocess, since the setting is process-wide)."""
     script = textwrap.dedent("""

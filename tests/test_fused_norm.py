@@ -1,4 +1,4 @@
-"""Batch norm + LeakyReLU as one compiled operator (ddmp/fused_norm.cpp) against the formula in
+"""Batch norm + LeakyReLU as one compiled operator (ddmp/accel/fused_norm.cpp) against the formula in
 float64 and against torch's two operators."""
 import pytest
 import torch

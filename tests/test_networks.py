@@ -7,6 +7,7 @@ low-memory (``recompute``) mode.
 import numpy as np
 import pytest
 import torch
+from test_resume import StopAt
 from torch import nn
 
 import ddmp
@@ -43,15 +44,6 @@ def noisy_part():
     return gaussian_noise(V, F, 0.3, seed=0), F
 
 
-class StopAt:
-    def __init__(self, n):
-        self.n = n
-
-    def __call__(self, iteration, record, state):
-        if iteration == self.n:
-            raise KeyboardInterrupt
-
-
 @pytest.mark.parametrize("low_memory", [False, True])
 def test_a_toy_network_fits_checkpoints_and_resumes(toy, tmp_path, low_memory):
     noisy = noisy_part()
@@ -79,6 +71,12 @@ def test_the_low_memory_mode_gives_a_toy_network_the_default_modes_gradients(toy
     np.testing.assert_allclose(runs[0].mesh.V, runs[1].mesh.V, rtol=0, atol=1e-5)
 
 
-def test_an_unknown_network_is_refused_with_the_known_ones():
+def test_an_unknown_network_is_refused_with_the_known_ones(tmp_path, cli):
     with pytest.raises(InputError, match="network must be one of gcn, got 'nope'"):
-        ddmp.load_config("cad", network="nope")
+        ddmp.denoise(noisy_part(), preset="cad", network="nope", iterations=2)
+    from ddmp.io.meshfile import save
+    path = save(tmp_path / "m.obj", *noisy_part())
+    (tmp_path / "c.yaml").write_text("network: nope\n")
+    code, out, err = cli("denoise", path, "--config", tmp_path / "c.yaml", "-o", tmp_path / "out")
+    assert code == 2 and "network must be one of gcn, got 'nope'" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()

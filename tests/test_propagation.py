@@ -1,4 +1,4 @@
-"""The compiled propagation kernel (ddmp/propagation.cpp) against the dense formula and torch's product."""
+"""The compiled propagation kernel (ddmp/accel/propagation.cpp) against the dense formula and torch's product."""
 import os
 import subprocess
 import sys

@@ -10,7 +10,7 @@
 // it from x, so only x is kept for it. Column sums are taken over fixed blocks of CHUNK rows, in
 // float within a block and in double across blocks, added in order, so the result does not depend
 // on the thread count; it is not torch's summation order, so the bits differ from torch's
-// (ddmp/fused_norm.py: opt-in).
+// (ddmp/accel/fused_norm.py: opt-in).
 #include <ATen/Parallel.h>
 #include <ATen/core/Tensor.h>
 #include <ATen/ops/empty.h>

@@ -1,6 +1,6 @@
 // Y = A X for a sparse CSR matrix A (float32 values) and a dense row-major X, in X's own dtype
 // (float32 or bfloat16), accumulated in float32 row by row in the order of A's entries: the same
-// arithmetic as torch's CSR product on float32 (so the same bits; ddmp/propagation.py checks that
+// arithmetic as torch's CSR product on float32 (so the same bits; ddmp/accel/propagation.py checks that
 // before using it), and for bfloat16 the same as converting X to float32, multiplying and
 // rounding back, without the two conversion passes. Rows run in parallel on torch's threads.
 #include <ATen/Parallel.h>

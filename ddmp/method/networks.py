@@ -5,13 +5,15 @@ nn.Module``, with ``role`` ``posnet`` (vertex graph; ``in_channels`` is the code
 ``normnet`` (face graph; the face features). The module's ``forward(x, adj_t)`` returns the
 displacement ``[N_v, 3]`` (PosNet) or unit normals ``[N_f, 3]`` (NormNet).
 
-A new variant is one module with its ``build`` and one line here. Torch-free, so that the config can
-check a name without loading torch.
+A new variant is one module with its ``build`` and one line here. A name is checked when the fit's
+networks are built (:func:`builder`), before its first iteration.
 """
 from __future__ import annotations
 
 import importlib
 from typing import Callable
+
+from ..errors import InputError
 
 #: name -> the builder of a variant's networks
 NETWORKS = {
@@ -20,7 +22,9 @@ NETWORKS = {
 
 
 def builder(name: str) -> Callable:
-    """The ``build`` function of the variant called ``name``."""
+    """The ``build`` function of the variant called ``name``; :class:`InputError` for an unknown name."""
+    if name not in NETWORKS:
+        raise InputError(f"config: network must be one of {', '.join(NETWORKS)}, got '{name}'")
     entry = NETWORKS[name]
     if callable(entry):
         return entry
