@@ -156,3 +156,34 @@ def test_early_stop_flag(cli, tmp_path):
     assert f"stop_window: {EARLY_STOP['stop_window']}" in cfg and f"stop_tol: {EARLY_STOP['stop_tol']}" in cfg
 
 
+
+
+def test_the_windowed_variance_and_the_turn_by_hand():
+    from ddmp.run.stopping import turn, windowed_variance
+    # one vertex at x = 0, 1, 2, 3, 4 (edge 1): variance 2 in x, 0 in y and z; a second vertex still
+    window = torch.zeros(5, 2, 3)
+    window[:, 0, 0] = torch.arange(5.0)
+    assert windowed_variance(window, 1.0) == pytest.approx(1.0)      # (2 + 0) / 2 vertices
+    assert windowed_variance(window, 2.0) == pytest.approx(0.25)     # in squared mean edge lengths
+    a = torch.tensor([[1.0, 0, 0], [0, 1.0, 0]])
+    b = torch.tensor([[0, 1.0, 0], [0, 1.0, 0]])
+    assert turn(a, b, 10) == pytest.approx((90 + 0) / 2 / 10)
+
+
+def test_every_sample_records_the_statistics_and_a_resumed_fit_records_the_same(tmp_path):
+    """move, face_turn and normal_turn from the second sample on, wmv once 5 samples are there;
+    a fit stopped and resumed between samples records what the fit never stopped records."""
+    V, F = shapes.flanged_ring(8)
+    noisy = (gaussian_noise(V, F, 0.3, seed=0), F)
+    kw = dict(preset="non-cad-hq", iterations=70, precision="fp32", bnf_warmup=5)
+    whole = denoise(noisy, **kw)
+    samples = [r for r in whole.history if r["iteration"] % 10 == 0]
+    assert "move" not in samples[0] and "normal_turn" not in samples[0]
+    assert all(k in r for r in samples[1:] for k in ("move", "face_turn", "normal_turn"))
+    assert ["wmv" in r for r in samples] == [False] * 4 + [True] * 3
+    assert all(r["wmv"] > 0 and r["face_turn"] > 0 for r in samples[4:])
+    ckpt = tmp_path / "c.pt"
+    with pytest.raises(KeyboardInterrupt):
+        denoise(noisy, checkpoint=ckpt, checkpoint_every=45, hooks=[StopAt(47)], **kw)
+    resumed = denoise(noisy, checkpoint=ckpt, **kw)
+    assert resumed.metrics["resumed_at"] == [45] and resumed.history == whole.history

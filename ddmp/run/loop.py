@@ -55,10 +55,12 @@ class Progress:
     n_out: Optional[torch.Tensor] = None              # [N_f, 3] NormNet's normals (detached)
     x_avg: Optional[torch.Tensor] = None              # [N_v, 3] their moving average (config.output_ema)
     x_sampled: Optional[torch.Tensor] = None          # [N_v, 3] the output positions at the last stop sample
+    n_sampled: Optional[torch.Tensor] = None          # [N_f, 3] NormNet's normals there
+    x_window: Optional[torch.Tensor] = None           # [<= WINDOW, N_v, 3] the output at the last samples
     iteration: int = 0                                # steps taken
     history: list = field(default_factory=list)       # their records
 
-    TENSORS = ("x_out", "n_out", "x_avg", "x_sampled")
+    TENSORS = ("x_out", "n_out", "x_avg", "x_sampled", "n_sampled", "x_window")
 
 
 @dataclass
@@ -216,7 +218,7 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
             if not math.isfinite(values[0]):
                 raise FitError(stopping.nonfinite_message(it, record, state))
             if state.model.posnet is not None and (it + 1) % stopping.SAMPLE == 0:
-                stopping.sample_movement(state, record)
+                stopping.sample_statistics(state, record)
             # counted before the hooks run, so that a checkpoint written by one includes this step
             pr.iteration = it + 1
             pr.history.append(record)

@@ -26,6 +26,10 @@ from typing import Sequence
 import torch
 
 from ..config import STOP_SAMPLE as SAMPLE
+from ..mesh import face_normals
+
+#: samples in the windowed moving variance of the output (``wmv``): 5 samples, 50 iterations
+WINDOW = 5
 
 #: the record field each rule reads
 KEYS = {"loss": "loss", "movement": "move"}
@@ -77,15 +81,42 @@ def should_stop(history: Sequence[dict], stop_window: int, stop_tol: float, warm
     return plateau(values, w, stop_tol) if rule == "loss" else settled(values, w, stop_tol)
 
 
-def sample_movement(state, record: dict) -> None:
-    """Add ``move`` to the record, how far PosNet's positions (their average where ``output_ema``
-    is on) moved per iteration since the last sample (:func:`movement`), and keep this sample's
-    positions for the next."""
-    pr = state.progress
+def turn(now: torch.Tensor, then: torch.Tensor, steps: int) -> float:
+    """The mean angle between unit vectors ``now`` and ``then`` ``[M, 3]``, in degrees per iteration."""
+    cos = (now * then).sum(dim=1).clamp(-1.0, 1.0)
+    return float(torch.rad2deg(torch.acos(cos)).mean()) / steps
+
+
+def windowed_variance(window: torch.Tensor, mean_edge: float) -> float:
+    """ES-WMV's statistic (Wang et al., "Early Stopping for Deep Image Prior") for positions
+    ``window [W, N_v, 3]``: the variance of each coordinate over the window, summed over x, y, z and
+    averaged over the vertices, in squared mean edge lengths."""
+    return float(window.double().var(dim=0, unbiased=False).sum(dim=1).mean()) / mean_edge ** 2
+
+
+def sample_statistics(state, record: dict) -> None:
+    """Add to the record what a stop without ground truth can read, and keep this sample's outputs
+    for the next (in the checkpoint, so that a resumed fit records the same):
+
+    * ``move``: how far the output (PosNet's positions, their average where ``output_ema`` is on)
+      moved per iteration since the last sample, in mean edge lengths (:func:`movement`);
+    * ``face_turn``, ``normal_turn``: how far the output's face normals, and NormNet's normals,
+      turned per iteration since the last sample, in degrees (:func:`turn`);
+    * ``wmv``: the windowed variance of the output over the last :data:`WINDOW` samples
+      (:func:`windowed_variance`), once there are that many.
+    """
+    pr, edge, faces = state.progress, state.mean_edge(), state.problem.faces
     x = pr.x_avg if pr.x_avg is not None else pr.x_out
     if pr.x_sampled is not None:
-        record["move"] = movement(x, pr.x_sampled, state.mean_edge(), SAMPLE)
-    pr.x_sampled = x.clone()
+        record["move"] = movement(x, pr.x_sampled, edge, SAMPLE)
+        record["face_turn"] = turn(face_normals(x, faces), face_normals(pr.x_sampled, faces), SAMPLE)
+    if pr.n_out is not None and pr.n_sampled is not None:
+        record["normal_turn"] = turn(pr.n_out, pr.n_sampled, SAMPLE)
+    window = x[None].clone() if pr.x_window is None else torch.cat([pr.x_window[1 - WINDOW:], x[None]])
+    if window.shape[0] == WINDOW:
+        record["wmv"] = windowed_variance(window, edge)
+    pr.x_sampled, pr.x_window = x.clone(), window
+    pr.n_sampled = None if pr.n_out is None else pr.n_out.clone()
 
 
 def out_of_memory_message(it: int, state) -> str:

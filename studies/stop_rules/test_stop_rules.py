@@ -1,0 +1,33 @@
+"""studies.stop_rules"""
+import json
+
+from studies.stop_rules import study as stop_rules
+
+
+def test_a_fit_records_the_statistics_and_collect_reads_its_curve(results, out, data, monkeypatch):
+    monkeypatch.setattr(stop_rules, "FITS", {"choose": {"twelve-n0.3": (3, "twelve", 0.3)}, "confirm": {}})
+    assert stop_rules.main(["fit", "--iters", "60", "--results", str(results), "--out", str(out), "--quiet"]) == 0
+    fit = out / "twelve-n0.3-it60-s0"
+    m = json.loads((fit / "metrics.json").read_text())
+    assert m["preset"] == "non-cad-hq" and m["iterations"] == 60 and m["seed"] == 0
+    assert "noise_0.3_seed0" in m["input"]                          # the re-noised input, not the row's own
+    curve = [json.loads(x) for x in (fit / "curve.jsonl").read_text().splitlines()]
+    assert all(k in curve[-1] for k in ("move", "face_turn", "normal_turn", "wmv", "aad_deg", "E_con", "E_nrm"))
+    assert stop_rules.main(["fit", "--only", "nope", "--out", str(out)]) == 2
+    # collect: a made-up finished fit whose AAD is lowest at 300 and ends 0.3 above it, and whose
+    # loss falls by 0.004 per iteration to iteration 500, then stays
+    done = out / "twelve-n0.3-s0"
+    done.mkdir()
+
+    def aad(i):
+        return 5 + (300 - i) / 100 if i < 300 else 5 + 0.3 * (i - 300) / 700
+    done.joinpath("curve.jsonl").write_text("".join(
+        json.dumps({"iteration": i, "loss": 10 - 0.004 * min(i, 500), "aad_deg": aad(i)}) + "\n"
+        for i in [1, *range(10, 1001, 10)]))
+    done.joinpath("metrics.json").write_text(json.dumps({"iterations": 1000, "output_aad_deg": 5.3}))
+    line = [x for x in stop_rules.collect(out).splitlines() if x.startswith("| twelve-n0.3 ")][0]
+    cells = [c.strip() for c in line.split("|")[1:-1]]
+    assert cells[2:4] == ["5.00 at 300", "5.30 at 1000"]
+    stopped, at = cells[4].split(" at ")
+    assert 500 < int(at) < 1000 and float(stopped) == round(aad(int(at)), 2)     # the plateau stop, replayed
+    assert cells[5] == f"{float(stopped) - 5.0:+.2f}" and cells[6] == f"{100 - int(at) // 10} %"
