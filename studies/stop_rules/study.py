@@ -13,7 +13,15 @@ to confirm it on (``--set confirm``): nicolo (Table 1), carter and grayloc (Tabl
 continues when run again; a finished one is reused).
 
 ``collect`` writes ``results/stop_rules.md``: for every finished fit its curve's best AAD and
-iteration, the fixed-length AAD, and what the shipped loss stop returns, replayed over the curve.
+iteration, the fixed-length AAD, and what the shipped loss stop returns; then every candidate rule
+of :data:`GRID`, replayed over the curves (a rule only reads a curve's samples up to where it
+stops, never the AAD), with the setting chosen on the ``choose`` fits by :func:`choose`.
+
+A rule either stops and returns the output there (``loss``, ``move``: the first part of the
+fixed-length fit, bit for bit), or stops once its statistic has not reached a new minimum for
+``patience`` samples and returns the output of the sample where it was lowest (``wmv``,
+``face_turn``, ``normal_turn``: the best sample of the fixed-length fit, exactly, where the fit
+keeps that sample's output).
 """
 from __future__ import annotations
 
@@ -68,6 +76,95 @@ def outcome(records: list, warmup: int) -> dict:
     return {"best_it": best, "best": aad[best], "last": last, "full": aad[last], "stop": stop, "stopped": aad[stop]}
 
 
+def stop_at_minimum(records: list, key: str, patience: int, warmup: int):
+    """``(stop, returned)``: the first sample after ``warmup`` at which ``key`` has not reached a
+    new minimum for ``patience`` samples, and the sample of that minimum (the last sample and its
+    minimum where it never stops)."""
+    best_it, best, since = None, float("inf"), 0
+    samples = [r for r in records if key in r and r["iteration"] > warmup]
+    for r in samples:
+        if r[key] < best:
+            best_it, best, since = r["iteration"], r[key], 0
+        else:
+            since += 1
+            if since >= patience:
+                return r["iteration"], best_it
+    return records[-1]["iteration"], best_it if best_it is not None else records[-1]["iteration"]
+
+
+def replay(records: list, rule: str, params: tuple, warmup: int):
+    """``(stop, returned)`` iterations of ``rule`` with ``params`` on a finished fit's records."""
+    if rule in ("loss", "movement"):
+        window, tol = params
+        it = shared.stop_iteration(records, window, tol, warmup, rule)
+        return it, it
+    (patience,) = params
+    return stop_at_minimum(records, {"wmv": "wmv"}.get(rule, rule), patience, warmup)
+
+
+#: the candidate rules and their settings
+GRID = {
+    "loss": [(w, t) for w in (100, 150, 200, 300) for t in (0.005, 0.01, 0.02, 0.03)],
+    "movement": [(w, t) for w in (100, 200) for t in (5e-5, 1e-4, 2e-4, 5e-4)],
+    "wmv": [(p,) for p in (5, 10, 20, 30)],
+    "face_turn": [(p,) for p in (5, 10, 20, 30)],
+    "normal_turn": [(p,) for p in (5, 10, 20, 30)],
+}
+WITHIN_BEST, OVER_FIXED = 0.05, 0.05      # deg: the study's targets
+
+
+def judge(curves: dict, rule: str, params: tuple, warmup: int) -> dict:
+    """Over ``{name: records}``: the worst AAD above each curve's best and above its fixed length,
+    and the mean share of iterations saved, for one setting."""
+    above_best, above_fixed, saved = [], [], []
+    for records in curves.values():
+        aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
+        stop, returned = replay(records, rule, params, warmup)
+        last = records[-1]["iteration"]
+        above_best.append(aad[returned] - min(aad.values()))
+        above_fixed.append(aad[returned] - aad[last])
+        saved.append(1 - stop / last)
+    n = max(len(saved), 1)
+    return {"best": max(above_best, default=0.0), "fixed": max(above_fixed, default=0.0), "saved": sum(saved) / n}
+
+
+def choose(curves: dict, warmup: int):
+    """The setting that meets both targets on every curve with the most iterations saved, or ``None``."""
+    ok = [(j["saved"], rule, params) for rule, grid in GRID.items() for params in grid
+          for j in [judge(curves, rule, params, warmup)] if j["best"] <= WITHIN_BEST and j["fixed"] <= OVER_FIXED]
+    return max(ok)[1:] if ok else None
+
+
+def curves_of(out: Path, split: str) -> dict:
+    found = {}
+    for name in FITS[split]:
+        folder = out / f"{name}-s{SEED}"
+        if finished(folder) is not None and (folder / "curve.jsonl").is_file():
+            found[name] = read_log(folder / "curve.jsonl")
+    return found
+
+
+def grid_table(out: Path, warmup: int) -> str:
+    choose_curves, confirm_curves = curves_of(out, "choose"), curves_of(out, "confirm")
+    if not choose_curves:
+        return "No fit of the choice set has finished: nothing is chosen.\n"
+    def cells(j):
+        return ["", "", ""] if j is None else [f"{j['best']:+.2f}", f"{j['fixed']:+.2f}", f"{100 * j['saved']:.0f} %"]
+    lines = []
+    for rule, grid in GRID.items():
+        for params in grid:
+            c = judge(choose_curves, rule, params, warmup)
+            f = judge(confirm_curves, rule, params, warmup) if confirm_curves else None
+            lines.append([rule, ", ".join(f"{v:g}" for v in params), *cells(c), *cells(f)])
+    chosen = choose(choose_curves, warmup)
+    head = ["rule", "setting", "choose: worst above best", "above fixed", "saved",
+            "confirm: worst above best", "above fixed", "saved"]
+    said = (f"Chosen on the {len(choose_curves)} choice fits (within {WITHIN_BEST} deg of each curve's best and at "
+            f"most {OVER_FIXED} above its fixed length, the most iterations saved): "
+            + (f"**{chosen[0]} {', '.join(f'{v:g}' for v in chosen[1])}**." if chosen else "none meets both targets."))
+    return said + "\n\n" + markdown_table(head, lines)
+
+
 def collect(out: Path = OUT) -> str:
     warmup = load_config(PRESET).bnf_warmup
     lines = []
@@ -87,7 +184,7 @@ def collect(out: Path = OUT) -> str:
             f"fits of `python -m studies.stop_rules fit` ({PRESET}, seed {SEED}; the AAD is read for scoring "
             "only). The loss stop is the shipped `--early-stop` (window "
             f"{EARLY_STOP['stop_window']}, tol {EARLY_STOP['stop_tol']}), replayed over each curve.\n\n"
-            + markdown_table(head, lines))
+            + markdown_table(head, lines) + "\n## Every candidate rule\n\n" + grid_table(out, warmup))
 
 
 def main(argv=None) -> int:
