@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -25,7 +24,7 @@ from ddmp.noise import gaussian_noise
 
 
 def fit(noisy: Mesh, gt: Mesh, iters: int, viewer=None) -> float:
-    r = denoise(noisy, gt=gt, preset="cad", iterations=iters, on_mesh=None if viewer is None else viewer.update)
+    r = denoise(noisy, gt=gt, preset="cad", iterations=iters, hooks=[] if viewer is None else [viewer.hook()])
     return r.metrics["s_per_iteration"]
 
 
@@ -39,21 +38,22 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     from ddmp.apps.viewer import Viewer
+    from ddmp.runtime import cpu_model
     V, F = shapes.flanged_ring(args.segments)
     gt = Mesh(V, F, "part_gt")
     noisy = Mesh(gaussian_noise(V, F, 0.3, seed=0), F, "part_noise")
     load_before = os.getloadavg()
     plain, viewed, update_s = [], [], []
     viewer = Viewer(noisy, gt, port=0)
-    show = viewer._show
+    draw = viewer._draw
 
-    def timed_show(*a, **k):                         # the worker's own cost per update
+    def timed_draw(*a, **k):                         # the worker's own cost per update: mesh, status, curve
         t = time.perf_counter()
-        out = show(*a, **k)
+        out = draw(*a, **k)
         update_s.append(time.perf_counter() - t)
         return out
 
-    viewer._show = timed_show
+    viewer._draw = timed_draw
     try:
         fit(noisy, gt, 5)                            # warm-up
         for _ in range(args.repeats):
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
         "ratio": statistics.median(viewed) / statistics.median(plain),
         "viewer_update_s_median": statistics.median(update_s) if update_s else None, "updates": len(update_s),
         "load_before": load_before, "load_after": os.getloadavg(),
-        "machine": f"{platform.machine()} {os.cpu_count()} cores", "torch": torch.__version__,
+        "machine": f"{cpu_model()}, {os.cpu_count()} cores", "torch": torch.__version__,
         "date": time.strftime("%Y-%m-%d %H:%M"),
     }
     args.out.write_text(json.dumps(result, indent=2) + "\n")

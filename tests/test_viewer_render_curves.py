@@ -175,3 +175,35 @@ def test_render_front_looks_at_a_scan_face_on(tmp_path, cli):
         img = mpimg.imread(tmp_path / f"{flag}.png")[:, :, :3]
         painted[flag] = (np.abs(img - 1.0).sum(axis=2) > 0.1).mean()
     assert painted["--front"] > 0.4 and painted["--front"] > 1.5 * painted["--views"]
+
+
+def test_the_viewer_says_how_a_fit_ended(pair):
+    """Done, stopped early by its rule, interrupted, or failed with the message: after the last snapshot."""
+    pytest.importorskip("viser", reason="the viewer needs viser (ddmp[viewer])")
+    from ddmp.apps.viewer import Viewer
+    from ddmp.io.meshfile import load
+    noisy = load(pair[0])
+    cases = [(None, 20, "loss", "**stopped early** at iteration 20 of 40, by the loss rule"),
+             (None, 40, None, "**done**: 40 iterations"),
+             (KeyboardInterrupt(), 30, None, "**interrupted** at iteration 30"),
+             (RuntimeError("loss became nan\nmore"), 30, None, "**failed** at iteration 30: loss became nan")]
+    for error, last, rule, said in cases:
+        with Viewer(noisy, None, port=0) as viewer:
+            viewer.total, viewer.rule = 40, rule
+            viewer.update(last, noisy.V, {"loss": 1.0})
+            viewer.finish(last, error)
+            assert _wait(lambda: viewer.ended is not None)
+            assert viewer.ended == said and said in viewer.status
+            assert f"iteration** {last} of 40" in viewer.status and "left" not in viewer.status
+
+
+def test_a_denoise_with_the_viewer_hook_ends_with_done(pair):
+    pytest.importorskip("viser", reason="the viewer needs viser (ddmp[viewer])")
+    from ddmp import denoise
+    from ddmp.apps.viewer import Viewer
+    from ddmp.io.meshfile import load
+    noisy = load(pair[0])
+    with Viewer(noisy, None, port=0) as viewer:
+        denoise(noisy, preset="cad", iterations=20, hooks=[viewer.hook()])
+        assert _wait(lambda: viewer.ended is not None) and viewer.ended == "**done**: 20 iterations"
+        assert viewer.total == 20 and viewer.shown == 20

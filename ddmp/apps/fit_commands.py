@@ -96,10 +96,10 @@ def _viewer(args, mesh, gt):
 def _fit(args, mesh, gt, out: Path, mesh_path, viewer, kwargs: dict) -> tuple:
     from ..run.entry import denoise
     from ..run.folder import fit_into
-    from ..run.hooks import OnMesh, SaveEvery
+    from ..run.hooks import SaveEvery
     noisy = Path(args.noisy)
     hooks = [SaveEvery(out / "iterations", args.save_every, noisy.suffix.lower())] if args.save_every else []
-    hooks += [OnMesh(viewer.update)] if viewer is not None else []
+    hooks += [viewer.hook()] if viewer is not None else []
 
     def fit(checkpoint):
         return denoise(mesh, gt=gt, hooks=hooks, log_path=out / "log.jsonl", repair=args.repair,
