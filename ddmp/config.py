@@ -52,7 +52,7 @@ Schedule = Literal["constant", "cosine"]
 Precision = Literal["fp32", "tf32", "bf16", "auto"]
 SavedPrecision = Literal["fp32", "fp16", "bf16"]
 BnfSource = Literal["normnet", "posnet"]
-StopRule = Literal["loss", "movement"]
+StopRule = Literal["loss", "movement", "whiteness"]
 
 #: GCNConv output widths of the official code's 12 blocks (both networks)
 WIDTHS = (32, 64, 128, 256, 256, 512, 512, 256, 256, 128, 64, 32)
@@ -121,8 +121,9 @@ class Config:
     # early stop without ground truth (ddmp.run.stopping), decided every 10 iterations. loss: stop when the
     # mean loss of the last stop_window iterations fell by less than stop_tol (relative) against the
     # window before; movement: when the output moved less than stop_tol mean edge lengths per iteration
-    # over the last stop_window. 0: off, the fixed count of the paper. The schedule is still that of
-    # `iterations`.
+    # over the last stop_window; whiteness: when the correlation of the output's residual between
+    # neighbouring vertices is at most stop_tol over the last stop_window. 0: off, the fixed count of the
+    # paper. The schedule is still that of `iterations`.
     stop_window: Annotated[int, Bounds(0)] = 0
     stop_tol: Unit = 0.02
     stop_rule: StopRule = "loss"
@@ -142,9 +143,9 @@ class Config:
         if self.stop_window % STOP_SAMPLE:
             raise InputError(f"config: stop_window must be a multiple of {STOP_SAMPLE} (the loss is sampled every "
                              f"{STOP_SAMPLE} iterations), got {self.stop_window}")
-        if self.stop_window and self.stop_rule == "movement" and self.networks == "normnet":
-            raise InputError("config: stop_rule: movement needs PosNet (networks: both or posnet): it watches "
-                             "PosNet's positions")
+        if self.stop_window and self.stop_rule != "loss" and self.networks == "normnet":
+            raise InputError(f"config: stop_rule: {self.stop_rule} needs PosNet (networks: both or posnet): it "
+                             "watches PosNet's positions")
         if not self.widths:
             raise InputError("config: widths must not be empty")
         if self.output == "posnet" and self.networks == "normnet":

@@ -187,3 +187,54 @@ def test_every_sample_records_the_statistics_and_a_resumed_fit_records_the_same(
         denoise(noisy, checkpoint=ckpt, checkpoint_every=45, hooks=[StopAt(47)], **kw)
     resumed = denoise(noisy, checkpoint=ckpt, **kw)
     assert resumed.metrics["resumed_at"] == [45] and resumed.history == whole.history
+
+
+def slow_residual_correlation(x, x_in, F, edges):
+    """The definition, vertex by vertex: area-weighted normals, the residual along them, the mean
+    product over the (directed) edges over the mean square."""
+    n = np.zeros_like(x)
+    for f in F:
+        a, b, c = x[f]
+        n[f] += np.cross(b - a, c - a)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    r = np.array([np.dot(n[i], x_in[i] - x[i]) for i in range(len(x))])
+    return sum(r[i] * r[j] for i, j in edges.T) / edges.shape[1] / np.mean(r ** 2)
+
+
+def test_the_residual_correlation_against_its_definition_and_what_it_tells():
+    from ddmp.method.graphs import vertex_graph
+    from ddmp.run.stopping import residual_correlation
+    V, F = shapes.flanged_ring(16)
+    edges = vertex_graph(F, V.shape[0]).edge_index.numpy()
+    rng = np.random.default_rng(0)
+    normals = np.nan_to_num(__import__("igl").per_vertex_normals(V, F))
+    t = lambda a: torch.as_tensor(a)                                                   # noqa: E731
+    e = rng.normal(0, 0.01, len(V))
+    white = V + normals * e[:, None]
+    rho = residual_correlation(t(V), t(white), t(F), t(edges))
+    assert rho == pytest.approx(slow_residual_correlation(V, white, F, edges), rel=1e-9)
+    assert abs(rho) < 0.1                                          # independent noise: white
+    # the same noise on a shape shrunk along its normals: the residual holds the shape, correlated
+    assert residual_correlation(t(V - 0.02 * normals), t(white), t(F), t(edges)) > 0.5
+    # an output that took up the noise's local mean (fitted its low frequencies): the residual left is
+    # high-passed, negatively correlated
+    local = np.bincount(edges[0], weights=e[edges[1]], minlength=len(V)) / np.bincount(edges[0], minlength=len(V))
+    fitted = V + normals * local[:, None]
+    assert residual_correlation(t(fitted), t(white), t(F), t(edges)) < -0.05
+    # scale-free: the same number for the mesh and its noise ten times larger
+    assert residual_correlation(t(10 * V), t(10 * white), t(F), t(edges)) == pytest.approx(rho, rel=1e-9)
+
+
+def test_the_whiteness_rule_stops_where_the_residual_is_white_and_is_the_first_part_of_the_fit(noisy):
+    mesh, gt = noisy
+    kw = dict(gt=gt, preset="non-cad-hq", precision="fp32", seed=0, bnf_warmup=5, iterations=60)
+    full = denoise(mesh, **kw)
+    rho = {r["iteration"]: r["residual_corr"] for r in full.history if "residual_corr" in r}
+    assert sorted(rho) == list(range(10, 61, 10)) and all(-1 <= v <= 1 for v in rho.values())
+    # the rule decides from 20 on (its window of one sample after the warm-up of 5)
+    tol = sorted(v for i, v in rho.items() if i >= 20)[1]
+    want = min(i for i in rho if i >= 20 and rho[i] <= tol)
+    stopped = denoise(mesh, stop_window=10, stop_tol=tol, stop_rule="whiteness", **kw)
+    assert stopped.metrics["stopped_at"] == want and stopped.history == full.history[:want]
+    with pytest.raises(InputError, match="stop_rule: whiteness needs PosNet"):
+        load_config("cad", stop_window=20, stop_rule="whiteness", networks="normnet", output="vertex_update")

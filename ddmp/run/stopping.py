@@ -12,7 +12,14 @@ and, where PosNet is fitted, how far its output moved since the last sample (``"
       (mean(E_{j-2w+1..j-w}) - mean(E_{j-w+1..j})) / mean(E_{j-2w+1..j-w})  <  stop_tol;
 
 * ``movement``: stop when the output moved less than ``stop_tol`` mean edge lengths per iteration
-  over the last window, ``mean(move_{j-w+1..j}) < stop_tol``.
+  over the last window, ``mean(move_{j-w+1..j}) < stop_tol``;
+
+* ``whiteness``: stop when the output's residual against the noisy input has become white, its
+  correlation between neighbouring vertices (:func:`residual_correlation`) at most ``stop_tol``
+  over the last window, ``mean(rho_{j-w+1..j}) <= stop_tol``. Noise that is independent from
+  vertex to vertex leaves a white residual where the output is the clean surface: before that the
+  residual still holds the shape (``rho > 0``), after it the networks fit the noise and take its
+  low frequencies out of the residual (``rho < 0``).
 
 Only windows after E_bnf's warm-up count (the term's arrival moves the loss and the output). A
 stop only cuts the run short: the schedule is still that of ``iterations``, so a stopped fit is
@@ -26,13 +33,13 @@ from typing import Sequence
 import torch
 
 from ..config import STOP_SAMPLE as SAMPLE
-from ..mesh import face_normals
+from ..mesh import face_cross, face_normals
 
 #: samples in the windowed moving variance of the output (``wmv``): 5 samples, 50 iterations
 WINDOW = 5
 
 #: the record field each rule reads
-KEYS = {"loss": "loss", "movement": "move"}
+KEYS = {"loss": "loss", "movement": "move", "whiteness": "residual_corr"}
 
 
 def plateau(losses: Sequence[float], window: int, tol: float) -> bool:
@@ -45,12 +52,13 @@ def plateau(losses: Sequence[float], window: int, tol: float) -> bool:
     return (b - a) / abs(b) < tol if b else True
 
 
-def settled(moves: Sequence[float], window: int, tol: float) -> bool:
-    """Whether the mean of the last ``window`` values of ``moves`` is below ``tol``; ``False`` while
-    there are fewer than ``window``."""
-    if window < 1 or len(moves) < window:
+def settled(values: Sequence[float], window: int, tol: float, strict: bool = True) -> bool:
+    """Whether the mean of the last ``window`` of ``values`` is below ``tol`` (at most ``tol`` where
+    not ``strict``); ``False`` while there are fewer than ``window``."""
+    if window < 1 or len(values) < window:
         return False
-    return sum(moves[-window:]) / window < tol
+    mean = sum(values[-window:]) / window
+    return mean < tol if strict else mean <= tol
 
 
 def movement(now: torch.Tensor, then: torch.Tensor, mean_edge: float, steps: int) -> float:
@@ -78,13 +86,40 @@ def should_stop(history: Sequence[dict], stop_window: int, stop_tol: float, warm
     if any(i not in value for i in wanted):
         return False
     values, w = [value[i] for i in wanted], stop_window // SAMPLE
-    return plateau(values, w, stop_tol) if rule == "loss" else settled(values, w, stop_tol)
+    if rule == "loss":
+        return plateau(values, w, stop_tol)
+    return settled(values, w, stop_tol, strict=rule == "movement")
 
 
 def turn(now: torch.Tensor, then: torch.Tensor, steps: int) -> float:
     """The mean angle between unit vectors ``now`` and ``then`` ``[M, 3]``, in degrees per iteration."""
     cos = (now * then).sum(dim=1).clamp(-1.0, 1.0)
     return float(torch.rad2deg(torch.acos(cos)).mean()) / steps
+
+
+def vertex_normals(x: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Area-weighted unit vertex normals ``[N_v, 3]`` of positions ``x [N_v, 3]``."""
+    cross = face_cross(x, faces)
+    n = torch.zeros_like(x)
+    for k in range(3):
+        n.index_add_(0, faces[:, k], cross)
+    return torch.nn.functional.normalize(n, dim=1)
+
+
+def residual_correlation(x: torch.Tensor, x_in: torch.Tensor, faces: torch.Tensor,
+                         edge_index: torch.Tensor) -> float:
+    """The correlation between neighbouring vertices of the output's residual along its normals:
+
+        r_i = n_i . (x_in_i - x_i),     rho = mean_{(i, j) in E} r_i r_j / mean_i r_i^2
+
+    for the output ``x`` and noisy input ``x_in`` ``[N_v, 3]``, ``n`` the output's vertex normals and
+    ``E`` the vertex graph's edges ``edge_index [2, E]``. ``rho`` is 0 for a residual that is
+    independent from vertex to vertex, whatever its size (a scale-free number in ``[-1, 1]``)."""
+    x, x_in = x.double(), x_in.double()
+    r = ((x_in - x) * vertex_normals(x, faces)).sum(dim=1)
+    i, j = edge_index
+    power = (r * r).mean()
+    return float((r[i] * r[j]).mean() / power) if power > 0 else 0.0
 
 
 def windowed_variance(window: torch.Tensor, mean_edge: float) -> float:
@@ -103,10 +138,13 @@ def sample_statistics(state, record: dict) -> None:
     * ``face_turn``, ``normal_turn``: how far the output's face normals, and NormNet's normals,
       turned per iteration since the last sample, in degrees (:func:`turn`);
     * ``wmv``: the windowed variance of the output over the last :data:`WINDOW` samples
-      (:func:`windowed_variance`), once there are that many.
+      (:func:`windowed_variance`), once there are that many;
+    * ``residual_corr``: the neighbour correlation of the output's residual against the noisy input
+      (:func:`residual_correlation`).
     """
     pr, edge, faces = state.progress, state.mean_edge(), state.problem.faces
     x = pr.x_avg if pr.x_avg is not None else pr.x_out
+    record["residual_corr"] = residual_correlation(x, state.problem.x_in, faces, state.problem.vertex_graph.edge_index)
     if pr.x_sampled is not None:
         record["move"] = movement(x, pr.x_sampled, edge, SAMPLE)
         record["face_turn"] = turn(face_normals(x, faces), face_normals(pr.x_sampled, faces), SAMPLE)

@@ -32,6 +32,7 @@ from pathlib import Path
 from ddmp.config import EARLY_STOP, load_config
 from ddmp.io.files import markdown_table, write_text_atomic
 from ddmp.run.folder import finished, fit_into, read_log
+from ddmp.run.stopping import KEYS
 from experiments import rows
 from experiments.common import add_run_args, apply_run_args
 from studies import shared
@@ -94,18 +95,19 @@ def stop_at_minimum(records: list, key: str, patience: int, warmup: int):
 
 def replay(records: list, rule: str, params: tuple, warmup: int):
     """``(stop, returned)`` iterations of ``rule`` with ``params`` on a finished fit's records."""
-    if rule in ("loss", "movement"):
+    if rule in ("loss", "movement", "whiteness"):
         window, tol = params
         it = shared.stop_iteration(records, window, tol, warmup, rule)
         return it, it
     (patience,) = params
-    return stop_at_minimum(records, {"wmv": "wmv"}.get(rule, rule), patience, warmup)
+    return stop_at_minimum(records, rule, patience, warmup)
 
 
 #: the candidate rules and their settings
 GRID = {
     "loss": [(w, t) for w in (100, 150, 200, 300) for t in (0.005, 0.01, 0.02, 0.03)],
     "movement": [(w, t) for w in (100, 200) for t in (5e-5, 1e-4, 2e-4, 5e-4)],
+    "whiteness": [(w, t) for w in (10, 30) for t in (0.0, 0.01, 0.02, 0.05)],
     "wmv": [(p,) for p in (5, 10, 20, 30)],
     "face_turn": [(p,) for p in (5, 10, 20, 30)],
     "normal_turn": [(p,) for p in (5, 10, 20, 30)],
@@ -113,25 +115,35 @@ GRID = {
 WITHIN_BEST, OVER_FIXED = 0.05, 0.05      # deg: the study's targets
 
 
-def judge(curves: dict, rule: str, params: tuple, warmup: int) -> dict:
-    """Over ``{name: records}``: the worst AAD above each curve's best and above its fixed length,
-    and the mean share of iterations saved, for one setting."""
+def key_of(rule: str) -> str:
+    """The record field ``rule`` reads."""
+    return KEYS.get(rule, rule)
+
+
+def judge(curves: dict, rule: str, params: tuple, warmup: int):
+    """Over those of ``{name: records}`` that record what ``rule`` reads: the worst AAD above each
+    curve's best and above its fixed length, the mean share of iterations saved, and how many curves
+    (``None`` where none records it: a fit made before the statistic was)."""
     above_best, above_fixed, saved = [], [], []
     for records in curves.values():
+        if not any(key_of(rule) in r for r in records):
+            continue
         aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
         stop, returned = replay(records, rule, params, warmup)
         last = records[-1]["iteration"]
         above_best.append(aad[returned] - min(aad.values()))
         above_fixed.append(aad[returned] - aad[last])
         saved.append(1 - stop / last)
-    n = max(len(saved), 1)
-    return {"best": max(above_best, default=0.0), "fixed": max(above_fixed, default=0.0), "saved": sum(saved) / n}
+    if not saved:
+        return None
+    return {"best": max(above_best), "fixed": max(above_fixed), "saved": sum(saved) / len(saved), "n": len(saved)}
 
 
 def choose(curves: dict, warmup: int):
     """The setting that meets both targets on every curve with the most iterations saved, or ``None``."""
     ok = [(j["saved"], rule, params) for rule, grid in GRID.items() for params in grid
-          for j in [judge(curves, rule, params, warmup)] if j["best"] <= WITHIN_BEST and j["fixed"] <= OVER_FIXED]
+          for j in [judge(curves, rule, params, warmup)]
+          if j is not None and j["n"] == len(curves) and j["best"] <= WITHIN_BEST and j["fixed"] <= OVER_FIXED]
     return max(ok)[1:] if ok else None
 
 
@@ -148,19 +160,22 @@ def grid_table(out: Path, warmup: int) -> str:
     choose_curves, confirm_curves = curves_of(out, "choose"), curves_of(out, "confirm")
     if not choose_curves:
         return "No fit of the choice set has finished: nothing is chosen.\n"
-    def cells(j):
-        return ["", "", ""] if j is None else [f"{j['best']:+.2f}", f"{j['fixed']:+.2f}", f"{100 * j['saved']:.0f} %"]
+    def cells(j, of):
+        if j is None:
+            return ["not recorded", "", ""] if of else ["", "", ""]
+        n = "" if j["n"] == len(of) else f" ({j['n']} of {len(of)} fits)"
+        return [f"{j['best']:+.2f}{n}", f"{j['fixed']:+.2f}", f"{100 * j['saved']:.0f} %"]
     lines = []
     for rule, grid in GRID.items():
         for params in grid:
-            c = judge(choose_curves, rule, params, warmup)
-            f = judge(confirm_curves, rule, params, warmup) if confirm_curves else None
-            lines.append([rule, ", ".join(f"{v:g}" for v in params), *cells(c), *cells(f)])
+            c, f = judge(choose_curves, rule, params, warmup), judge(confirm_curves, rule, params, warmup)
+            lines.append([rule, ", ".join(f"{v:g}" for v in params), *cells(c, choose_curves),
+                          *cells(f, confirm_curves)])
     chosen = choose(choose_curves, warmup)
     head = ["rule", "setting", "choose: worst above best", "above fixed", "saved",
             "confirm: worst above best", "above fixed", "saved"]
-    said = (f"Chosen on the {len(choose_curves)} choice fits (within {WITHIN_BEST} deg of each curve's best and at "
-            f"most {OVER_FIXED} above its fixed length, the most iterations saved): "
+    said = (f"Chosen among the settings measured on all {len(choose_curves)} choice fits (within {WITHIN_BEST} deg "
+            f"of each curve's best and at most {OVER_FIXED} above its fixed length, the most iterations saved): "
             + (f"**{chosen[0]} {', '.join(f'{v:g}' for v in chosen[1])}**." if chosen else "none meets both targets."))
     return said + "\n\n" + markdown_table(head, lines)
 

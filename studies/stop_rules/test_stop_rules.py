@@ -37,5 +37,6 @@ def test_a_fit_records_the_statistics_and_collect_reads_its_curve(results, out, 
     records = [json.loads(x) for x in done.joinpath("curve.jsonl").read_text().splitlines()]
     assert stop_rules.replay(records, "wmv", (5,), 100) == (350, 300)
     assert stop_rules.replay(records, "face_turn", (5,), 100) == (1000, 1000)      # not recorded: never stops
+    assert stop_rules.judge({"twelve-n0.3": records}, "face_turn", (5,), 100) is None  # and is not judged
     assert stop_rules.choose({"twelve-n0.3": records}, 100) == ("wmv", (5,))
     assert "**wmv 5**" in stop_rules.collect(out)
