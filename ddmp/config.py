@@ -65,8 +65,9 @@ RENAMED = {"checkpoint": "recompute", "low_memory": "recompute"}
 #: chip has it, and batch norm + LeakyReLU fused (1.3x per iteration and 15 % less peak memory at
 #: 250k and 1M faces; bench/NOTES.md, "Fused batch norm")
 LOW_MEMORY = {"recompute": True, "saved_precision": "bf16", "precision": "auto", "fused_norm": True}
-# ``ddmp denoise --early-stop``: the stop chosen on the finished Table 1 fits (studies/early_stop/)
-EARLY_STOP = {"stop_window": 200, "stop_tol": 0.02}
+# ``ddmp denoise --early-stop`` for a preset without a stop of its own: the loss plateau chosen on
+# the finished Table 1 fits (studies/early_stop/)
+EARLY_STOP = {"stop_window": 200, "stop_tol": 0.02, "stop_rule": "loss"}
 #: the early stop samples the loss every STOP_SAMPLE iterations (a saved curve's spacing; ddmp.run.stopping)
 STOP_SAMPLE = 10
 
@@ -216,6 +217,17 @@ GROUPS = {
 }
 
 
+def with_early_stop(cfg: Config, on: Optional[bool]) -> Config:
+    """``cfg`` with its early stop on (``True``: its own where its preset or file has one on, the rule
+    measured for that preset, else :data:`EARLY_STOP`), off (``False``: the fixed iteration count) or
+    as it is (``None``)."""
+    if on is None:
+        return cfg
+    if not on:
+        return cfg.replace(stop_window=0)
+    return cfg if cfg.stop_window else cfg.replace(**EARLY_STOP)
+
+
 def presets() -> tuple:
     """The shipped presets: the names of the files in ``ddmp/presets/``, sorted."""
     folder = resources.files("ddmp").joinpath("presets")
@@ -279,8 +291,9 @@ def preset_dict(name: str, _seen: tuple = ()) -> dict:
 
 
 def load_config(preset: Optional[str] = "non-cad", path: Optional[Union[str, Path]] = None,
-                **overrides: Any) -> Config:
-    """Defaults <- preset <- YAML file at ``path`` <- keyword overrides (``None`` values ignored).
+                early_stop: Optional[bool] = None, **overrides: Any) -> Config:
+    """Defaults <- preset <- YAML file at ``path`` <- keyword overrides (``None`` values ignored),
+    then the early stop turned on or off (:func:`with_early_stop`).
 
     A YAML file may name its own base with ``preset: cad``; an explicit ``preset`` argument wins.
     """
@@ -293,4 +306,4 @@ def load_config(preset: Optional[str] = "non-cad", path: Optional[Union[str, Pat
     name = preset or user.get("preset") or "non-cad"
     merged = {**preset_dict(name), **user, "preset": name}
     merged.update({k: v for k, v in overrides.items() if v is not None})
-    return from_dict(merged, source=str(path) if path else "config")
+    return with_early_stop(from_dict(merged, source=str(path) if path else "config"), early_stop)

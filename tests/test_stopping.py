@@ -149,13 +149,20 @@ def test_early_stop_flag(cli, tmp_path):
     V, F = shapes.flanged_ring(8)
     from ddmp.io.meshfile import save
     path = save(tmp_path / "part.obj", gaussian_noise(V, F, 0.3, seed=0), F)
-    code, out, err = cli("denoise", path, "-o", tmp_path / "out.obj", "--preset", "cad", "--iters", "30",
-                         "--early-stop", "--quiet")
-    assert code == 0, err
-    cfg = (tmp_path / "out_run" / "config.yaml").read_text()
-    assert f"stop_window: {EARLY_STOP['stop_window']}" in cfg and f"stop_tol: {EARLY_STOP['stop_tol']}" in cfg
 
-
+    def run(*flags):
+        out = tmp_path / f"out{len(list(tmp_path.iterdir()))}.obj"
+        code, _, err = cli("denoise", path, "-o", out, "--iters", "30", "--quiet", *flags)
+        assert code == 0, err
+        return load_config(None, out.with_name(out.stem + "_run") / "config.yaml")
+    stop = {k: getattr(run("--preset", "cad", "--early-stop"), k) for k in EARLY_STOP}
+    assert stop == EARLY_STOP                               # a preset without a stop of its own: the loss plateau
+    own = tmp_path / "own.yaml"
+    own.write_text("preset: non-cad\nstop_rule: whiteness\nstop_window: 30\nstop_tol: 0.0\n")
+    cfg = run("--config", own, "--early-stop")              # a config with its own rule keeps it
+    assert (cfg.stop_rule, cfg.stop_window, cfg.stop_tol) == ("whiteness", 30, 0.0)
+    assert run("--config", own, "--no-early-stop").stop_window == 0     # and can be fitted at fixed length
+    assert run("--config", own).stop_window == 30
 
 
 def test_the_windowed_variance_and_the_turn_by_hand():

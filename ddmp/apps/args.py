@@ -20,10 +20,10 @@ def add_fit_args(p: argparse.ArgumentParser) -> None:
                    help="the bundle for large meshes: activations recomputed instead of kept (recompute), the kept "
                         "ones in bf16, bf16 compute where the chip has it, batch norm fused (--fused-norm; "
                         "overrides those fields of --config)")
-    p.add_argument("--early-stop", action="store_true",
-                   help=f"stop once the loss has stopped falling, without ground truth (stop_window: "
-                        f"{EARLY_STOP['stop_window']}, stop_tol: {EARLY_STOP['stop_tol']}; measured in "
-                        "studies/early_stop/)")
+    p.add_argument("--early-stop", action=argparse.BooleanOptionalAction, default=None,
+                   help="stop without ground truth by the preset's own measured rule where it has one "
+                        f"(docs/presets.md), else once the loss has stopped falling (stop_window: {EARLY_STOP['stop_window']}, stop_tol: "
+                        f"{EARLY_STOP['stop_tol']}; studies/early_stop/); --no-early-stop: the fixed iteration count")
     p.add_argument("--fused-norm", action=argparse.BooleanOptionalAction, default=None,
                    help="batch norm + LeakyReLU as one compiled operator (CPU; faster, another rounding: "
                         "fused_norm: true, measured in bench/NOTES.md); --no-fused-norm turns it off, "
@@ -48,7 +48,8 @@ def fit_kwargs(args) -> dict:
         raise InputError(f"--iters must be at least 1, got {args.iters}")
     return dict(preset=args.preset, config=args.config, device=args.device, progress=not args.quiet,
                 iterations=args.iters, seed=args.seed, memory_check=not args.no_memory_check,
-                **{**(LOW_MEMORY if args.low_memory else {}), **(EARLY_STOP if args.early_stop else {}),
+                early_stop=args.early_stop,
+                **{**(LOW_MEMORY if args.low_memory else {}),
                    **({} if args.fused_norm is None else {"fused_norm": args.fused_norm})})
 
 

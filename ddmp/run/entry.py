@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..accel import allocator
-from ..config import Config, load_config
+from ..config import Config, load_config, with_early_stop
 from ..io.cleanup import InputMap, prepare_input
 from ..mesh import Mesh, Transform
 from ..method.problem import prepare
@@ -56,7 +56,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
             config: Optional[Union[Config, str]] = None, *, device=None, hooks: Sequence = (),
             progress: bool = False, log_path=None, eval_every: int = 10, repair: bool = False,
             checkpoint=None, checkpoint_every: int = 50, memory_check: bool = True,
-            **overrides) -> DenoiseResult:
+            early_stop: Optional[bool] = None, **overrides) -> DenoiseResult:
     """Denoise one mesh with DDMP.
 
     Args:
@@ -79,6 +79,9 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
             iterations and at the last; where it exists, the fit continues from it, bit for bit
             the same as a fit never stopped (an :class:`InputError` when it belongs to another mesh
             or config). It is left in place: delete it once the result is saved.
+        early_stop: ``True``: stop without ground truth, by the config's own rule where it has one
+            on (a preset's measured rule), else by the loss plateau (:func:`ddmp.config.with_early_stop`);
+            ``False``: the fixed iteration count; ``None``: as the config says.
         memory_check: on the CPU, refuse a fit whose expected peak memory
             (:func:`ddmp.runtime.estimated_peak_bytes`) exceeds what is available, with the
             estimate for the low-memory mode, instead of being killed part-way.
@@ -87,7 +90,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     mesh = as_mesh(mesh, topology=not repair)
     gt_mesh = load_ground_truth(gt, mesh)
     device = resolve_device(device)
-    cfg, requested = _resolve_config(preset, config, overrides, device)
+    cfg, requested = _resolve_config(preset, config, overrides, device, early_stop)
     if memory_check and device.type == "cpu":
         check_memory(mesh.name, mesh.n_faces, cfg.recompute, cfg.saved_precision)
     # freed blocks go back to the OS at once: the peak is what is live
@@ -120,11 +123,13 @@ def _own_hooks(state: FitState, gt_mesh: Optional[Mesh], eval_every: int, log_pa
     return own
 
 
-def _resolve_config(preset, config, overrides: dict, device: torch.device) -> tuple:
+def _resolve_config(preset, config, overrides: dict, device: torch.device, early_stop=None) -> tuple:
     """The fit's :class:`Config` (``precision`` resolved for ``device`` and set) and the precision asked for."""
     overrides = {k: v for k, v in overrides.items() if v is not None}
-    cfg = (config.replace(**overrides) if overrides else config) if isinstance(config, Config) \
-        else load_config(preset, config, **overrides)
+    if isinstance(config, Config):
+        cfg = with_early_stop(config.replace(**overrides) if overrides else config, early_stop)
+    else:
+        cfg = load_config(preset, config, early_stop, **overrides)
     requested = cfg.precision
     cfg = cfg.replace(precision=resolve_precision(cfg.precision, device))
     set_precision(cfg.precision, device)

@@ -58,7 +58,7 @@ def row_of(table: int, mesh: str, level) -> dict:
 
 
 def fit_one(name: str, cfg: dict, results: Path, out: Path = OUT, device=None, progress=True, iters=None) -> dict:
-    settings = {"seed": SEED, **({"iterations": iters} if iters else {})}
+    settings = {"seed": SEED, "early_stop": False, **({"iterations": iters} if iters else {})}   # the whole curve
 
     def run(checkpoint):
         return rows.fit_row(cfg, preset=PRESET, device=device, progress=progress, results=results,
