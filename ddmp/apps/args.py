@@ -22,8 +22,9 @@ def add_fit_args(p: argparse.ArgumentParser) -> None:
                         "overrides those fields of --config)")
     p.add_argument("--early-stop", action=argparse.BooleanOptionalAction, default=None,
                    help="stop without ground truth by the preset's own measured rule where it has one "
-                        f"(docs/presets.md), else once the loss has stopped falling (stop_window: {EARLY_STOP['stop_window']}, stop_tol: "
-                        f"{EARLY_STOP['stop_tol']}; studies/early_stop/); --no-early-stop: the fixed iteration count")
+                        "(docs/presets.md), else once the loss has stopped falling (stop_window: "
+                        f"{EARLY_STOP['stop_window']}, stop_tol: {EARLY_STOP['stop_tol']}; studies/early_stop/); "
+                        "--no-early-stop: the fixed iteration count")
     p.add_argument("--fused-norm", action=argparse.BooleanOptionalAction, default=None,
                    help="batch norm + LeakyReLU as one compiled operator (CPU; faster, another rounding: "
                         "fused_norm: true, measured in bench/NOTES.md); --no-fused-norm turns it off, "
