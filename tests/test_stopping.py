@@ -243,5 +243,9 @@ def test_the_whiteness_rule_stops_where_the_residual_is_white_and_is_the_first_p
     want = min(i for i in rho if i >= 20 and rho[i] <= tol)
     stopped = denoise(mesh, stop_window=10, stop_tol=tol, stop_rule="whiteness", **kw)
     assert stopped.metrics["stopped_at"] == want and stopped.history == full.history[:want]
+    below = max(min(rho.values()) - 0.01, 0.0)          # a residual never that white: the whole fit
+    if below < min(rho.values()):
+        never = denoise(mesh, stop_window=10, stop_tol=below, stop_rule="whiteness", **kw)
+        assert "stopped_at" not in never.metrics and never.history == full.history
     with pytest.raises(InputError, match="stop_rule: whiteness needs PosNet"):
         load_config("cad", stop_window=20, stop_rule="whiteness", networks="normnet", output="vertex_update")
