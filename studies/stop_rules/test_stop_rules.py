@@ -23,7 +23,8 @@ def test_a_fit_records_the_statistics_and_collect_reads_its_curve(results, out, 
         return 5 + (300 - i) / 100 if i < 300 else 5 + 0.3 * (i - 300) / 700
     done.joinpath("curve.jsonl").write_text("".join(
         json.dumps({"iteration": i, "loss": 10 - 0.004 * min(i, 500), "aad_deg": aad(i),
-                    **({"wmv": 1 + abs(i - 300) / 100} if i >= 50 else {})}) + "\n"
+                    "residual_corr": (300 - i) / 1000, **({"wmv": 1 + abs(i - 300) / 100} if i >= 50 else {})})
+        + "\n"
         for i in [1, *range(10, 1001, 10)]))
     done.joinpath("metrics.json").write_text(json.dumps({"iterations": 1000, "output_aad_deg": 5.3}))
     line = [x for x in stop_rules.collect(out).splitlines() if x.startswith("| twelve-n0.3 ")][0]
@@ -32,11 +33,14 @@ def test_a_fit_records_the_statistics_and_collect_reads_its_curve(results, out, 
     stopped, at = cells[4].split(" at ")
     assert 500 < int(at) < 1000 and float(stopped) == round(aad(int(at)), 2)     # the plateau stop, replayed
     assert cells[5] == f"{float(stopped) - 5.0:+.2f}" and cells[6] == f"{100 - int(at) // 10} %"
+    assert cells[7:10] == ["5.00 at 300", "+0.00", "70 %"]          # the residual is white at 300
     # the windowed variance is lowest at 300 (where the AAD is): with a patience of 5 samples the fit
     # stops at 350 and returns the output of 300, the curve's best, with 65 % of the iterations saved
     records = [json.loads(x) for x in done.joinpath("curve.jsonl").read_text().splitlines()]
     assert stop_rules.replay(records, "wmv", (5,), 100) == (350, 300)
     assert stop_rules.replay(records, "face_turn", (5,), 100) == (1000, 1000)      # not recorded: never stops
     assert stop_rules.judge({"twelve-n0.3": records}, "face_turn", (5,), 100) is None  # and is not judged
-    assert stop_rules.choose({"twelve-n0.3": records}, 100) == ("wmv", (5,))
-    assert "**wmv 5**" in stop_rules.collect(out)
+    # the residual's correlation reaches 0 at 300 too: stopping there saves 70 %, more than wmv's 65 %
+    rule, params = stop_rules.choose({"twelve-n0.3": records}, 100)
+    assert rule == "whiteness" and stop_rules.replay(records, rule, params, 100) == (300, 300)
+    assert f"**whiteness {', '.join(f'{v:g}' for v in params)}**" in stop_rules.collect(out)
