@@ -185,13 +185,13 @@ REPORTED = {"shipped loss stop": ("loss", (EARLY_STOP["stop_window"], EARLY_STOP
             "residual white": ("whiteness", (10, 0.0))}
 
 
-def fit_line(records: list, warmup: int) -> list:
-    """A finished fit's cells: its best and fixed-length AAD, then for each rule of :data:`REPORTED`
+def fit_line(records: list, warmup: int, reported: dict = REPORTED) -> list:
+    """A finished fit's cells: its best and fixed-length AAD, then for each rule of ``reported``
     the AAD it returns and where, that minus the best, and the iterations it saves."""
     o = outcome(records, warmup)
     cells = [f"{o['best']:.2f} at {o['best_it']}", f"{o['full']:.2f} at {o['last']}"]
     aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
-    for rule, params in REPORTED.values():
+    for rule, params in reported.values():
         if not any(key_of(rule) in r for r in records):
             cells += ["not recorded", "", ""]
             continue
@@ -199,6 +199,37 @@ def fit_line(records: list, warmup: int) -> list:
         cells += [f"{aad[returned]:.2f} at {returned}", f"{aad[returned] - o['best']:+.2f}",
                   f"{100 * (1 - stop / o['last']):.0f} %"]
     return cells
+
+
+#: the organic meshes whose quality-preset fits the quality study kept (bf16 on AMX Xeons, seeds 0 and 1,
+#: before the statistics other than the loss terms were recorded): the loss rules can be replayed on them
+EARLIER_MESHES = ("ankylosaurus", "fertility", "nicolo", "carter", "grayloc")
+
+
+def earlier_curves(quality: Path = rows.QUALITY_FITS) -> dict:
+    found = {}
+    for mesh in EARLIER_MESHES:
+        for folder in sorted((quality / mesh).glob(f"{shared.PRESET_CANDIDATE}-s*")):
+            if finished(folder) is not None and (folder / "curve.jsonl").is_file():
+                found[f"{mesh} {folder.name.rsplit('-', 1)[1]}"] = read_log(folder / "curve.jsonl")
+    return found
+
+
+def earlier_table(warmup: int, quality: Path = rows.QUALITY_FITS) -> str:
+    """The loss rules over the quality study's organic fits: each fit's line, then the grid's loss settings."""
+    curves = earlier_curves(quality)
+    if not curves:
+        return "None found.\n"
+    loss = {k: v for k, v in REPORTED.items() if v[0] == "loss"}
+    head = ["fit", "curve's best", "fixed length", *[c for label in loss for c in (label, "- best", "saved")]]
+    fits = markdown_table(head, [[name, *fit_line(r, warmup, loss)] for name, r in curves.items()])
+    lines = []
+    for params in GRID["loss"]:
+        j = judge(curves, "loss", params, warmup)
+        lines.append(["loss", ", ".join(f"{v:g}" for v in params), f"{j['best']:+.2f}", f"{j['fixed']:+.2f}",
+                      f"{100 * j['saved']:.0f} %"])
+    grid = markdown_table(["rule", "setting", "worst above best", "above fixed", "saved"], lines)
+    return fits + "\n" + grid
 
 
 def collect(out: Path = OUT) -> str:
@@ -221,7 +252,10 @@ def collect(out: Path = OUT) -> str:
             f"{EARLY_STOP['stop_window']}, tol {EARLY_STOP['stop_tol']}) and the residual's whiteness (`stop_rule: "
             f"whiteness`, window {white[0]}, tol {white[1]:g}: the first sample where the neighbour correlation of "
             "the output's residual is at most 0). \"not recorded\": the fit was made before the statistic was.\n\n"
-            + markdown_table(head, lines) + "\n## Every candidate rule\n\n" + grid_table(out, warmup))
+            + markdown_table(head, lines) + "\n## Every candidate rule\n\n" + grid_table(out, warmup)
+            + "\n## The loss rules on the quality study's organic fits\n\nThe quality preset's fits of "
+            "`studies/quality/` (the same preset, bf16 on AMX Xeons, seeds 0 and 1) recorded the loss but not the "
+            "other statistics, so only the loss rules replay on them.\n\n" + earlier_table(warmup))
 
 
 def main(argv=None) -> int:
