@@ -107,7 +107,7 @@ def replay(records: list, rule: str, params: tuple, warmup: int):
 GRID = {
     "loss": [(w, t) for w in (100, 150, 200, 300) for t in (0.005, 0.01, 0.02, 0.03)],
     "movement": [(w, t) for w in (100, 200) for t in (5e-5, 1e-4, 2e-4, 5e-4)],
-    "whiteness": [(w, t) for w in (10, 30) for t in (0.0, 0.01, 0.02, 0.05)],
+    "whiteness": [(w, t) for w in (10, 30) for t in (-0.05, -0.03, -0.01, 0.0, 0.01, 0.02)],
     "wmv": [(p,) for p in (5, 10, 20, 30)],
     "face_turn": [(p,) for p in (5, 10, 20, 30)],
     "normal_turn": [(p,) for p in (5, 10, 20, 30)],
