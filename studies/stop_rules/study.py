@@ -68,13 +68,12 @@ def fit_one(name: str, cfg: dict, results: Path, out: Path = OUT, device=None, p
     return metrics
 
 
-def outcome(records: list, warmup: int) -> dict:
-    """A finished curve's best AAD and its iteration, its last, and where the shipped loss stop ends it."""
+def outcome(records: list) -> dict:
+    """A finished curve's best AAD and its iteration, its last iteration and the AAD there."""
     aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
     best = min(aad, key=aad.get)
     last = records[-1]["iteration"]
-    stop = shared.stop_iteration(records, EARLY_STOP["stop_window"], EARLY_STOP["stop_tol"], warmup)
-    return {"best_it": best, "best": aad[best], "last": last, "full": aad[last], "stop": stop, "stopped": aad[stop]}
+    return {"aad": aad, "best_it": best, "best": aad[best], "last": last, "full": aad[last]}
 
 
 def stop_at_minimum(records: list, key: str, patience: int, warmup: int):
@@ -188,9 +187,9 @@ REPORTED = {"shipped loss stop": ("loss", (EARLY_STOP["stop_window"], EARLY_STOP
 def fit_line(records: list, warmup: int, reported: dict = REPORTED) -> list:
     """A finished fit's cells: its best and fixed-length AAD, then for each rule of ``reported``
     the AAD it returns and where, that minus the best, and the iterations it saves."""
-    o = outcome(records, warmup)
+    o = outcome(records)
+    aad = o["aad"]
     cells = [f"{o['best']:.2f} at {o['best_it']}", f"{o['full']:.2f} at {o['last']}"]
-    aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
     for rule, params in reported.values():
         if not any(key_of(rule) in r for r in records):
             cells += ["not recorded", "", ""]
