@@ -52,6 +52,13 @@ def face_normals(x: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """Unit face normals ``[M, 3]`` (counter-clockwise orientation)."""
     return torch.nn.functional.normalize(face_cross(x, faces), dim=1)
 
+def area_vertex_normals(x: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Area-weighted unit vertex normals ``[N, 3]`` (the sum of the adjacent faces' :func:`face_cross`)."""
+    cross, n = face_cross(x, faces), torch.zeros_like(x)
+    for k in range(3):
+        n.index_add_(0, faces[:, k], cross)
+    return torch.nn.functional.normalize(n, dim=1)
+
 def face_areas(x: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """Face areas ``[M]``."""
     return 0.5 * face_cross(x, faces).norm(dim=1)

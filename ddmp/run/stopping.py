@@ -33,7 +33,7 @@ from typing import Sequence
 import torch
 
 from ..config import STOP_SAMPLE as SAMPLE
-from ..mesh import face_cross, face_normals
+from ..mesh import area_vertex_normals, face_normals
 
 #: samples in the windowed moving variance of the output (``wmv``): 5 samples, 50 iterations
 WINDOW = 5
@@ -97,15 +97,6 @@ def turn(now: torch.Tensor, then: torch.Tensor, steps: int) -> float:
     return float(torch.rad2deg(torch.acos(cos)).mean()) / steps
 
 
-def vertex_normals(x: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
-    """Area-weighted unit vertex normals ``[N_v, 3]`` of positions ``x [N_v, 3]``."""
-    cross = face_cross(x, faces)
-    n = torch.zeros_like(x)
-    for k in range(3):
-        n.index_add_(0, faces[:, k], cross)
-    return torch.nn.functional.normalize(n, dim=1)
-
-
 def residual_correlation(x: torch.Tensor, x_in: torch.Tensor, faces: torch.Tensor,
                          edge_index: torch.Tensor) -> float:
     """The correlation between neighbouring vertices of the output's residual along its normals:
@@ -116,7 +107,7 @@ def residual_correlation(x: torch.Tensor, x_in: torch.Tensor, faces: torch.Tenso
     ``E`` the vertex graph's edges ``edge_index [2, E]``. ``rho`` is 0 for a residual that is
     independent from vertex to vertex, whatever its size (a scale-free number in ``[-1, 1]``)."""
     x, x_in = x.double(), x_in.double()
-    r = ((x_in - x) * vertex_normals(x, faces)).sum(dim=1)
+    r = ((x_in - x) * area_vertex_normals(x, faces)).sum(dim=1)
     i, j = edge_index
     power = (r * r).mean()
     return float((r[i] * r[j]).mean() / power) if power > 0 else 0.0
