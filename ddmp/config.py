@@ -126,7 +126,7 @@ class Config:
     # neighbouring vertices is at most stop_tol over the last stop_window. 0: off, the fixed count of the
     # paper. The schedule is still that of `iterations`.
     stop_window: Annotated[int, Bounds(0)] = 0
-    stop_tol: Unit = 0.02
+    stop_tol: Annotated[float, Bounds(-1, high=1)] = 0.02   # a correlation for whiteness; >= 0 for the others
     stop_rule: StopRule = "loss"
 
     # ---- the engine: speed and memory (ddmp.accel)
@@ -144,6 +144,9 @@ class Config:
         if self.stop_window % STOP_SAMPLE:
             raise InputError(f"config: stop_window must be a multiple of {STOP_SAMPLE} (the loss is sampled every "
                              f"{STOP_SAMPLE} iterations), got {self.stop_window}")
+        if self.stop_tol < 0 and self.stop_rule != "whiteness":
+            raise InputError(f"config: stop_tol must not be negative for stop_rule: {self.stop_rule} (only "
+                             f"whiteness reads a correlation, which may be), got {self.stop_tol}")
         if self.stop_window and self.stop_rule != "loss" and self.networks == "normnet":
             raise InputError(f"config: stop_rule: {self.stop_rule} needs PosNet (networks: both or posnet): it "
                              "watches PosNet's positions")

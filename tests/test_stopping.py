@@ -78,6 +78,9 @@ def test_stop_window_is_validated():
         load_config("cad", stop_window=25)
     with pytest.raises(InputError, match="stop_tol"):
         load_config("cad", stop_window=20, stop_tol=2.0)
+    with pytest.raises(InputError, match="stop_tol must not be negative for stop_rule: loss"):
+        load_config("cad", stop_window=20, stop_tol=-0.05)
+    assert load_config("cad", stop_window=20, stop_tol=-0.05, stop_rule="whiteness").stop_tol == -0.05
     with pytest.raises(InputError, match="stop_rule must be one of loss, movement"):
         load_config("cad", stop_rule="moves")
     with pytest.raises(InputError, match="stop_rule: movement needs PosNet"):

@@ -2,6 +2,7 @@
 
     python -m studies.stop_rules fit [--set choose|confirm] [--only ankylosaurus fertility-n0.3] [--threads 1]
     python -m studies.stop_rules collect
+    python -m studies.stop_rules scan [--mesh angel] [--threads 1]
 
 ``fit`` fits the quality preset (``non-cad-hq``, 1000 iterations, seed 0) on the organic rows, with
 every 10-iteration sample recording what :func:`ddmp.run.stopping.sample_statistics` measures
@@ -17,6 +18,12 @@ iteration, the fixed-length AAD, and what the shipped loss stop returns; then ev
 of :data:`GRID`, replayed over the curves (a rule only reads a curve's samples up to where it
 stops, never the AAD), with the setting chosen on the ``choose`` fits by :func:`choose`.
 
+``scan`` fits the two real scans of ``experiments.real_scans`` (no ground truth) with the
+``real-scan`` preset past its 50 iterations, to :data:`SCAN_ITERS` (the preset's rate is constant,
+so the first 50 are the preset's fit, bit for bit), keeping the mesh every 10 iterations; then it
+renders the input, the preset's output at 50 and the output where :data:`SCAN_RULE` stops, into
+``results/figures/``, and adds where each scan stops to ``results/stop_rules.md``.
+
 A rule either stops and returns the output there (``loss``, ``move``: the first part of the
 fixed-length fit, bit for bit), or stops once its statistic has not reached a new minimum for
 ``patience`` samples and returns the output of the sample where it was lowest (``wmv``,
@@ -29,11 +36,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from ddmp.apps.cli import main as ddmp
 from ddmp.config import EARLY_STOP, load_config
+from ddmp.errors import InputError
+from ddmp.io.data import find_mesh
 from ddmp.io.files import markdown_table, write_text_atomic
 from ddmp.run.folder import finished, fit_into, read_log
 from ddmp.run.stopping import KEYS
-from experiments import rows
+from experiments import real_scans, rows
 from experiments.common import add_run_args, apply_run_args
 from studies import shared
 
@@ -231,6 +241,69 @@ def earlier_table(warmup: int, quality: Path = rows.QUALITY_FITS) -> str:
     return fits + "\n" + grid
 
 
+#: the real scans: fitted with their preset to SCAN_ITERS, the mesh kept every SCAN_EVERY iterations,
+#: and stopped (in the replay) by SCAN_RULE
+SCAN_PRESET, SCAN_ITERS, SCAN_EVERY = "real-scan", 300, 10
+SCAN_RULE = "residual white"
+
+
+def scan_folder(out: Path, name: str) -> Path:
+    return out / "real" / name
+
+
+def fit_scan(name: str, out: Path = OUT, iters: int = SCAN_ITERS, device=None, quiet: bool = False) -> int:
+    """Fit the real scan ``name`` (resumed from its checkpoint, reused where finished) and render it
+    at the preset's 50 iterations and where :data:`SCAN_RULE` stops; the exit status."""
+    noisy = find_mesh(f"real/{name}", "noise")
+    folder = scan_folder(out, name)
+    if finished(folder) is None:
+        code = ddmp(["denoise", str(noisy), "--preset", SCAN_PRESET, "--iters", str(iters), "--no-early-stop",
+                     "--save-every", str(SCAN_EVERY), "--checkpoint-every", "25", "-o", str(folder)]
+                    + ["--device", str(device)] * bool(device) + ["--quiet"] * quiet)
+        if code:
+            return code
+    preset = load_config(SCAN_PRESET).iterations
+    stop = scan_stop(read_log(folder / "curve.jsonl"))
+    view = ["--front", f"--up={real_scans.SCANS[name]}", "--size", "700", "520"]
+    shots = ((noisy, "input (real scan)", "input"),
+             (folder / "iterations" / f"iter_{preset:05d}{noisy.suffix}", f"DDMP at {preset} (the real-scan preset)",
+              f"it{preset}"),
+             (folder / "iterations" / f"iter_{stop:05d}{noisy.suffix}", f"DDMP at {stop} ({SCAN_RULE})", "stop"))
+    for mesh, title, png in shots:
+        code = ddmp(["render", str(mesh), *view, "--title", f"{name}: {title}",
+                     "-o", str(out / "figures" / f"real_{name}_{png}.png")])
+        if code:
+            return code
+    return 0
+
+
+def scan_stop(records: list) -> int:
+    """Where :data:`SCAN_RULE` stops a scan's curve (its last iteration where it does not)."""
+    rule, params = REPORTED[SCAN_RULE]
+    return replay(records, rule, params, load_config(SCAN_PRESET).bnf_warmup)[1]
+
+
+def scan_table(out: Path = OUT) -> str:
+    """Each fitted scan: its size, the residual's correlation at the preset's end, and where the rules stop."""
+    preset = load_config(SCAN_PRESET).iterations
+    lines = []
+    for name in real_scans.SCANS:
+        folder = scan_folder(out, name)
+        metrics = finished(folder)
+        if metrics is None:
+            lines.append([name, "not run", "", "", ""])
+            continue
+        records = read_log(folder / "curve.jsonl")
+        rho = {r["iteration"]: r["residual_corr"] for r in records if "residual_corr" in r}
+        stop = scan_stop(records)
+        last = records[-1]["iteration"]
+        said = f"{stop} (rho {rho[stop]:+.3f})" if stop < last else f"no stop by {last} (rho {rho[last]:+.3f})"
+        lines.append([name, f"{metrics['n_faces']}", f"{rho[preset]:+.3f}", said,
+                      f"{metrics['s_per_iteration']} s/it, {metrics.get('machine', '')}, {metrics['threads']} thread(s)"])
+    return markdown_table(["scan", "faces", f"rho at {preset} (the preset's end)", f"{SCAN_RULE} stops at", "speed"],
+                          lines)
+
+
 def collect(out: Path = OUT) -> str:
     warmup = load_config(PRESET).bnf_warmup
     lines = []
@@ -254,12 +327,17 @@ def collect(out: Path = OUT) -> str:
             + markdown_table(head, lines) + "\n## Every candidate rule\n\n" + grid_table(out, warmup)
             + "\n## The loss rules on the quality study's organic fits\n\nThe quality preset's fits of "
             "`studies/quality/` (the same preset, bf16 on AMX Xeons, seeds 0 and 1) recorded the loss but not the "
-            "other statistics, so only the loss rules replay on them.\n\n" + earlier_table(warmup))
+            "other statistics, so only the loss rules replay on them.\n\n" + earlier_table(warmup)
+            + f"\n## The real scans\n\nGenerated by `python -m studies.stop_rules scan`: the `{SCAN_PRESET}` "
+            f"preset (non-cad, constant rate) fitted past its {load_config(SCAN_PRESET).iterations} iterations, "
+            f"with no ground truth; where `{SCAN_RULE}` ({', '.join(f'{v:g}' for v in REPORTED[SCAN_RULE][1])}) "
+            "would stop. rho: the residual's neighbour correlation.\n\n" + scan_table(out))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=("fit", "collect"))
+    ap.add_argument("stage", choices=("fit", "collect", "scan"))
+    ap.add_argument("--mesh", choices=real_scans.SCANS, action="append", help="scan: which (default: both)")
     ap.add_argument("--set", choices=tuple(FITS), default="choose", help="which fits (fit)")
     ap.add_argument("--only", nargs="+", metavar="NAME", help="only these fits (fit)")
     args = apply_run_args(add_run_args(shared.add_out_arg(ap, OUT)).parse_args(argv))
@@ -274,6 +352,15 @@ def main(argv=None) -> int:
             m = fit_one(name, row_of(table, mesh, level), args.results, args.out, args.device, not args.quiet,
                         args.iters)
             print(f"{name}: AAD {m['output_aad_deg']:.2f} deg, {m['s_per_iteration']} s per iteration", flush=True)
+    if args.stage == "scan":
+        for name in args.mesh or real_scans.SCANS:
+            try:
+                code = fit_scan(name, args.out, args.iters or SCAN_ITERS, args.device, args.quiet)
+            except InputError as exc:
+                print(f"{name}: skipped: {exc}", file=sys.stderr)
+                continue
+            if code:
+                return code
     text = collect(args.out)
     write_text_atomic(args.out / "stop_rules.md", text)
     print(text)

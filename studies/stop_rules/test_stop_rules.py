@@ -44,3 +44,33 @@ def test_a_fit_records_the_statistics_and_collect_reads_its_curve(results, out, 
     rule, params = stop_rules.choose({"twelve-n0.3": records}, 100)
     assert rule == "whiteness" and stop_rules.replay(records, rule, params, 100) == (300, 300)
     assert f"**whiteness {', '.join(f'{v:g}' for v in params)}**" in stop_rules.collect(out)
+
+
+def test_scan_fits_past_the_preset_and_renders_both_points(tmp_path, out, monkeypatch):
+    import numpy as np
+    from ddmp.io.meshfile import load, save
+    from ddmp.noise import gaussian_noise
+    from ddmp.run.entry import denoise
+    from ddmp.shapes import flanged_ring
+    V, F = flanged_ring(16)
+    scan = tmp_path / "data" / "real" / "angel" / "angel_noise.obj"
+    scan.parent.mkdir(parents=True)
+    save(scan, gaussian_noise(V, F, 0.3, seed=1), F)
+    monkeypatch.setenv("DDMP_DATA", str(tmp_path / "data"))
+    assert stop_rules.main(["scan", "--mesh", "angel", "--iters", "130", "--out", str(out), "--quiet"]) == 0
+    folder = out / "real" / "angel"
+    records = [json.loads(x) for x in (folder / "curve.jsonl").read_text().splitlines()]
+    assert records[-1]["iteration"] == 130 and all("residual_corr" in r for r in records if r["iteration"] % 10 == 0)
+    stop = stop_rules.scan_stop(records)
+    assert 110 <= stop <= 130                          # never inside E_bnf's warm-up (100) and its window
+    for png in ("input", "it50", "stop"):
+        assert (out / "figures" / f"real_angel_{png}.png").stat().st_size > 1000
+    # the kept 50th iteration is the real-scan preset's own 50-iteration fit, bit for bit
+    preset = denoise(load(scan), preset="real-scan", seed=0).mesh
+    save(tmp_path / "preset.obj", preset.V, preset.F)
+    assert np.array_equal(load(folder / "iterations" / "iter_00050.obj").V, load(tmp_path / "preset.obj").V)
+    line = [x for x in (out / "stop_rules.md").read_text().splitlines() if x.startswith("| angel ")][0]
+    cells = [c.strip() for c in line.split("|")[1:-1]]
+    assert cells[1] == str(len(F))
+    rho = {r["iteration"]: r["residual_corr"] for r in records if "residual_corr" in r}
+    assert cells[2] == f"{rho[50]:+.3f}"
