@@ -298,8 +298,8 @@ def scan_table(out: Path = OUT) -> str:
         stop = scan_stop(records)
         last = records[-1]["iteration"]
         said = f"{stop} (rho {rho[stop]:+.3f})" if stop < last else f"no stop by {last} (rho {rho[last]:+.3f})"
-        lines.append([name, f"{metrics['n_faces']}", f"{rho[preset]:+.3f}", said,
-                      f"{metrics['s_per_iteration']} s/it, {metrics.get('machine', '')}, {metrics['threads']} thread(s)"])
+        speed = f"{metrics['s_per_iteration']} s/it, {metrics.get('machine', '')}, {metrics['threads']} thread(s)"
+        lines.append([name, f"{metrics['n_faces']}", f"{rho[preset]:+.3f}", said, speed])
     return markdown_table(["scan", "faces", f"rho at {preset} (the preset's end)", f"{SCAN_RULE} stops at", "speed"],
                           lines)
 

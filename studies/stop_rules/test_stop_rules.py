@@ -48,6 +48,7 @@ def test_a_fit_records_the_statistics_and_collect_reads_its_curve(results, out, 
 
 def test_scan_fits_past_the_preset_and_renders_both_points(tmp_path, out, monkeypatch):
     import numpy as np
+
     from ddmp.io.meshfile import load, save
     from ddmp.noise import gaussian_noise
     from ddmp.run.entry import denoise
