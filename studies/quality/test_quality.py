@@ -58,8 +58,10 @@ def test_the_quality_presets_are_the_chosen_candidate_on_the_paper_presets():
     select fits choose that candidate by the rule."""
     from ddmp.config import load_config
     settings = {**shared.COMMON, **shared.CANDIDATES[shared.PRESET_CANDIDATE]}
+    stop = ("stop_rule", "stop_window", "stop_tol")     # non-cad-hq's own stop: chosen in studies/stop_rules
     for base, hq in shared.HQ_PRESET.items():
-        assert load_config(hq).replace(preset=base) == load_config(base, **settings)
+        unstopped = {k: getattr(load_config(base), k) for k in stop}
+        assert load_config(hq).replace(preset=base, **unstopped) == load_config(base, **settings)
         assert load_config(hq) != load_config(base).replace(preset=hq)
     if not (quality.OUT / "twelve").is_dir():
         pytest.skip("no committed select fits")

@@ -75,3 +75,21 @@ def test_scan_fits_past_the_preset_and_renders_both_points(tmp_path, out, monkey
     assert cells[1] == str(len(F))
     rho = {r["iteration"]: r["residual_corr"] for r in records if "residual_corr" in r}
     assert cells[2] == f"{rho[50]:+.3f}"
+
+
+def test_the_quality_preset_stops_by_the_rule_the_committed_fits_choose():
+    """non-cad-hq's stop is the setting :func:`choose` picks on the committed choice fits; cad-hq and
+    the paper presets stay fixed-length; --no-early-stop gives the fixed length back."""
+    import pytest
+
+    from ddmp.config import load_config
+    cfg = load_config("non-cad-hq")
+    assert cfg.stop_window > 0 and load_config("non-cad-hq", early_stop=False).stop_window == 0
+    assert load_config("non-cad-hq", early_stop=True) == cfg              # --early-stop: the preset's own rule
+    for fixed in ("cad", "non-cad", "cad-hq", "real-scan"):
+        assert load_config(fixed).stop_window == 0
+    curves = stop_rules.curves_of(stop_rules.OUT, "choose")
+    if len(curves) < len(stop_rules.FITS["choose"]):
+        pytest.skip("the committed choice fits are not all there")
+    chosen = stop_rules.choose(curves, cfg.bnf_warmup)
+    assert chosen == (cfg.stop_rule, (cfg.stop_window, cfg.stop_tol))
