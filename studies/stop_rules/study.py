@@ -21,7 +21,8 @@ stops, never the AAD), with the setting chosen on the ``choose`` fits by :func:`
 ``scan`` fits the two real scans of ``experiments.real_scans`` (no ground truth) with the
 ``real-scan`` preset past its 50 iterations, to :data:`SCAN_ITERS` (the preset's rate is constant,
 so the first 50 are the preset's fit, bit for bit), keeping the mesh every 10 iterations; then it
-renders the input, the preset's output at 50 and the output where :data:`SCAN_RULE` stops, into
+renders the input, the preset's output at 50 and the output where the quality preset's own stop
+(:func:`shipped_stop`) stops it, into
 ``results/figures/``, and adds where each scan stops to ``results/stop_rules.md``.
 
 A rule either stops and returns the output there (``loss``, ``move``: the first part of the
@@ -116,7 +117,8 @@ def replay(records: list, rule: str, params: tuple, warmup: int):
 GRID = {
     "loss": [(w, t) for w in (100, 150, 200, 300) for t in (0.005, 0.01, 0.02, 0.03)],
     "movement": [(w, t) for w in (100, 200) for t in (5e-5, 1e-4, 2e-4, 5e-4)],
-    "whiteness": [(w, t) for w in (10, 30) for t in (-0.08, -0.07, -0.065, -0.06, -0.055, -0.05, -0.04, -0.03, -0.02, -0.01, 0.0, 0.02)],
+    "whiteness": [(w, t) for w in (10, 30)
+                  for t in (-0.08, -0.07, -0.065, -0.06, -0.055, -0.05, -0.04, -0.03, -0.02, -0.01, 0.0, 0.02)],
     "wmv": [(p,) for p in (5, 10, 20, 30)],
     "face_turn": [(p,) for p in (5, 10, 20, 30)],
     "normal_turn": [(p,) for p in (5, 10, 20, 30)],
@@ -248,9 +250,18 @@ def earlier_table(warmup: int, quality: Path = rows.QUALITY_FITS) -> str:
 
 
 #: the real scans: fitted with their preset to SCAN_ITERS, the mesh kept every SCAN_EVERY iterations,
-#: and stopped (in the replay) by SCAN_RULE
+#: and stopped (in the replay) by the quality preset's own rule
 SCAN_PRESET, SCAN_ITERS, SCAN_EVERY = "real-scan", 300, 10
-SCAN_RULE = "residual white"
+
+
+def shipped_stop() -> tuple:
+    """``(rule, (window, tol))``: the stop that the quality preset has on."""
+    cfg = load_config(PRESET)
+    return cfg.stop_rule, (cfg.stop_window, cfg.stop_tol)
+
+
+def label_of(rule: str, params: tuple) -> str:
+    return f"{rule} {', '.join(f'{v:g}' for v in params)}"
 
 
 def scan_folder(out: Path, name: str) -> Path:
@@ -259,7 +270,7 @@ def scan_folder(out: Path, name: str) -> Path:
 
 def fit_scan(name: str, out: Path = OUT, iters: int = SCAN_ITERS, device=None, quiet: bool = False) -> int:
     """Fit the real scan ``name`` (resumed from its checkpoint, reused where finished) and render it
-    at the preset's 50 iterations and where :data:`SCAN_RULE` stops; the exit status."""
+    at the preset's 50 iterations and where :func:`shipped_stop` stops it; the exit status."""
     noisy = find_mesh(f"real/{name}", "noise")
     folder = scan_folder(out, name)
     if finished(folder) is None:
@@ -274,7 +285,8 @@ def fit_scan(name: str, out: Path = OUT, iters: int = SCAN_ITERS, device=None, q
     shots = ((noisy, "input (real scan)", "input"),
              (folder / "iterations" / f"iter_{preset:05d}{noisy.suffix}", f"DDMP at {preset} (the real-scan preset)",
               f"it{preset}"),
-             (folder / "iterations" / f"iter_{stop:05d}{noisy.suffix}", f"DDMP at {stop} ({SCAN_RULE})", "stop"))
+             (folder / "iterations" / f"iter_{stop:05d}{noisy.suffix}",
+              f"DDMP at {stop} ({PRESET}'s stop, {label_of(*shipped_stop())})", "stop"))
     for mesh, title, png in shots:
         code = ddmp(["render", str(mesh), *view, "--title", f"{name}: {title}",
                      "-o", str(out / "figures" / f"real_{name}_{png}.png")])
@@ -284,8 +296,8 @@ def fit_scan(name: str, out: Path = OUT, iters: int = SCAN_ITERS, device=None, q
 
 
 def scan_stop(records: list) -> int:
-    """Where :data:`SCAN_RULE` stops a scan's curve (its last iteration where it does not)."""
-    rule, params = REPORTED[SCAN_RULE]
+    """Where :func:`shipped_stop` stops a scan's curve (its last iteration where it does not)."""
+    rule, params = shipped_stop()
     return replay(records, rule, params, load_config(SCAN_PRESET).bnf_warmup)[1]
 
 
@@ -306,8 +318,8 @@ def scan_table(out: Path = OUT) -> str:
         said = f"{stop} (rho {rho[stop]:+.3f})" if stop < last else f"no stop by {last} (rho {rho[last]:+.3f})"
         speed = f"{metrics['s_per_iteration']} s/it, {metrics.get('machine', '')}, {metrics['threads']} thread(s)"
         lines.append([name, f"{metrics['n_faces']}", f"{rho[preset]:+.3f}", said, speed])
-    return markdown_table(["scan", "faces", f"rho at {preset} (the preset's end)", f"{SCAN_RULE} stops at", "speed"],
-                          lines)
+    head = ["scan", "faces", f"rho at {preset} (the preset's end)", f"{label_of(*shipped_stop())} stops at", "speed"]
+    return markdown_table(head, lines)
 
 
 def collect(out: Path = OUT) -> str:
@@ -339,8 +351,8 @@ def collect(out: Path = OUT) -> str:
             "other statistics, so only the loss rules replay on them.\n\n" + earlier_table(warmup)
             + f"\n## The real scans\n\nGenerated by `python -m studies.stop_rules scan`: the `{SCAN_PRESET}` "
             f"preset (non-cad, constant rate) fitted past its {load_config(SCAN_PRESET).iterations} iterations, "
-            f"with no ground truth; where `{SCAN_RULE}` ({', '.join(f'{v:g}' for v in REPORTED[SCAN_RULE][1])}) "
-            "would stop. rho: the residual's neighbour correlation.\n\n" + scan_table(out))
+            f"with no ground truth; where {PRESET}'s own stop (`{label_of(*shipped_stop())}`) "
+            "would stop it. rho: the residual's neighbour correlation.\n\n" + scan_table(out))
 
 
 def main(argv=None) -> int:
