@@ -316,9 +316,10 @@ def scan_table(out: Path = OUT) -> str:
         stop = scan_stop(records)
         last = records[-1]["iteration"]
         said = f"{stop} (rho {rho[stop]:+.3f})" if stop < last else f"no stop by {last} (rho {rho[last]:+.3f})"
-        speed = f"{metrics['s_per_iteration']} s/it, {metrics.get('machine', '')}, {metrics['threads']} thread(s)"
-        lines.append([name, f"{metrics['n_faces']}", f"{rho[preset]:+.3f}", said, speed])
-    head = ["scan", "faces", f"rho at {preset} (the preset's end)", f"{label_of(*shipped_stop())} stops at", "speed"]
+        ran = f"{metrics.get('machine', '')}, {metrics['threads']} thread(s), {metrics.get('precision', '')}"
+        lines.append([name, f"{metrics['n_faces']}", f"{rho[preset]:+.3f}", said, ran])
+    # no speed: these fits share the machine with others (their wall time is not a timing)
+    head = ["scan", "faces", f"rho at {preset} (the preset's end)", f"{label_of(*shipped_stop())} stops at", "machine"]
     return markdown_table(head, lines)
 
 
