@@ -280,13 +280,16 @@ def fit_scan(name: str, out: Path = OUT, iters: int = SCAN_ITERS, device=None, q
         if code:
             return code
     preset = load_config(SCAN_PRESET).iterations
-    stop = scan_stop(read_log(folder / "curve.jsonl"))
+    records = read_log(folder / "curve.jsonl")
+    stop = scan_stop(records)
+    said = (f"{PRESET}'s stop, {label_of(*shipped_stop())}" if stop < records[-1]["iteration"]
+            else f"the last: {PRESET}'s stop, {label_of(*shipped_stop())}, has not come")
     view = ["--front", f"--up={real_scans.SCANS[name]}", "--size", "700", "520"]
     shots = ((noisy, "input (real scan)", "input"),
              (folder / "iterations" / f"iter_{preset:05d}{noisy.suffix}", f"DDMP at {preset} (the real-scan preset)",
               f"it{preset}"),
              (folder / "iterations" / f"iter_{stop:05d}{noisy.suffix}",
-              f"DDMP at {stop} ({PRESET}'s stop, {label_of(*shipped_stop())})", "stop"))
+              f"DDMP at {stop} ({said})", "stop"))
     for mesh, title, png in shots:
         code = ddmp(["render", str(mesh), *view, "--title", f"{name}: {title}",
                      "-o", str(out / "figures" / f"real_{name}_{png}.png")])
