@@ -22,6 +22,12 @@ from .common import RESULTS, add_run_args, apply_run_args
 SCANS = {"angel": "-y", "rabbit": "y"}
 
 
+def render(name: str, mesh: Path, title: str, png: Path) -> int:
+    """``ddmp render`` of a mesh of the scan ``name``, seen from the scanner's side; the exit status."""
+    return ddmp(["render", str(mesh), "--front", f"--up={SCANS[name]}", "--size", "700", "520",
+                 "--title", f"{name}: {title}", "-o", str(png)])
+
+
 def run(name: str, quiet: bool = False, force: bool = False, results: Path = RESULTS, device=None) -> int:
     noisy = find_mesh(f"real/{name}", "noise")
     out = results / "real" / name
@@ -32,11 +38,9 @@ def run(name: str, quiet: bool = False, force: bool = False, results: Path = RES
         code = ddmp(args + ["--device", str(device)] * bool(device) + ["--quiet"] * quiet)
         if code:
             return code
-    view = ["--front", f"--up={SCANS[name]}", "--size", "700", "520"]
     for mesh, title, png in ((noisy, "input (real scan)", "input"),
                              (output, "DDMP, real-scan preset (50 iterations)", "ddmp")):
-        code = ddmp(["render", str(mesh), *view, "--title", f"{name}: {title}",
-                     "-o", str(fig / f"real_{name}_{png}.png")])
+        code = render(name, mesh, title, fig / f"real_{name}_{png}.png")
         if code:
             return code
     return 0

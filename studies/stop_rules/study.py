@@ -131,6 +131,11 @@ def key_of(rule: str) -> str:
     return KEYS.get(rule, rule)
 
 
+def label_of(rule: str, params: tuple) -> str:
+    """``"whiteness 10, -0.065"``: a rule and its setting, as the tables name them."""
+    return f"{rule} {', '.join(f'{v:g}' for v in params)}"
+
+
 def judge(curves: dict, rule: str, params: tuple, warmup: int):
     """Over those of ``{name: records}`` that record what ``rule`` reads: the worst AAD above each
     curve's best and above its fixed length, the mean share of iterations saved, and how many curves
@@ -193,7 +198,7 @@ def grid_table(out: Path, warmup: int) -> str:
             f"(within {WITHIN_BEST} deg of each curve's best, at most {OVER_FIXED} above its fixed length, at least "
             f"{100 * SAVED_AT_LEAST:.0f} % of the iterations saved on average): the least above the best in the worst "
             "case, then the most saved: "
-            + (f"**{chosen[0]} {', '.join(f'{v:g}' for v in chosen[1])}**." if chosen else "none meets both targets."))
+            + (f"**{label_of(*chosen)}**." if chosen else "none meets the targets."))
     return said + "\n\n" + markdown_table(head, lines)
 
 
@@ -260,10 +265,6 @@ def shipped_stop() -> tuple:
     return cfg.stop_rule, (cfg.stop_window, cfg.stop_tol)
 
 
-def label_of(rule: str, params: tuple) -> str:
-    return f"{rule} {', '.join(f'{v:g}' for v in params)}"
-
-
 def scan_folder(out: Path, name: str) -> Path:
     return out / "real" / name
 
@@ -281,18 +282,14 @@ def fit_scan(name: str, out: Path = OUT, iters: int = SCAN_ITERS, device=None, q
             return code
     preset = load_config(SCAN_PRESET).iterations
     records = read_log(folder / "curve.jsonl")
-    stop = scan_stop(records)
-    said = (f"{PRESET}'s stop, {label_of(*shipped_stop())}" if stop < records[-1]["iteration"]
-            else f"the last: {PRESET}'s stop, {label_of(*shipped_stop())}, has not come")
-    view = ["--front", f"--up={real_scans.SCANS[name]}", "--size", "700", "520"]
+    stop, rule = scan_stop(records), f"{PRESET}'s stop, {label_of(*shipped_stop())}"
+    said = rule if stop < records[-1]["iteration"] else f"the last: {rule}, has not come"
     shots = ((noisy, "input (real scan)", "input"),
              (folder / "iterations" / f"iter_{preset:05d}{noisy.suffix}", f"DDMP at {preset} (the real-scan preset)",
               f"it{preset}"),
-             (folder / "iterations" / f"iter_{stop:05d}{noisy.suffix}",
-              f"DDMP at {stop} ({said})", "stop"))
+             (folder / "iterations" / f"iter_{stop:05d}{noisy.suffix}", f"DDMP at {stop} ({said})", "stop"))
     for mesh, title, png in shots:
-        code = ddmp(["render", str(mesh), *view, "--title", f"{name}: {title}",
-                     "-o", str(out / "figures" / f"real_{name}_{png}.png")])
+        code = real_scans.render(name, mesh, title, out / "figures" / f"real_{name}_{png}.png")
         if code:
             return code
     return 0
@@ -329,8 +326,7 @@ def scan_table(out: Path = OUT) -> str:
 def collect(out: Path = OUT) -> str:
     warmup = load_config(PRESET).bnf_warmup
     chosen = choose(curves_of(out, "choose"), warmup)
-    reported = {**REPORTED, **({f"chosen ({chosen[0]} {', '.join(f'{v:g}' for v in chosen[1])})": chosen}
-                               if chosen else {})}
+    reported = {**REPORTED, **({f"chosen ({label_of(*chosen)})": chosen} if chosen else {})}
     lines = []
     for split, fits in FITS.items():
         for name in fits:
