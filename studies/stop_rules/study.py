@@ -1,6 +1,7 @@
 """Stopping organic fits at their best without ground truth: the fits, with every statistic a rule could read.
 
     python -m studies.stop_rules fit [--set choose|confirm] [--only ankylosaurus fertility-n0.3] [--threads 1]
+    python -m studies.stop_rules fit --preset non-cad-fast     # the same rows with the fast preset
     python -m studies.stop_rules collect
     python -m studies.stop_rules scan [--mesh angel] [--threads 1]
 
@@ -11,7 +12,9 @@ the AAD). The rows to choose a rule on (``--set choose``): Table 1's ankylosauru
 at their own noise, and the same two meshes at 0.3 mean edge lengths (about 28k-30k faces each);
 to confirm it on (``--set confirm``): nicolo (Table 1), carter and grayloc (Table 3). Each fit goes to
 ``studies/stop_rules/results/<name>-s0/``, checkpointed every 25 iterations (a stopped fit
-continues when run again; a finished one is reused).
+continues when run again; a finished one is reused). ``--preset non-cad-fast`` fits the choice rows
+with the fast preset (450 iterations) instead, into ``results/non-cad-fast/``, to see whether the
+rule chosen for the quality preset holds there too.
 
 ``collect`` writes ``results/stop_rules.md``: for every finished fit its curve's best AAD and
 iteration, the fixed-length AAD, and what the shipped loss stop returns; then every candidate rule
@@ -50,6 +53,9 @@ from studies import shared
 
 OUT = shared.results_of("stop_rules")
 PRESET, SEED = "non-cad-hq", 0
+#: the presets the study fits; the first is the one a rule is chosen for, its fits at the top of OUT,
+#: the others' in a folder of their own name
+PRESETS = (PRESET, "non-cad-fast")
 #: name -> (table, mesh, noise level or None for the row's own input)
 FITS = {
     "choose": {"ankylosaurus": (1, "ankylosaurus", None), "fertility": (1, "fertility", None),
@@ -68,14 +74,20 @@ def row_of(table: int, mesh: str, level) -> dict:
     return {**cfg, "noise_level": level, "slug": f"{cfg['slug']}-n{level}"}
 
 
-def fit_one(name: str, cfg: dict, results: Path, out: Path = OUT, device=None, progress=True, iters=None) -> dict:
+def fits_of(out: Path, preset: str = PRESET) -> Path:
+    """The folder of ``preset``'s fits."""
+    return out if preset == PRESET else out / preset
+
+
+def fit_one(name: str, cfg: dict, results: Path, out: Path = OUT, device=None, progress=True, iters=None,
+            preset: str = PRESET) -> dict:
     settings = {"seed": SEED, "early_stop": False, **({"iterations": iters} if iters else {})}   # the whole curve
 
     def run(checkpoint):
-        return rows.fit_row(cfg, preset=PRESET, device=device, progress=progress, results=results,
+        return rows.fit_row(cfg, preset=preset, device=device, progress=progress, results=results,
                             checkpoint=checkpoint, checkpoint_every=25, **settings)
-    folder = out / (f"{name}-s{SEED}" if iters is None else f"{name}-it{iters}-s{SEED}")
-    metrics, _ = fit_into(folder, run, stem=f"{name}_{PRESET}", reuse=True, keep_mesh=False)
+    folder = fits_of(out, preset) / (f"{name}-s{SEED}" if iters is None else f"{name}-it{iters}-s{SEED}")
+    metrics, _ = fit_into(folder, run, stem=f"{name}_{preset}", reuse=True, keep_mesh=False)
     return metrics
 
 
@@ -167,10 +179,10 @@ def choose(curves: dict, warmup: int):
     return min(ok)[2:] if ok else None
 
 
-def curves_of(out: Path, split: str) -> dict:
+def curves_of(out: Path, split: str, preset: str = PRESET) -> dict:
     found = {}
     for name in FITS[split]:
-        folder = out / f"{name}-s{SEED}"
+        folder = fits_of(out, preset) / f"{name}-s{SEED}"
         if finished(folder) is not None and (folder / "curve.jsonl").is_file():
             found[name] = read_log(folder / "curve.jsonl")
     return found
@@ -323,14 +335,13 @@ def scan_table(out: Path = OUT) -> str:
     return markdown_table(head, lines)
 
 
-def collect(out: Path = OUT) -> str:
-    warmup = load_config(PRESET).bnf_warmup
-    chosen = choose(curves_of(out, "choose"), warmup)
-    reported = {**REPORTED, **({f"chosen ({label_of(*chosen)})": chosen} if chosen else {})}
+def fits_table(out: Path, preset: str, warmup: int, reported: dict, splits=tuple(FITS)) -> str:
+    """The fits of ``preset`` in ``splits``: each one's best and fixed-length AAD, and what each rule
+    of ``reported`` returns."""
     lines = []
-    for split, fits in FITS.items():
-        for name in fits:
-            folder = out / f"{name}-s{SEED}"
+    for split in splits:
+        for name in FITS[split]:
+            folder = fits_of(out, preset) / f"{name}-s{SEED}"
             if finished(folder) is None or not (folder / "curve.jsonl").is_file():
                 lines.append([name, split, "not run"] + [""] * (1 + 3 * len(reported)))
                 continue
@@ -338,6 +349,35 @@ def collect(out: Path = OUT) -> str:
     head = ["fit", "split", "curve's best (AAD deg at iteration)", "fixed length"]
     for label in reported:
         head += [label, "- best", "saved"]
+    return markdown_table(head, lines)
+
+
+def other_preset(out: Path, preset: str) -> str:
+    """``preset``'s fits under the quality preset's shipped stop, then the whiteness settings judged on them."""
+    warmup = load_config(preset).bnf_warmup
+    shipped = shipped_stop()
+    reported = {f"{PRESET}'s stop ({label_of(*shipped)})": shipped, "residual white": REPORTED["residual white"]}
+    curves = curves_of(out, "choose", preset)
+    lines = []
+    for params in GRID["whiteness"]:
+        j = judge(curves, "whiteness", params, warmup)
+        if j is not None:
+            lines.append([label_of("whiteness", params), f"{j['best']:+.2f}", f"{j['fixed']:+.2f}",
+                          f"{100 * j['saved']:.0f} %", str(j["n"])])
+    chosen = choose(curves, warmup) if curves else None
+    cfg = load_config(preset)
+    said = (f"Generated with the rest from `python -m studies.stop_rules fit --preset {preset}` ({cfg.iterations} "
+            f"iterations, seed {SEED}; the AAD for scoring only). The rule chosen on these fits alone, as for "
+            f"{PRESET}: " + (f"**{label_of(*chosen)}**." if chosen else "none meets the targets.") + "\n\n")
+    return (said + fits_table(out, preset, warmup, reported, ("choose",)) + "\n"
+            + markdown_table(["whiteness setting", "worst above best", "above fixed", "saved", "fits"], lines))
+
+
+def collect(out: Path = OUT) -> str:
+    warmup = load_config(PRESET).bnf_warmup
+    chosen = choose(curves_of(out, "choose"), warmup)
+    reported = {**REPORTED, **({f"chosen ({label_of(*chosen)})": chosen} if chosen else {})}
+    others = "".join(f"\n## The same study with {preset}\n\n" + other_preset(out, preset) for preset in PRESETS[1:])
     white = REPORTED["residual white"][1]
     return ("# Stopping organic fits at their best\n\nGenerated by `python -m studies.stop_rules collect` from the "
             f"fits of `python -m studies.stop_rules fit` ({PRESET}, seed {SEED}; the AAD is read for scoring "
@@ -345,7 +385,8 @@ def collect(out: Path = OUT) -> str:
             f"{EARLY_STOP['stop_window']}, tol {EARLY_STOP['stop_tol']}) and the residual's whiteness (`stop_rule: "
             f"whiteness`, window {white[0]}, tol {white[1]:g}: the first sample where the neighbour correlation of "
             "the output's residual is at most 0). \"not recorded\": the fit was made before the statistic was.\n\n"
-            + markdown_table(head, lines) + "\n## Every candidate rule\n\n" + grid_table(out, warmup)
+            + fits_table(out, PRESET, warmup, reported) + "\n## Every candidate rule\n\n" + grid_table(out, warmup)
+            + others
             + "\n## The loss rules on the quality study's organic fits\n\nThe quality preset's fits of "
             "`studies/quality/` (the same preset, bf16 on AMX Xeons, seeds 0 and 1) recorded the loss but not the "
             "other statistics, so only the loss rules replay on them.\n\n" + earlier_table(warmup)
@@ -361,6 +402,7 @@ def main(argv=None) -> int:
     ap.add_argument("--mesh", choices=real_scans.SCANS, action="append", help="scan: which (default: both)")
     ap.add_argument("--set", choices=tuple(FITS), default="choose", help="which fits (fit)")
     ap.add_argument("--only", nargs="+", metavar="NAME", help="only these fits (fit)")
+    ap.add_argument("--preset", choices=PRESETS, default=PRESET, help=f"which preset's fits (fit; default {PRESET})")
     args = apply_run_args(add_run_args(shared.add_out_arg(ap, OUT)).parse_args(argv))
     args.out = Path(args.out).resolve()
     if args.stage == "fit":
@@ -371,7 +413,7 @@ def main(argv=None) -> int:
             return 2
         for name, (table, mesh, level) in todo.items():
             m = fit_one(name, row_of(table, mesh, level), args.results, args.out, args.device, not args.quiet,
-                        args.iters)
+                        args.iters, args.preset)
             print(f"{name}: AAD {m['output_aad_deg']:.2f} deg, {m['s_per_iteration']} s per iteration", flush=True)
     if args.stage == "scan":
         for name in args.mesh or real_scans.SCANS:

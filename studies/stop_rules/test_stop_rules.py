@@ -46,6 +46,29 @@ def test_a_fit_records_the_statistics_and_collect_reads_its_curve(results, out, 
     assert f"**whiteness {', '.join(f'{v:g}' for v in params)}**" in stop_rules.collect(out)
 
 
+def test_the_fast_preset_fits_into_its_own_folder_and_is_judged_by_the_quality_preset_stop(results, out, data,
+                                                                                            monkeypatch):
+    monkeypatch.setattr(stop_rules, "FITS", {"choose": {"twelve-n0.3": (3, "twelve", 0.3)}, "confirm": {}})
+    assert stop_rules.main(["fit", "--preset", "non-cad-fast", "--iters", "20", "--results", str(results),
+                            "--out", str(out), "--quiet"]) == 0
+    m = json.loads((out / "non-cad-fast" / "twelve-n0.3-it20-s0" / "metrics.json").read_text())
+    assert m["preset"] == "non-cad-fast" and m["iterations"] == 20 and not (out / "twelve-n0.3-it20-s0").exists()
+    # a made-up finished fast fit: best at 200, ending 0.2 above; its residual reaches -0.065 at 250
+    done = out / "non-cad-fast" / "twelve-n0.3-s0"
+    done.mkdir()
+    done.joinpath("curve.jsonl").write_text("".join(
+        json.dumps({"iteration": i, "loss": 1.0, "aad_deg": 5 + abs(i - 200) / 1250,
+                    "residual_corr": (185 - i) / 1000}) + "\n" for i in [1, *range(10, 451, 10)]))
+    done.joinpath("metrics.json").write_text(json.dumps({"iterations": 450, "output_aad_deg": 5.2}))
+    text = stop_rules.collect(out)
+    section = text.split("## The same study with non-cad-fast")[1]
+    line = [x for x in section.splitlines() if x.startswith("| twelve-n0.3 ")][0]
+    cells = [c.strip() for c in line.split("|")[1:-1]]
+    assert cells[2:4] == ["5.00 at 200", "5.20 at 450"]
+    assert cells[4:7] == ["5.04 at 250", "+0.04", "44 %"]           # the quality preset's own stop, replayed
+    assert "| whiteness 10, -0.065 | +0.04 | -0.16 | 44 % | 1 |" in section
+
+
 def test_scan_fits_past_the_preset_and_renders_both_points(tmp_path, out, monkeypatch):
     import numpy as np
 
