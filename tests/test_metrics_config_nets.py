@@ -52,7 +52,8 @@ def test_presets_have_the_paper_values():
     for fast, base, iterations in (("cad-fast", cad, 450), ("non-cad-fast", non, 450)):
         f = load_config(fast)
         assert f.replace(iterations=1000, lr_schedule="constant", lr_final=base.lr_final, preset=base.preset,
-                         precision="fp32") == base
+                         precision="fp32", stop_rule=base.stop_rule, stop_window=base.stop_window,
+                         stop_tol=base.stop_tol) == base
         assert (f.iterations, f.lr_schedule, f.precision) == (iterations, "cosine", "auto")
     # the paper's presets stay in fp32, for reproduction
     assert cad.precision == non.precision == load_config("real-scan").precision == "fp32"

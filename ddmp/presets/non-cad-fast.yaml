@@ -9,3 +9,10 @@ lr_final: 0.1
 # bf16 where the chip has it (AMX-BF16, or CUDA 8.0+); fp32 elsewhere. Within 0.05 deg of fp32 on fandisk
 # and block, cad-fast and cad, one seed each (studies/bf16/results/bf16.md).
 precision: auto
+# non-cad-hq's stop (the residual's neighbour correlation at most -0.065), measured on the same four
+# organic fits with this preset: within 0.03 deg of each curve's best, never above the fixed 450;
+# it saves 14 % on average, most where the noise is high and the curve turns before 450
+# (studies/stop_rules/); --no-early-stop fits all 450.
+stop_rule: whiteness
+stop_window: 10
+stop_tol: -0.065

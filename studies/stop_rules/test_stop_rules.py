@@ -116,3 +116,20 @@ def test_the_quality_preset_stops_by_the_rule_the_committed_fits_choose():
         pytest.skip("the committed choice fits are not all there")
     chosen = stop_rules.choose(curves, cfg.bnf_warmup)
     assert chosen == (cfg.stop_rule, (cfg.stop_window, cfg.stop_tol))
+
+
+def test_the_fast_preset_ships_the_quality_preset_stop_where_its_own_fits_show_it_holds():
+    """non-cad-fast stops by non-cad-hq's rule, and on the committed fast fits that rule returns
+    within the study's margins of each curve's best and of its fixed 450 (it is not chosen on them:
+    their curves end too near their best for 30 % to be saved)."""
+    import pytest
+
+    from ddmp.config import load_config
+    fast, hq = load_config("non-cad-fast"), load_config("non-cad-hq")
+    assert (fast.stop_rule, fast.stop_window, fast.stop_tol) == (hq.stop_rule, hq.stop_window, hq.stop_tol)
+    assert load_config("non-cad-fast", early_stop=False).stop_window == 0 and load_config("cad-fast").stop_window == 0
+    curves = stop_rules.curves_of(stop_rules.OUT, "choose", "non-cad-fast")
+    if len(curves) < len(stop_rules.FITS["choose"]):
+        pytest.skip("the committed fast fits are not all there")
+    j = stop_rules.judge(curves, fast.stop_rule, (fast.stop_window, fast.stop_tol), fast.bnf_warmup)
+    assert j["n"] == len(curves) and j["best"] <= stop_rules.WITHIN_BEST and j["fixed"] <= stop_rules.OVER_FIXED
