@@ -33,6 +33,9 @@ fixed-length fit, bit for bit), or stops once its statistic has not reached a ne
 ``patience`` samples and returns the output of the sample where it was lowest (``wmv``,
 ``face_turn``, ``normal_turn``: the best sample of the fixed-length fit, exactly, where the fit
 keeps that sample's output).
+
+The rules, their replay and the choice are in :mod:`studies.stop_rules.rules`; the real scans in
+:mod:`studies.stop_rules.scan`; this module fits the rows and writes the tables.
 """
 from __future__ import annotations
 
@@ -40,19 +43,32 @@ import argparse
 import sys
 from pathlib import Path
 
-from ddmp.apps.cli import main as ddmp
 from ddmp.config import EARLY_STOP, load_config
 from ddmp.errors import InputError
-from ddmp.io.data import find_mesh
 from ddmp.io.files import markdown_table, write_text_atomic
 from ddmp.run.folder import finished, fit_into, read_log
-from ddmp.run.stopping import KEYS
 from experiments import real_scans, rows
 from experiments.common import add_run_args, apply_run_args
 from studies import shared
 
+from .rules import (
+    GRID,
+    OVER_FIXED,
+    PRESET,
+    SAVED_AT_LEAST,
+    WITHIN_BEST,
+    choose,
+    judge,
+    key_of,
+    label_of,
+    outcome,
+    replay,
+    shipped_stop,
+)
+from .scan import SCAN_ITERS, SCAN_PRESET, fit_scan, scan_table
+
 OUT = shared.results_of("stop_rules")
-PRESET, SEED = "non-cad-hq", 0
+SEED = 0
 #: the presets the study fits; the first is the one a rule is chosen for, its fits at the top of OUT,
 #: the others' in a folder of their own name
 PRESETS = (PRESET, "non-cad-fast")
@@ -89,94 +105,6 @@ def fit_one(name: str, cfg: dict, results: Path, out: Path = OUT, device=None, p
     folder = fits_of(out, preset) / (f"{name}-s{SEED}" if iters is None else f"{name}-it{iters}-s{SEED}")
     metrics, _ = fit_into(folder, run, stem=f"{name}_{preset}", reuse=True, keep_mesh=False)
     return metrics
-
-
-def outcome(records: list) -> dict:
-    """A finished curve's best AAD and its iteration, its last iteration and the AAD there."""
-    aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
-    best = min(aad, key=aad.get)
-    last = records[-1]["iteration"]
-    return {"aad": aad, "best_it": best, "best": aad[best], "last": last, "full": aad[last]}
-
-
-def stop_at_minimum(records: list, key: str, patience: int, warmup: int):
-    """``(stop, returned)``: the first sample after ``warmup`` at which ``key`` has not reached a
-    new minimum for ``patience`` samples, and the sample of that minimum (the last sample and its
-    minimum where it never stops)."""
-    best_it, best, since = None, float("inf"), 0
-    samples = [r for r in records if key in r and r["iteration"] > warmup]
-    for r in samples:
-        if r[key] < best:
-            best_it, best, since = r["iteration"], r[key], 0
-        else:
-            since += 1
-            if since >= patience:
-                return r["iteration"], best_it
-    return records[-1]["iteration"], best_it if best_it is not None else records[-1]["iteration"]
-
-
-def replay(records: list, rule: str, params: tuple, warmup: int):
-    """``(stop, returned)`` iterations of ``rule`` with ``params`` on a finished fit's records."""
-    if rule in ("loss", "movement", "whiteness"):
-        window, tol = params
-        it = shared.stop_iteration(records, window, tol, warmup, rule)
-        return it, it
-    (patience,) = params
-    return stop_at_minimum(records, rule, patience, warmup)
-
-
-#: the candidate rules and their settings
-GRID = {
-    "loss": [(w, t) for w in (100, 150, 200, 300) for t in (0.005, 0.01, 0.02, 0.03)],
-    "movement": [(w, t) for w in (100, 200) for t in (5e-5, 1e-4, 2e-4, 5e-4)],
-    "whiteness": [(w, t) for w in (10, 30)
-                  for t in (-0.08, -0.07, -0.065, -0.06, -0.055, -0.05, -0.04, -0.03, -0.02, -0.01, 0.0, 0.02)],
-    "wmv": [(p,) for p in (5, 10, 20, 30)],
-    "face_turn": [(p,) for p in (5, 10, 20, 30)],
-    "normal_turn": [(p,) for p in (5, 10, 20, 30)],
-}
-WITHIN_BEST, OVER_FIXED, SAVED_AT_LEAST = 0.05, 0.05, 0.30      # deg, deg, mean share: the study's targets
-
-
-def key_of(rule: str) -> str:
-    """The record field ``rule`` reads."""
-    return KEYS.get(rule, rule)
-
-
-def label_of(rule: str, params: tuple) -> str:
-    """``"whiteness 10, -0.065"``: a rule and its setting, as the tables name them."""
-    return f"{rule} {', '.join(f'{v:g}' for v in params)}"
-
-
-def judge(curves: dict, rule: str, params: tuple, warmup: int):
-    """Over those of ``{name: records}`` that record what ``rule`` reads: the worst AAD above each
-    curve's best and above its fixed length, the mean share of iterations saved, and how many curves
-    (``None`` where none records it: a fit made before the statistic was)."""
-    above_best, above_fixed, saved = [], [], []
-    for records in curves.values():
-        if not any(key_of(rule) in r for r in records):
-            continue
-        aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
-        stop, returned = replay(records, rule, params, warmup)
-        last = records[-1]["iteration"]
-        above_best.append(aad[returned] - min(aad.values()))
-        above_fixed.append(aad[returned] - aad[last])
-        saved.append(1 - stop / last)
-    if not saved:
-        return None
-    return {"best": max(above_best), "fixed": max(above_fixed), "saved": sum(saved) / len(saved), "n": len(saved)}
-
-
-def choose(curves: dict, warmup: int):
-    """Among the settings that meet the three targets on every curve, the one that returns the
-    least above each curve's best (its worst case), then the one that saves the most; ``None``
-    where none meets them. The margin comes first because the rule must hold on meshes it was not
-    chosen on; the saving is a target to meet, not the thing to maximise."""
-    ok = [(round(j["best"], 6), -j["saved"], rule, params) for rule, grid in GRID.items() for params in grid
-          for j in [judge(curves, rule, params, warmup)]
-          if j is not None and j["n"] == len(curves) and j["best"] <= WITHIN_BEST and j["fixed"] <= OVER_FIXED
-          and j["saved"] >= SAVED_AT_LEAST]
-    return min(ok)[2:] if ok else None
 
 
 def curves_of(out: Path, split: str, preset: str = PRESET) -> dict:
@@ -264,75 +192,6 @@ def earlier_table(warmup: int, quality: Path = rows.QUALITY_FITS) -> str:
                       f"{100 * j['saved']:.0f} %"])
     grid = markdown_table(["rule", "setting", "worst above best", "above fixed", "saved"], lines)
     return fits + "\n" + grid
-
-
-#: the real scans: fitted with their preset to SCAN_ITERS, the mesh kept every SCAN_EVERY iterations,
-#: and stopped (in the replay) by the quality preset's own rule
-SCAN_PRESET, SCAN_ITERS, SCAN_EVERY = "real-scan", 300, 10
-
-
-def shipped_stop() -> tuple:
-    """``(rule, (window, tol))``: the stop that the quality preset has on."""
-    cfg = load_config(PRESET)
-    return cfg.stop_rule, (cfg.stop_window, cfg.stop_tol)
-
-
-def scan_folder(out: Path, name: str) -> Path:
-    return out / "real" / name
-
-
-def fit_scan(name: str, out: Path = OUT, iters: int = SCAN_ITERS, device=None, quiet: bool = False) -> int:
-    """Fit the real scan ``name`` (resumed from its checkpoint, reused where finished) and render it
-    at the preset's 50 iterations and where :func:`shipped_stop` stops it; the exit status."""
-    noisy = find_mesh(f"real/{name}", "noise")
-    folder = scan_folder(out, name)
-    if finished(folder) is None:
-        code = ddmp(["denoise", str(noisy), "--preset", SCAN_PRESET, "--iters", str(iters), "--no-early-stop",
-                     "--save-every", str(SCAN_EVERY), "--checkpoint-every", "25", "-o", str(folder)]
-                    + ["--device", str(device)] * bool(device) + ["--quiet"] * quiet)
-        if code:
-            return code
-    preset = load_config(SCAN_PRESET).iterations
-    records = read_log(folder / "curve.jsonl")
-    stop, rule = scan_stop(records), f"{PRESET}'s stop, {label_of(*shipped_stop())}"
-    said = rule if stop < records[-1]["iteration"] else f"the last: {rule}, has not come"
-    shots = ((noisy, "input (real scan)", "input"),
-             (folder / "iterations" / f"iter_{preset:05d}{noisy.suffix}", f"DDMP at {preset} (the real-scan preset)",
-              f"it{preset}"),
-             (folder / "iterations" / f"iter_{stop:05d}{noisy.suffix}", f"DDMP at {stop} ({said})", "stop"))
-    for mesh, title, png in shots:
-        code = real_scans.render(name, mesh, title, out / "figures" / f"real_{name}_{png}.png")
-        if code:
-            return code
-    return 0
-
-
-def scan_stop(records: list) -> int:
-    """Where :func:`shipped_stop` stops a scan's curve (its last iteration where it does not)."""
-    rule, params = shipped_stop()
-    return replay(records, rule, params, load_config(SCAN_PRESET).bnf_warmup)[1]
-
-
-def scan_table(out: Path = OUT) -> str:
-    """Each fitted scan: its size, the residual's correlation at the preset's end, and where the rules stop."""
-    preset = load_config(SCAN_PRESET).iterations
-    lines = []
-    for name in real_scans.SCANS:
-        folder = scan_folder(out, name)
-        metrics = finished(folder)
-        if metrics is None:
-            lines.append([name, "not run", "", "", ""])
-            continue
-        records = read_log(folder / "curve.jsonl")
-        rho = {r["iteration"]: r["residual_corr"] for r in records if "residual_corr" in r}
-        stop = scan_stop(records)
-        last = records[-1]["iteration"]
-        said = f"{stop} (rho {rho[stop]:+.3f})" if stop < last else f"no stop by {last} (rho {rho[last]:+.3f})"
-        ran = f"{metrics.get('machine', '')}, {metrics['threads']} thread(s), {metrics.get('precision', '')}"
-        lines.append([name, f"{metrics['n_faces']}", f"{rho[preset]:+.3f}", said, ran])
-    # no speed: these fits share the machine with others (their wall time is not a timing)
-    head = ["scan", "faces", f"rho at {preset} (the preset's end)", f"{label_of(*shipped_stop())} stops at", "machine"]
-    return markdown_table(head, lines)
 
 
 def fits_table(out: Path, preset: str, warmup: int, reported: dict, splits=tuple(FITS)) -> str:

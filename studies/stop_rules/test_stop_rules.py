@@ -76,6 +76,7 @@ def test_scan_fits_past_the_preset_and_renders_both_points(tmp_path, out, monkey
     from ddmp.noise import gaussian_noise
     from ddmp.run.entry import denoise
     from ddmp.shapes import flanged_ring
+    from studies.stop_rules.scan import scan_stop
     V, F = flanged_ring(16)
     scan = tmp_path / "data" / "real" / "angel" / "angel_noise.obj"
     scan.parent.mkdir(parents=True)
@@ -85,7 +86,7 @@ def test_scan_fits_past_the_preset_and_renders_both_points(tmp_path, out, monkey
     folder = out / "real" / "angel"
     records = [json.loads(x) for x in (folder / "curve.jsonl").read_text().splitlines()]
     assert records[-1]["iteration"] == 130 and all("residual_corr" in r for r in records if r["iteration"] % 10 == 0)
-    stop = stop_rules.scan_stop(records)
+    stop = scan_stop(records)
     assert 110 <= stop <= 130                          # never inside E_bnf's warm-up (100) and its window
     for png in ("input", "it50", "stop"):
         assert (out / "figures" / f"real_angel_{png}.png").stat().st_size > 1000
