@@ -134,3 +134,21 @@ def test_the_fast_preset_ships_the_quality_preset_stop_where_its_own_fits_show_i
         pytest.skip("the committed fast fits are not all there")
     j = stop_rules.judge(curves, fast.stop_rule, (fast.stop_window, fast.stop_tol), fast.bnf_warmup)
     assert j["n"] == len(curves) and j["best"] <= stop_rules.WITHIN_BEST and j["fixed"] <= stop_rules.OVER_FIXED
+
+
+def test_a_held_out_mesh_is_decimated_renoised_and_reported(results, out, data, monkeypatch):
+    from ddmp.io.meshfile import load
+    from ddmp.metrics import evaluate
+    from studies.stop_rules import heldout
+    monkeypatch.setattr(heldout, "HELDOUT", {"twelve-60": ("twelve", 0.2)})
+    monkeypatch.setattr(heldout, "FACES", 60)          # the test data's twelve has 94
+    assert stop_rules.main(["heldout", "--iters", "20", "--out", str(out), "--quiet", "--threads", "1"]) == 0
+    noisy, gt = (load(out / "heldout" / "inputs" / f"twelve-60_{k}.obj") for k in ("noise", "gt"))
+    assert len(gt.F) == 60 and (noisy.F == gt.F).all() and len(gt.V) == gt.F.max() + 1   # none unreferenced
+    m = json.loads((out / "heldout" / "twelve-60" / "metrics.json").read_text())
+    assert m["preset"] == "non-cad-hq" and m["iterations"] == 20 and m["seed"] == 0 and m["n_faces"] == 60
+    assert abs(m["input_aad_deg"] - evaluate(noisy.V, noisy.F, gt.V, gt.F)["aad_deg"]) < 1e-6
+    line = [x for x in stop_rules.collect(out).splitlines() if x.startswith("| twelve-60 ")][0]
+    cells = [c.strip() for c in line.split("|")[1:-1]]
+    assert cells[1:3] == ["twelve, 60 faces, noise 0.2", f"{m['input_aad_deg']:.2f}"]
+    assert cells[4] == f"{m['output_aad_deg']:.2f} at 20"            # the fixed length: its last sample

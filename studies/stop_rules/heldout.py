@@ -1,0 +1,68 @@
+"""Held-out organic meshes: the rule checked on inputs it was not chosen on, small enough to fit in a
+session. Each is a confirm mesh's ground truth decimated (``igl.decimate``) to :data:`FACES` faces,
+with Gaussian noise along its normals, fitted with the quality preset for its full length."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import igl
+import numpy as np
+
+from ddmp.apps.cli import main as ddmp
+from ddmp.io.data import find_mesh
+from ddmp.io.meshfile import load, save
+from ddmp.noise import gaussian_noise
+from ddmp.run.folder import finished, read_log
+
+from .rules import PRESET
+
+#: name -> (the mesh whose ground truth is decimated, noise level in mean edge lengths)
+HELDOUT = {"nicolo-15k": ("nicolo", 0.3), "carter-15k": ("carter", 0.2)}
+FACES, SEED = 15000, 0
+
+
+def folder_of(out: Path, name: str) -> Path:
+    return out / "heldout" / name
+
+
+def make_input(name: str, out: Path) -> tuple[Path, Path]:
+    """``(noisy, gt)`` OBJ files of held-out mesh ``name``, made once into ``heldout/inputs/``
+    (derived from ../shared's meshes, so never committed)."""
+    mesh, level = HELDOUT[name]
+    where = out / "heldout" / "inputs"
+    gt, noisy = where / f"{name}_gt.obj", where / f"{name}_noise.obj"
+    if not noisy.is_file():
+        full = load(find_mesh(mesh, "gt"))
+        U, G, _, _ = igl.decimate(np.asfortranarray(full.V, dtype=np.float64),
+                                  np.asfortranarray(full.F, dtype=np.int32), FACES)
+        V, F, *_ = igl.remove_unreferenced(U, G)
+        where.mkdir(parents=True, exist_ok=True)
+        save(gt, V, F)
+        save(noisy, gaussian_noise(V, F, level, seed=SEED), F)
+    return noisy, gt
+
+
+def fit_heldout(name: str, out: Path, iters: int | None = None, device=None, quiet: bool = False,
+                threads: int | None = None) -> int:
+    """Fit held-out mesh ``name`` with the quality preset, its whole curve (``--no-early-stop``),
+    resumed from its checkpoint where one is there; the exit status."""
+    noisy, gt = make_input(name, out)
+    folder = folder_of(out, name)
+    if finished(folder) is not None:
+        return 0
+    args = ["denoise", str(noisy), "--gt", str(gt), "--preset", PRESET, "--seed", str(SEED), "--no-early-stop",
+            "--checkpoint-every", "25", "-o", str(folder)]
+    args += ["--iters", str(iters)] * bool(iters) + ["--device", str(device)] * bool(device)
+    args += ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet
+    return ddmp(args)
+
+
+def curves(out: Path) -> dict:
+    """``{name: (metrics, records)}`` of the held-out fits that have finished."""
+    found = {}
+    for name in HELDOUT:
+        folder = folder_of(out, name)
+        metrics = finished(folder)
+        if metrics is not None and (folder / "curve.jsonl").is_file():
+            found[name] = (metrics, read_log(folder / "curve.jsonl"))
+    return found
