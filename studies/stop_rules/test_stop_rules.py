@@ -152,3 +152,19 @@ def test_a_held_out_mesh_is_decimated_renoised_and_reported(results, out, data, 
     cells = [c.strip() for c in line.split("|")[1:-1]]
     assert cells[1:3] == ["twelve, 60 faces, noise 0.2", f"{m['input_aad_deg']:.2f}"]
     assert cells[4] == f"{m['output_aad_deg']:.2f} at 20"            # the fixed length: its last sample
+
+
+def test_the_quality_preset_stop_holds_on_the_committed_held_out_fits():
+    """On the held-out fits (no rule was chosen on them), non-cad-hq's stop returns within the
+    study's margins of each curve's best and of its fixed length."""
+    import pytest
+
+    from ddmp.config import load_config
+    from studies.stop_rules import heldout
+    done = heldout.curves(stop_rules.OUT)
+    if len(done) < len(heldout.HELDOUT):
+        pytest.skip("the committed held-out fits are not all there")
+    cfg = load_config("non-cad-hq")
+    j = stop_rules.judge({n: r for n, (_, r) in done.items()}, cfg.stop_rule, (cfg.stop_window, cfg.stop_tol),
+                         cfg.bnf_warmup)
+    assert j["n"] == len(done) and j["best"] <= stop_rules.WITHIN_BEST and j["fixed"] <= stop_rules.OVER_FIXED
