@@ -241,3 +241,16 @@ def test_the_low_memory_command_runs_itself_again_with_huge_pages(pair, tmp_path
     code, _, err = cli("denoise", noisy, "--low-memory", "--iters", 1, "--quiet", "-o", tmp_path / "off")
     assert code == 0, err
     assert json.loads((tmp_path / "off" / "metrics.json").read_text())["huge_pages"] is False
+
+
+def test_finished_curve_reads_only_a_finished_run_with_its_curve(tmp_path):
+    from ddmp.run.folder import finished_curve
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "curve.jsonl").write_text('{"iteration": 10, "loss": 1.5}\n{"iteration": 20, "loss": 1.0}\n')
+    assert finished_curve(run) is None                                  # no metrics.json: not finished
+    (run / "metrics.json").write_text('{"iterations": 20}')
+    assert finished_curve(run) == [{"iteration": 10, "loss": 1.5}, {"iteration": 20, "loss": 1.0}]
+    (run / "curve.jsonl").unlink()
+    (run / "log.jsonl").write_text('{"iteration": 1, "loss": 2.0}\n')
+    assert finished_curve(run) is None                                  # finished, but no curve kept

@@ -3,7 +3,7 @@
 A run folder holds the denoised mesh, ``metrics.json``, ``curve.jsonl``, ``config.yaml``
 (:meth:`ddmp.run.result.DenoiseResult.save`), while it runs ``checkpoint.pt``, and for the command
 line ``log.jsonl``. :func:`fit_into` is used by ``ddmp denoise``, ``ddmp batch`` and every
-experiments script; :func:`read_log` reads any run folder back.
+experiments script; :func:`read_log` reads any run folder back, :func:`finished_curve` a finished one's curve.
 """
 from __future__ import annotations
 
@@ -29,6 +29,14 @@ def finished(folder: PathLike, want: Optional[dict] = None) -> Optional[dict]:
     except json.JSONDecodeError:
         return None
     return metrics if all(metrics.get(k) == v for k, v in (want or {}).items()) else None
+
+
+def finished_curve(folder: PathLike) -> Optional[list]:
+    """The records of the finished run in ``folder`` (its ``curve.jsonl``, every 10th iteration), or
+    ``None`` where it has not finished (:func:`finished`) or kept no curve."""
+    if finished(folder) is None or not (Path(folder) / "curve.jsonl").is_file():
+        return None
+    return read_log(Path(folder) / "curve.jsonl")
 
 
 def fit_into(folder: PathLike, fit: Callable, *, stem: str, suffix: str = ".obj", reuse: bool = False,

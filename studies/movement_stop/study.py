@@ -27,7 +27,7 @@ from pathlib import Path
 
 from ddmp.config import EARLY_STOP, load_config
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.run.folder import finished, fit_into, read_log
+from ddmp.run.folder import finished_curve, fit_into
 from experiments import rows
 from experiments.common import add_run_args, apply_run_args
 from studies import shared
@@ -76,11 +76,8 @@ def the_fits(out: Path) -> list:
     """``(mesh, preset, seed, paper AAD, warm-up, records)`` of every finished fit with moves."""
     found = []
     for cfg in the_rows():
-        folder = run_dir(cfg, out)
-        if finished(folder) is None or not (folder / "curve.jsonl").is_file():
-            continue
-        records = read_log(folder / "curve.jsonl")
-        if not any("move" in r for r in records):
+        records = finished_curve(run_dir(cfg, out))
+        if records is None or not any("move" in r for r in records):
             continue
         preset = shared.HQ_PRESET[cfg["preset"]]
         found.append((cfg["mesh"], preset, SEED, rows.paper_aad(cfg), load_config(preset).bnf_warmup, records))

@@ -12,7 +12,7 @@ from ddmp.apps.cli import main as ddmp
 from ddmp.io.data import find_mesh
 from ddmp.io.meshfile import load, save
 from ddmp.noise import gaussian_noise
-from ddmp.run.folder import finished, read_log
+from ddmp.run.folder import finished, finished_curve
 
 from .rules import PRESET
 
@@ -46,10 +46,10 @@ def fit_heldout(name: str, out: Path, iters: int | None = None, device=None, qui
                 threads: int | None = None) -> int:
     """Fit held-out mesh ``name`` with the quality preset, its whole curve (``--no-early-stop``),
     resumed from its checkpoint where one is there; the exit status."""
-    noisy, gt = make_input(name, out)
     folder = folder_of(out, name)
     if finished(folder) is not None:
-        return 0
+        return 0                        # reused: its inputs need not be made again
+    noisy, gt = make_input(name, out)
     args = ["denoise", str(noisy), "--gt", str(gt), "--preset", PRESET, "--seed", str(SEED), "--no-early-stop",
             "--checkpoint-every", "25", "-o", str(folder)]
     args += ["--iters", str(iters)] * bool(iters) + ["--device", str(device)] * bool(device)
@@ -61,8 +61,7 @@ def curves(out: Path) -> dict:
     """``{name: (metrics, records)}`` of the held-out fits that have finished."""
     found = {}
     for name in HELDOUT:
-        folder = folder_of(out, name)
-        metrics = finished(folder)
-        if metrics is not None and (folder / "curve.jsonl").is_file():
-            found[name] = (metrics, read_log(folder / "curve.jsonl"))
+        records = finished_curve(folder_of(out, name))
+        if records is not None:
+            found[name] = (finished(folder_of(out, name)), records)
     return found

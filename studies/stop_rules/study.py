@@ -51,7 +51,7 @@ from pathlib import Path
 from ddmp.config import EARLY_STOP, load_config
 from ddmp.errors import InputError
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.run.folder import finished, fit_into, read_log
+from ddmp.run.folder import finished_curve, fit_into
 from experiments import real_scans, rows
 from experiments.common import add_run_args, apply_run_args
 from studies import shared
@@ -116,9 +116,9 @@ def fit_one(name: str, cfg: dict, results: Path, out: Path = OUT, device=None, p
 def curves_of(out: Path, split: str, preset: str = PRESET) -> dict:
     found = {}
     for name in FITS[split]:
-        folder = fits_of(out, preset) / f"{name}-s{SEED}"
-        if finished(folder) is not None and (folder / "curve.jsonl").is_file():
-            found[name] = read_log(folder / "curve.jsonl")
+        records = finished_curve(fits_of(out, preset) / f"{name}-s{SEED}")
+        if records is not None:
+            found[name] = records
     return found
 
 
@@ -153,6 +153,13 @@ REPORTED = {"shipped loss stop": ("loss", (EARLY_STOP["stop_window"], EARLY_STOP
             "residual white": ("whiteness", (10, 0.0))}
 
 
+def shipped_and_white() -> dict:
+    """The rules a line of another preset's or a held-out fit reports: the quality preset's shipped
+    stop, and the residual's white point."""
+    shipped = shipped_stop()
+    return {f"{PRESET}'s stop ({label_of(*shipped)})": shipped, "residual white": REPORTED["residual white"]}
+
+
 def fit_line(records: list, warmup: int, reported: dict = REPORTED) -> list:
     """A finished fit's cells: its best and fixed-length AAD, then for each rule of ``reported``
     the AAD it returns and where, that minus the best, and the iterations it saves."""
@@ -178,8 +185,9 @@ def earlier_curves(quality: Path = rows.QUALITY_FITS) -> dict:
     found = {}
     for mesh in EARLIER_MESHES:
         for folder in sorted((quality / mesh).glob(f"{shared.PRESET_CANDIDATE}-s*")):
-            if finished(folder) is not None and (folder / "curve.jsonl").is_file():
-                found[f"{mesh} {folder.name.rsplit('-', 1)[1]}"] = read_log(folder / "curve.jsonl")
+            records = finished_curve(folder)
+            if records is not None:
+                found[f"{mesh} {folder.name.rsplit('-', 1)[1]}"] = records
     return found
 
 
@@ -206,11 +214,11 @@ def fits_table(out: Path, preset: str, warmup: int, reported: dict, splits=tuple
     lines = []
     for split in splits:
         for name in FITS[split]:
-            folder = fits_of(out, preset) / f"{name}-s{SEED}"
-            if finished(folder) is None or not (folder / "curve.jsonl").is_file():
+            records = finished_curve(fits_of(out, preset) / f"{name}-s{SEED}")
+            if records is None:
                 lines.append([name, split, "not run"] + [""] * (1 + 3 * len(reported)))
                 continue
-            lines.append([name, split, *fit_line(read_log(folder / "curve.jsonl"), warmup, reported)])
+            lines.append([name, split, *fit_line(records, warmup, reported)])
     head = ["fit", "split", "curve's best (AAD deg at iteration)", "fixed length"]
     for label in reported:
         head += [label, "- best", "saved"]
@@ -219,9 +227,8 @@ def fits_table(out: Path, preset: str, warmup: int, reported: dict, splits=tuple
 
 def other_preset(out: Path, preset: str) -> str:
     """``preset``'s fits under the quality preset's shipped stop, then the whiteness settings judged on them."""
-    warmup = load_config(preset).bnf_warmup
-    shipped = shipped_stop()
-    reported = {f"{PRESET}'s stop ({label_of(*shipped)})": shipped, "residual white": REPORTED["residual white"]}
+    cfg = load_config(preset)
+    warmup, reported = cfg.bnf_warmup, shipped_and_white()
     curves = curves_of(out, "choose", preset)
     lines = []
     for params in GRID["whiteness"]:
@@ -230,7 +237,6 @@ def other_preset(out: Path, preset: str) -> str:
             lines.append([label_of("whiteness", params), f"{j['best']:+.2f}", f"{j['fixed']:+.2f}",
                           f"{100 * j['saved']:.0f} %", str(j["n"])])
     chosen = choose(curves, warmup) if curves else None
-    cfg = load_config(preset)
     said = (f"Generated with the rest from `python -m studies.stop_rules fit --preset {preset}` ({cfg.iterations} "
             f"iterations, seed {SEED}; the AAD for scoring only). The rule chosen on these fits alone, as for "
             f"{PRESET}: " + (f"**{label_of(*chosen)}**." if chosen else "none meets the targets.") + "\n\n")
@@ -242,8 +248,7 @@ def heldout_table(out: Path) -> str:
     """Each held-out fit (:mod:`studies.stop_rules.heldout`): its input, its best and fixed-length
     AAD, and what the quality preset's shipped stop and the white point return."""
     warmup = load_config(PRESET).bnf_warmup
-    shipped = shipped_stop()
-    reported = {f"{PRESET}'s stop ({label_of(*shipped)})": shipped, "residual white": REPORTED["residual white"]}
+    reported = shipped_and_white()
     done = heldout.curves(out)
     lines = []
     for name, (mesh, level) in heldout.HELDOUT.items():
