@@ -1,4 +1,4 @@
-"""The caching CPU allocator of the low-memory mode (ddmp.accel.allocator): a freed large block is reused
+"""The caching CPU allocator (ddmp.accel.allocator): a freed large block is reused
 for the next allocation of its size, the cap holds, the peak stays that of the mode without it, and
 a fit computes the same bits with it. Each case runs in a subprocess: the allocator is process-wide."""
 import json
@@ -108,3 +108,23 @@ def test_the_same_peak_and_the_same_bits_as_without_it():
     assert on["cache"]["hits"] > on["cache"]["misses"] > 0     # the fit's own: most large blocks were reused
     assert on["before"]["kept_bytes"] == 0                      # freed at the end of the fit
     assert on["after"]["kept_bytes"] == 0 and on["after"]["hits"] == on["before"]["hits"]
+
+
+# A default-mode fit (no low-memory mode, glibc's own settings) large enough for blocks of 1 MiB:
+# the 512-wide activations of 1,200 faces are 2.4 MiB
+DEFAULT_FIT = """
+    import hashlib, json
+    from ddmp import denoise, shapes
+    from ddmp.noise import gaussian_noise
+    V, F = shapes.flanged_ring(40)
+    r = denoise((gaussian_noise(V, F, 0.3, seed=0), F), preset="cad", iterations=3, memory_check=False)
+    print(json.dumps({"V": hashlib.sha256(r.mesh.V.tobytes()).hexdigest(), "cache": r.metrics["alloc_cache"]}))
+"""
+
+
+def test_a_default_mode_fit_keeps_large_blocks_too_with_the_same_bits():
+    on, off = run(DEFAULT_FIT), run(DEFAULT_FIT, cache=False)
+    assert on["V"] == off["V"] and off["cache"] == "off"
+    if on["cache"] == "off":
+        pytest.skip("the allocator is not in place here")
+    assert on["cache"]["hits"] > on["cache"]["misses"] > 0

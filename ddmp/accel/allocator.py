@@ -1,17 +1,20 @@
-"""A caching CPU allocator for the low-memory mode: freed large blocks are reused, not faulted in again.
+"""A caching CPU allocator for every CPU fit: freed large blocks are reused, not faulted in again.
 
 The low-memory mode returns every freed block of 1 MiB or more to the OS at once
 (:func:`ddmp.runtime.release_freed_memory_promptly`), which keeps its peak at what is live but makes
 every new activation fault its pages in afresh: at 250k faces 66 of 193 CPU seconds were the
-kernel's (bench/NOTES.md, "glibc's settings, then a caching allocator"). A fit allocates the same
-sizes in every iteration, so ``allocator.cpp`` keeps a freed block (up to ``cap`` bytes in all) for
-the next allocation of its size. Before it takes a new block, it frees kept ones as far as live +
-kept + new would pass the most bytes live so far, a mark that rises only where nothing is kept any
-more, to what is live: so the resident memory never exceeds the peak of the mode without it
-(tested). Blocks under 1 MiB go to torch's allocator. It changes where tensors live, not what is
-computed (the same bits). Installed process-wide at the first :func:`enable`; :func:`disable` frees
-what is kept and keeps nothing more, so after a fit (:func:`keeping`) a freed block goes back to the
-OS as before. ``DDMP_ALLOC_CACHE=0`` leaves torch's allocator in place.
+kernel's (bench/NOTES.md, "glibc's settings, then a caching allocator"). The default mode meets the
+same from about 16k faces on, where the 512-wide layers' activations pass glibc's highest mmap
+threshold (32 MiB) and each is mapped afresh (bench/NOTES.md, "The caching allocator in the default
+mode"). A fit allocates the same sizes in every iteration, so ``allocator.cpp`` keeps a freed block
+(up to ``cap`` bytes in all) for the next allocation of its size. Before it takes a new block, it
+frees kept ones as far as live + kept + new would pass the most bytes live so far, a mark that rises
+only where nothing is kept any more, to what is live: so the resident memory never exceeds the
+peak of the mode without it (tested). Blocks under 1 MiB go to torch's allocator. It changes where
+tensors live, not what is computed (the same bits). Installed process-wide at the first
+:func:`enable`; :func:`disable` frees what is kept and keeps nothing more, so after a fit
+(:func:`keeping`) a freed block goes back to the OS as before. ``DDMP_ALLOC_CACHE=0`` leaves
+torch's allocator in place.
 """
 from __future__ import annotations
 

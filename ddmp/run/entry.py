@@ -93,8 +93,8 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     cfg, requested = _resolve_config(preset, config, overrides, device, early_stop)
     if memory_check and device.type == "cpu":
         check_memory(mesh.name, mesh.n_faces, cfg.recompute, cfg.saved_precision)
-    # freed blocks go back to the OS at once: the peak is what is live
-    prompt = cfg.recompute and release_freed_memory_promptly()
+    if cfg.recompute:       # freed blocks go back to the OS at once: the peak is what is live
+        release_freed_memory_promptly()
 
     setup_start = time.perf_counter()
     state = setup(mesh, cfg, device, repair)
@@ -106,7 +106,10 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     # last, after the hooks that add to a record
     last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
     start = time.perf_counter()
-    with allocator.keeping(prompt) as kept:     # and the large ones are first kept for reuse: no page faults
+    # on the CPU, freed large blocks are kept for reuse in every mode: without it every activation
+    # over glibc's highest mmap threshold (32 MiB), or in the low-memory mode over 1 MiB, is a fresh
+    # mapping whose pages fault in at every iteration
+    with allocator.keeping(device.type == "cpu") as kept:
         history = fit(state, [*own, *hooks, *last])
     wall = state.provenance.elapsed_s + time.perf_counter() - start
     run = {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3), "alloc_cache": kept or "off"}

@@ -47,7 +47,8 @@ def fit_metrics(state, run: dict, requested: str) -> dict:
             **({"resumed_at": prov.resumed_at, "machines": prov.machines, "threads_per_part": prov.threads}
                if prov.resumed_at else {}),
             "device": str(device), "machine": prov.machines[-1], "threads": prov.threads[-1],
-            **({"huge_pages": huge_pages_on(), "alloc_cache": run["alloc_cache"]} if cfg.recompute else {}),
+            **({"huge_pages": huge_pages_on()} if cfg.recompute else {}),
+            **({"alloc_cache": run["alloc_cache"]} if cpu else {}),
             **({"propagation": propagation.status()} if cpu else {}),
             **({"fused_norm": "compiled" if fused_norm.available() else "torch"} if cfg.fused_norm and cpu else {})}
 
