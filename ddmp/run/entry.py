@@ -106,10 +106,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     # last, after the hooks that add to a record
     last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
     start = time.perf_counter()
-    # on the CPU, freed large blocks are kept for reuse in every mode: without it every activation
-    # over glibc's highest mmap threshold (32 MiB), or in the low-memory mode over 1 MiB, is a fresh
-    # mapping whose pages fault in at every iteration
-    with allocator.keeping(device.type == "cpu") as kept:
+    with allocator.keeping(device.type == "cpu") as kept:    # large blocks reused: no page faults
         history = fit(state, [*own, *hooks, *last])
     wall = state.provenance.elapsed_s + time.perf_counter() - start
     run = {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3), "alloc_cache": kept or "off"}
