@@ -168,3 +168,19 @@ def test_the_quality_preset_stop_holds_on_the_committed_held_out_fits():
     j = stop_rules.judge({n: r for n, (_, r) in done.items()}, cfg.stop_rule, (cfg.stop_window, cfg.stop_tol),
                          cfg.bnf_warmup)
     assert j["n"] == len(done) and j["best"] <= stop_rules.WITHIN_BEST and j["fixed"] <= stop_rules.OVER_FIXED
+
+
+def test_the_quality_preset_stop_holds_on_each_committed_confirm_fit():
+    """On every confirm fit committed so far (the 70k-100k-face meshes kept out of the choice; they
+    finish one at a time), non-cad-hq's stop returns within the study's margins of that curve's
+    best and of its fixed length."""
+    import pytest
+
+    from ddmp.config import load_config
+    curves = stop_rules.curves_of(stop_rules.OUT, "confirm")
+    if not curves:
+        pytest.skip("no confirm fit is committed yet")
+    cfg = load_config("non-cad-hq")
+    for name, records in curves.items():
+        j = stop_rules.judge({name: records}, cfg.stop_rule, (cfg.stop_window, cfg.stop_tol), cfg.bnf_warmup)
+        assert j["n"] == 1 and j["best"] <= stop_rules.WITHIN_BEST and j["fixed"] <= stop_rules.OVER_FIXED, name
