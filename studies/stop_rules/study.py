@@ -145,6 +145,9 @@ def grid_table(out: Path, warmup: int) -> str:
             f"{100 * SAVED_AT_LEAST:.0f} % of the iterations saved on average): the least above the best in the worst "
             "case, then the most saved: "
             + (f"**{label_of(*chosen)}**." if chosen else "none meets the targets."))
+    if confirm_curves and len(confirm_curves) < len(FITS["confirm"]):
+        said += (f" The confirm columns are over the {len(confirm_curves)} of {len(FITS['confirm'])} confirm fits "
+                 f"finished so far ({', '.join(confirm_curves)}).")
     return said + "\n\n" + markdown_table(head, lines)
 
 
