@@ -61,7 +61,8 @@ def curves(out: Path) -> dict:
     """``{name: (metrics, records)}`` of the held-out fits that have finished."""
     found = {}
     for name in HELDOUT:
-        records = finished_curve(folder_of(out, name))
+        folder = folder_of(out, name)
+        records = finished_curve(folder)
         if records is not None:
-            found[name] = (finished(folder_of(out, name)), records)
+            found[name] = (finished(folder), records)
     return found

@@ -171,7 +171,7 @@ def test_the_quality_preset_stop_holds_on_the_committed_held_out_fits():
 
 
 def test_the_quality_preset_stop_holds_on_each_committed_confirm_fit():
-    """On every confirm fit committed so far (the 70k-100k-face meshes kept out of the choice; they
+    """On every confirm fit committed so far (the 68k-100k-face meshes kept out of the choice; they
     finish one at a time), non-cad-hq's stop returns within the study's margins of that curve's
     best and of its fixed length."""
     import pytest
