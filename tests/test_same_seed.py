@@ -3,7 +3,8 @@
 ``tests/data/golden/`` holds, per kind of chip (:func:`golden.chip`), the outputs that
 ``tests/golden.py`` recorded: the Intel Xeon with AMX before the fitting loop was split into
 prepare / step / hooks, the AMD EPYC (AVX2) in session 21 from the code that still gave the Xeon's
-numbers on both Xeons. On a chip with a recording the outputs must be identical to the bit.
+numbers on both Xeons, the AMD EPYC with AVX-512 (and AVX512-BF16) in session 35, from the code of
+58c6913. On a chip with a recording the outputs must be identical to the bit.
 
 On a chip without one, torch's kernels sum in another order, and these fits are chaotic: on the
 AMD EPYC a relative change of 1e-7 in the input moved the loss by 6 % at iteration 6, the same

@@ -6,7 +6,7 @@
     python -m studies.stop_rules scan [--mesh angel] [--threads 1]
     python -m studies.stop_rules heldout [--only nicolo-15k] [--threads 1]
 
-``fit`` fits the quality preset (``non-cad-hq``, 1000 iterations, seed 0) on the organic rows, with
+``fit`` fits the quality preset (``non-cad-hq``, 1000 iterations, seed 0, fp32) on the organic rows, with
 every 10-iteration sample recording what :func:`ddmp.run.stopping.sample_statistics` measures
 (``move``, ``face_turn``, ``normal_turn``, ``wmv``, beside the loss terms and, for scoring only,
 the AAD). The rows to choose a rule on (``--set choose``): Table 1's ankylosaurus and fertility
@@ -103,7 +103,9 @@ def fits_of(out: Path, preset: str = PRESET) -> Path:
 
 def fit_one(name: str, cfg: dict, results: Path, out: Path = OUT, device=None, progress=True, iters=None,
             preset: str = PRESET) -> dict:
-    settings = {"seed": SEED, "early_stop": False, **({"iterations": iters} if iters else {})}   # the whole curve
+    # the whole curve, in fp32 on every chip: the rule was chosen on fp32 fits, and a resumed fit
+    # must not change precision where ``auto`` would give bf16
+    settings = {"seed": SEED, "early_stop": False, "precision": "fp32", **({"iterations": iters} if iters else {})}
 
     def run(checkpoint):
         return rows.fit_row(cfg, preset=preset, device=device, progress=progress, results=results,
