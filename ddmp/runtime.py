@@ -78,8 +78,8 @@ def cpu_model() -> str:
     """The CPU's model name (Linux) and its widest matrix/vector unit, since the shared machines of
     one kind are not all the same chip, and two of them (with and without AMX) share one name."""
     flags = cpu_flags()
-    unit = next((label for flag, label in (("amx_bf16", "AMX-BF16"), ("avx512f", "AVX-512, no AMX"),
-                                           ("avx2", "AVX2")) if flag in flags), "")
+    unit = next((label for flag, label in (("amx_bf16", "AMX-BF16"), ("avx512_bf16", "AVX512-BF16, no AMX"),
+                                           ("avx512f", "AVX-512, no AMX"), ("avx2", "AVX2")) if flag in flags), "")
     name = cpuinfo("model name") or platform.processor() or platform.machine()
     return f"{name} [{unit}]" if unit else name
 
@@ -92,9 +92,11 @@ def machine(device) -> str:
 
 
 def has_fast_bf16(device) -> bool:
-    """Whether bf16 matrix products run faster than fp32 here: a CPU with AMX-BF16 (Intel Xeon
-    since Sapphire Rapids), or a CUDA GPU of compute capability 8.0 or more (Ampere and later).
-    Without AMX a CPU emulates them, slower than fp32 (measured on an AMD EPYC with AVX2)."""
+    """Whether ``auto`` takes bf16 here: a CPU with AMX-BF16 (Intel Xeon since Sapphire Rapids),
+    or a CUDA GPU of compute capability 8.0 or more (Ampere and later). Without bf16 units a CPU
+    emulates it, slower than fp32 (measured on an AMD EPYC with AVX2). AVX512-BF16 without AMX
+    (AMD EPYC since Zen 4) is 1.6-1.7x faster in bf16, but there fandisk's ``cad-fast`` fit ended
+    0.11 deg worse than fp32 on the same chip, over the 0.05 of ``studies/bf16``: not taken yet."""
     import torch
     device = torch.device(device)
     if device.type == "cuda":

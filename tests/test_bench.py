@@ -76,8 +76,9 @@ def test_cpu_model_tells_the_chips_with_and_without_amx_apart(monkeypatch):
     if not Path("/proc/cpuinfo").is_file():
         pytest.skip("no /proc/cpuinfo: the model name is unknown")
     seen = {}
-    for flags, unit in ((("avx2", "avx512f", "amx_bf16"), "[AMX-BF16]"), (("avx2", "avx512f"), "[AVX-512, no AMX]"),
-                        (("avx2",), "[AVX2]")):
+    for flags, unit in ((("avx2", "avx512f", "avx512_bf16", "amx_bf16"), "[AMX-BF16]"),
+                        (("avx2", "avx512f", "avx512_bf16"), "[AVX512-BF16, no AMX]"),
+                        (("avx2", "avx512f"), "[AVX-512, no AMX]"), (("avx2",), "[AVX2]")):
         monkeypatch.setattr(ddmp.runtime, "cpu_flags", lambda flags=flags: frozenset(flags))
         seen[unit] = ddmp.runtime.cpu_model()
         assert seen[unit].endswith(" " + unit)

@@ -108,9 +108,11 @@ def test_normnet_outputs_unit_normals(ring):
     torch.testing.assert_close(out.norm(dim=1), torch.ones(F.shape[0]))
 
 
-@pytest.mark.parametrize("flags,want", [({"avx2", "fma"}, "fp32"), ({"avx512f", "amx_tile", "amx_bf16"}, "bf16")])
+@pytest.mark.parametrize("flags,want", [({"avx2", "fma"}, "fp32"), ({"avx2", "avx512f", "avx512_bf16"}, "fp32"),
+                                        ({"avx512f", "avx512_bf16", "amx_tile", "amx_bf16"}, "bf16")])
 def test_precision_auto_follows_the_chip(monkeypatch, flags, want):
-    """``auto`` is bf16 only where the CPU has AMX-BF16 (elsewhere bf16 is emulated and slower)."""
+    """``auto`` is bf16 only where the CPU has AMX-BF16: elsewhere bf16 is emulated and slower, or
+    (AVX512-BF16 without AMX) faster but not measured to hold the result (``studies/bf16``)."""
     from ddmp import runtime
     monkeypatch.setattr(runtime, "cpu_flags", lambda: frozenset(flags))
     assert runtime.resolve_precision("auto", "cpu") == want
