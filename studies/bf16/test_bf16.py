@@ -33,3 +33,19 @@ def test_an_fp32_fit_beside_the_bf16_one_is_its_reference(results, tmp_path):
     bf16.result_path("fandisk", "cad-fast", out, "fp32").write_text(json.dumps(
         {"output_aad_deg": 1.97, "iterations": 450, "s_per_iteration": 1.1, "cpu": "B"}))
     assert "| 1.97 | 1.99 | +0.020 | yes | 1.1 | 0.7 | B | B |" in bf16.table(out, results, fast)
+
+
+def test_the_seeds_table_pairs_each_seed_fitted_in_both_precisions(tmp_path):
+    for seed, fp32, bf16_aad in ((0, 1.88, 1.99), (1, 2.00, 1.95), (2, 1.90, 1.90)):
+        for precision, aad in (("fp32", fp32), ("bf16", bf16_aad)):
+            bf16.result_path("fandisk", "cad-fast", tmp_path, precision, seed).write_text(
+                json.dumps({"output_aad_deg": aad}))
+    bf16.result_path("block", "cad-fast", tmp_path, "bf16", 1).write_text(json.dumps({"output_aad_deg": 3.0}))
+    lines = bf16.seeds_table(tmp_path).splitlines()[2:]
+    assert bf16.result_path("fandisk", "cad-fast", tmp_path, "fp32", 0).name == "fandisk_cad-fast_fp32.json"
+    # block's bf16 fit has no fp32 one beside it: no row
+    assert lines == ["| fandisk | cad-fast | 0 | 1.88 | 1.99 | +0.110 |",
+                     "| fandisk | cad-fast | 1 | 2.00 | 1.95 | -0.050 |",
+                     "| fandisk | cad-fast | 2 | 1.90 | 1.90 | +0.000 |",
+                     "| fandisk | cad-fast | mean of 3 |  |  | +0.020 |"]
+    assert bf16.seeds_table(tmp_path / "none") == ""
