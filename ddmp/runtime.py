@@ -96,7 +96,7 @@ def has_fast_bf16(device) -> bool:
     or a CUDA GPU of compute capability 8.0 or more (Ampere and later). Without bf16 units a CPU
     emulates it, slower than fp32 (measured on an AMD EPYC with AVX2). AVX512-BF16 without AMX
     (AMD EPYC since Zen 4) is 1.6-1.7x faster in bf16, but there fandisk's ``cad-fast`` fit ended
-    0.11 deg worse than fp32 on the same chip, over the 0.05 of ``studies/bf16``: not taken yet."""
+    0.07 deg worse than fp32 on the same chip over three seeds, over the 0.05 of ``studies/bf16``."""
     import torch
     device = torch.device(device)
     if device.type == "cuda":
