@@ -14,7 +14,8 @@ is not read as bf16's). ``bf16.md`` in ``--out`` puts both side by side with the
 the chips. The decision
 it feeds: ``precision: auto`` picks bf16 for the fast presets and the large-mesh mode where every
 difference is at most ``MARGIN`` deg (one seed each, so the seed-to-seed spread of a fit, a few
-tenths of a degree on fandisk, is the scale to read them against).
+tenths of a degree on fandisk, is the scale to read them against; ``--seeds`` fits more, and
+``bf16.md`` then sets each seed's difference and their mean beside it).
 """
 from __future__ import annotations
 
@@ -80,13 +81,19 @@ def table(out: Path = OUT, results: Path = RESULTS, fast_mode: Path = FAST_MODE)
     return markdown_table(head, cells)
 
 
-def seeds_table(out: Path = OUT, seeds=range(10)) -> str:
+def seeds_fitted(mesh: str, preset: str, out: Path, precision: str) -> list:
+    """The seeds of the ``precision`` fits of ``mesh`` with ``preset`` in ``out`` (:func:`result_path`'s names)."""
+    stem = f"{mesh}_{preset}_{precision}"
+    return sorted(int(p.stem.removeprefix(stem).removeprefix("_s") or 0) for p in out.glob(f"{stem}*.json"))
+
+
+def seeds_table(out: Path = OUT) -> str:
     """Each seed fitted in both precisions in ``out`` (one chip), and per case the mean difference
     over them: the seed-to-seed spread against which one seed's difference is to be read."""
     cells = []
     for mesh, preset in CASES:
         diffs = []
-        for seed in seeds:
+        for seed in seeds_fitted(mesh, preset, out, "fp32"):
             paths = [result_path(mesh, preset, out, p, seed) for p in ("fp32", "bf16")]
             if all(p.is_file() for p in paths):
                 fp32, bf16 = (json.loads(p.read_text())["output_aad_deg"] for p in paths)

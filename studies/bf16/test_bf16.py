@@ -49,3 +49,11 @@ def test_the_seeds_table_pairs_each_seed_fitted_in_both_precisions(tmp_path):
                      "| fandisk | cad-fast | 2 | 1.90 | 1.90 | +0.000 |",
                      "| fandisk | cad-fast | mean of 3 |  |  | +0.020 |"]
     assert bf16.seeds_table(tmp_path / "none") == ""
+
+
+def test_the_seeds_are_read_from_the_fits_names(tmp_path):
+    for seed in (0, 2, 12):
+        bf16.result_path("fandisk", "cad", tmp_path, "fp32", seed).write_text("{}")
+    bf16.result_path("fandisk", "cad-fast", tmp_path, "fp32", 1).write_text("{}")   # another preset: not cad's
+    assert bf16.seeds_fitted("fandisk", "cad", tmp_path, "fp32") == [0, 2, 12]
+    assert bf16.seeds_fitted("fandisk", "cad", tmp_path, "bf16") == []
