@@ -2,7 +2,7 @@
 
 What is checked is what a person would look at: both meshes and the ground truth drawn beside the
 panel, not under it (no mesh pixels in the strip of the view along the panel's edge); the
-iteration advancing between two looks; the live curve drawn; the error colours present; the end
+iteration advancing while the fit runs; the live curve drawn; the error colours present; the end
 of the fit said. Run alone: ``python -m pytest tests/test_viewer_browser.py`` (Debian's
 ``chromium`` and the ``playwright`` package of the test extra; skipped without them).
 """
@@ -110,24 +110,37 @@ def check_the_view(page, tmp_path, name):
         assert (np.abs(curve - stroke).sum(axis=2) < 90).sum() > 40, f"{name}: no curve {stroke}"
 
 
+#: kept in the page from its first script on: every iteration the panel showed before it said
+#: "done", so that the fit going on is read from the whole fit, not from two looks that a fast
+#: machine can both miss (the fit ending between them)
+WATCH = """
+window.__seen = [];
+setInterval(() => {
+  const t = document.body ? document.body.innerText : "", m = t.match(/iteration (\\d+) of/);
+  if (m && !t.includes("done") && !window.__seen.includes(+m[1])) window.__seen.push(+m[1]);
+}, 50);
+"""
+
+
 def test_the_page_shows_the_meshes_beside_the_panel_and_the_fit_going_on(fit_with_viewer, tmp_path):
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        pages = []
         for size in ((1280, 800), (1400, 900)):
             page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+            page.add_init_script(WATCH)
             page.goto(fit_with_viewer, wait_until="domcontentloaded")
             page.wait_for_selector("canvas", timeout=60000)
             # a few points of the curve, and the meshes drawn
             page.wait_for_function("() => { const m = document.body.innerText.match(/iteration (\\d+) of/); "
                                    "return m && +m[1] >= 40; }", timeout=60000)
             time.sleep(2)
-            first = iteration(page)
             check_the_view(page, tmp_path, f"{size[0]}x{size[1]}")
-        # the iteration goes on between two looks, while the fit runs (not only in the last word)
-        page.wait_for_function("() => { const t = document.body.innerText, m = t.match(/iteration (\\d+) of/); "
-                               f"return m && +m[1] > {first} && !t.includes('done'); }}", timeout=60000)
-        assert iteration(page) > first
-        # and the end is said
+            pages.append(page)
+        # the end is said
         page.wait_for_function("() => document.body.innerText.includes('done: 240 iterations')", timeout=180000)
         look(page, tmp_path / "done.png")
+        # and the iteration went on while the fit ran, not only in the last word
+        seen = pages[0].evaluate("window.__seen")
+        assert len([i for i in seen if i < 240]) >= 2, f"the iterations the page showed before the end: {seen}"
         browser.close()
