@@ -21,8 +21,11 @@ HELDOUT = {"nicolo-15k": ("nicolo", 0.3), "carter-15k": ("carter", 0.2)}
 FACES, SEED = 15000, 0
 
 
-def folder_of(out: Path, name: str) -> Path:
-    return out / "heldout" / name
+def folder_of(out: Path, name: str, iters: int | None = None) -> Path:
+    """``heldout/NAME`` for the preset's own length, ``heldout/NAME-itN`` for a fit of ``N`` iterations
+    (as :func:`studies.stop_rules.study.fit_one` names them), so that a longer fit never reuses the
+    finished preset-length one."""
+    return out / "heldout" / (name if iters is None else f"{name}-it{iters}")
 
 
 def make_input(name: str, out: Path) -> tuple[Path, Path]:
@@ -46,7 +49,7 @@ def fit_heldout(name: str, out: Path, iters: int | None = None, device=None, qui
                 threads: int | None = None) -> int:
     """Fit held-out mesh ``name`` with the quality preset, its whole curve (``--no-early-stop``),
     resumed from its checkpoint where one is there; the exit status."""
-    folder = folder_of(out, name)
+    folder = folder_of(out, name, iters)
     if finished(folder) is not None:
         return 0                        # reused: its inputs need not be made again
     noisy, gt = make_input(name, out)
@@ -57,12 +60,16 @@ def fit_heldout(name: str, out: Path, iters: int | None = None, device=None, qui
     return ddmp(args)
 
 
-def curves(out: Path) -> dict:
-    """``{name: (metrics, records)}`` of the held-out fits that have finished."""
+def curves(out: Path, lengths: bool = False) -> dict:
+    """``{name: (metrics, records)}`` of the held-out fits that have finished at the preset's length;
+    with ``lengths``, ``{folder name: ...}`` of the fits of other lengths (``NAME-itN``) as well."""
     found = {}
     for name in HELDOUT:
-        folder = folder_of(out, name)
-        records = finished_curve(folder)
-        if records is not None:
-            found[name] = (finished(folder), records)
+        folders = [folder_of(out, name)]
+        if lengths:
+            folders += sorted(folder_of(out, name).parent.glob(f"{name}-it*"))
+        for folder in folders:
+            records = finished_curve(folder)
+            if records is not None:
+                found[folder.name] = (finished(folder), records)
     return found

@@ -254,16 +254,16 @@ def heldout_table(out: Path) -> str:
     AAD, and what the quality preset's shipped stop and the white point return."""
     warmup = load_config(PRESET).bnf_warmup
     reported = shipped_and_white()
-    done = heldout.curves(out)
+    done = heldout.curves(out, lengths=True)
     lines = []
     for name, (mesh, level) in heldout.HELDOUT.items():
         if name not in done:
             lines.append([name, f"{mesh}, {heldout.FACES} faces, noise {level}", "not run"]
                          + [""] * (2 + 3 * len(reported)))
-            continue
-        metrics, records = done[name]
-        lines.append([name, f"{mesh}, {metrics['n_faces']} faces, noise {level}", f"{metrics['input_aad_deg']:.2f}",
-                      *fit_line(records, warmup, reported)])
+        for label in [k for k in done if k == name or k.startswith(f"{name}-it")]:
+            metrics, records = done[label]
+            lines.append([label, f"{mesh}, {metrics['n_faces']} faces, noise {level}",
+                          f"{metrics['input_aad_deg']:.2f}", *fit_line(records, warmup, reported)])
     head = ["fit", "input", "input AAD", "curve's best", "fixed length"]
     for label in reported:
         head += [label, "- best", "saved"]

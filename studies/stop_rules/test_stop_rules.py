@@ -145,13 +145,17 @@ def test_a_held_out_mesh_is_decimated_renoised_and_reported(results, out, data, 
     assert stop_rules.main(["heldout", "--iters", "20", "--out", str(out), "--quiet", "--threads", "1"]) == 0
     noisy, gt = (load(out / "heldout" / "inputs" / f"twelve-60_{k}.obj") for k in ("noise", "gt"))
     assert len(gt.F) == 60 and (noisy.F == gt.F).all() and len(gt.V) == gt.F.max() + 1   # none unreferenced
-    m = json.loads((out / "heldout" / "twelve-60" / "metrics.json").read_text())
+    # a fit of another length than the preset's has a folder of its own, and a row of its own
+    m = json.loads((out / "heldout" / "twelve-60-it20" / "metrics.json").read_text())
     assert m["preset"] == "non-cad-hq" and m["iterations"] == 20 and m["seed"] == 0 and m["n_faces"] == 60
     assert abs(m["input_aad_deg"] - evaluate(noisy.V, noisy.F, gt.V, gt.F)["aad_deg"]) < 1e-6
-    line = [x for x in stop_rules.collect(out).splitlines() if x.startswith("| twelve-60 ")][0]
+    table = stop_rules.collect(out).splitlines()
+    line = [x for x in table if x.startswith("| twelve-60-it20 ")][0]
     cells = [c.strip() for c in line.split("|")[1:-1]]
     assert cells[1:3] == ["twelve, 60 faces, noise 0.2", f"{m['input_aad_deg']:.2f}"]
     assert cells[4] == f"{m['output_aad_deg']:.2f} at 20"            # the fixed length: its last sample
+    assert [x for x in table if x.startswith("| twelve-60 ")][0].split("|")[3].strip() == "not run"
+    assert heldout.curves(out) == {}                                 # not the preset-length fit
 
 
 def test_the_quality_preset_stop_holds_on_the_committed_held_out_fits():
