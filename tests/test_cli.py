@@ -254,3 +254,24 @@ def test_finished_curve_reads_only_a_finished_run_with_its_curve(tmp_path):
     (run / "curve.jsonl").unlink()
     (run / "log.jsonl").write_text('{"iteration": 1, "loss": 2.0}\n')
     assert finished_curve(run) is None                                  # finished, but no curve kept
+
+
+def test_a_fit_longer_than_its_presets_measured_stop_says_so(pair, tmp_path, cli):
+    """The preset's stop was measured at the preset's own length: a longer --iters with it on gets one
+    line saying so; a shorter one, a stop turned off, or a preset without a stop of its own, none."""
+    from ddmp.apps.args import length_note
+    base = dict(preset="non-cad-hq", config=None, early_stop=None)
+    note = length_note({**base, "iterations": 2000})
+    assert note.startswith("note: non-cad-hq's stop (whiteness, stop_tol -0.065)") and "1000" in note and "2000" in note
+    assert length_note({**base, "iterations": 1000}) is None
+    assert length_note({**base, "iterations": None}) is None
+    assert length_note({**base, "iterations": 2000, "early_stop": False}) is None
+    assert length_note({**base, "preset": "cad", "iterations": 5000, "early_stop": True}) is None
+    # a config file's own length counts, and the line reaches the user
+    (tmp_path / "short.yaml").write_text("preset: non-cad-hq\niterations: 5\n")
+    code, _, err = cli("denoise", pair[0], "--config", tmp_path / "short.yaml", "--iters", 8, "--quiet",
+                       "-o", tmp_path / "o")
+    assert code == 0, err
+    assert "note: non-cad-hq's stop (whiteness, stop_tol -0.065) was measured at its own 5 iterations; at 8" in err
+    code, _, err = cli("denoise", pair[0], "--config", tmp_path / "short.yaml", "--quiet", "-o", tmp_path / "p")
+    assert code == 0 and "note:" not in err

@@ -59,6 +59,17 @@ def test_batch_reports_the_broken_mesh_and_finishes_the_others(tmp_path, cli):
     assert os.stat(out / "a" / "metrics.json").st_mtime_ns != stamp
 
 
+def test_batch_longer_than_its_presets_measured_stop_says_so(tmp_path, cli):
+    src = tmp_path / "meshes"
+    src.mkdir()
+    _pair(src, "a", segments=8)
+    (tmp_path / "short.yaml").write_text("preset: non-cad-hq\niterations: 1\n")
+    code, stdout, err = cli("batch", src, "-o", tmp_path / "out", "--config", tmp_path / "short.yaml", "--iters", 2,
+                            "--cpus-per-run", 1, "--quiet")
+    assert code == 0 and "1 of 1 meshes done" in stdout
+    assert "note: non-cad-hq's stop (whiteness, stop_tol -0.065) was measured at its own 1 iterations; at 2" in err
+
+
 def test_batch_of_an_empty_folder_is_a_clear_error(tmp_path, cli):
     code, _, err = cli("batch", tmp_path, "--quiet")
     assert code == 2 and "no *_noise.<obj|off|ply|stl> meshes" in err

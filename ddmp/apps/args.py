@@ -54,6 +54,22 @@ def fit_kwargs(args) -> dict:
                    **({} if args.fused_norm is None else {"fused_norm": args.fused_norm})})
 
 
+def length_note(kwargs: dict):
+    """A line for a fit run longer than its preset's (or config file's) own length while that config's
+    own stop is on, else ``None``: each stop was measured at its preset's length, and a longer fit can
+    run past the best without stopping (carter at 15k faces, non-cad-hq to 2000: +0.18 deg;
+    studies/stop_rules/README.md)."""
+    from ..config import load_config
+    if kwargs["iterations"] is None or kwargs["early_stop"] is False:
+        return None
+    own = load_config(kwargs["preset"], kwargs["config"])
+    if not own.stop_window or kwargs["iterations"] <= own.iterations:
+        return None
+    return (f"note: {own.preset}'s stop ({own.stop_rule}, stop_tol {own.stop_tol:g}) was measured at its own "
+            f"{own.iterations} iterations; at {kwargs['iterations']} it may run past the best without stopping "
+            "(studies/stop_rules/README.md)")
+
+
 def summary(metrics: dict) -> str:
     """One line: AAD/AHD before and after (with a ground truth), then what the run took."""
     if "iterations" in metrics:

@@ -14,6 +14,7 @@ so the same code runs a table, a folder or a tuning study, on a laptop or a clus
 """
 from __future__ import annotations
 
+import sys
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +22,7 @@ from typing import Callable, Optional, Sequence
 
 from ..errors import InputError
 from ..io.files import write_csv_atomic
-from .args import add_fit_args, add_ray_args, fit_kwargs
+from .args import add_fit_args, add_ray_args, fit_kwargs, length_note
 
 COLUMNS = ["name", "status", "error", "input", "input_aad_deg", "output_aad_deg", "input_ahd", "output_ahd",
            "iterations", "wall_time_s", "device", "out_dir"]
@@ -241,6 +242,9 @@ def batch_command(args) -> int:
         raise InputError(f"{source}: not a folder")
     kwargs = fit_kwargs(args)
     kwargs.pop("progress")
+    note = length_note(kwargs)
+    if note:
+        print(note, file=sys.stderr)
     args.out = args.out or "ddmp_out/batch"
     rows = batch_folder(source, args.out, force=args.force, cpus_per_run=args.cpus, gpus_per_run=args.gpus,
                         address=args.address, progress=not args.quiet, **kwargs)

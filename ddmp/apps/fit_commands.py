@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..io.formats import names, suffixes
-from .args import add_fit_args, fit_kwargs, summary
+from .args import add_fit_args, fit_kwargs, length_note, summary
 
 
 def register(sub) -> None:
@@ -53,6 +53,9 @@ def denoise_command(args) -> int:
             raise InputError(f"--{flag.replace('_', '-')} must be at least 1 (or 0: never), got {getattr(args, flag)}")
     if args.viewer and args.repair:
         raise InputError("--viewer shows the input's own faces: it cannot be combined with --repair")
+    note = length_note(kwargs)
+    if note:
+        print(note, file=sys.stderr)
     if args.checkpoint_every and (out / CHECKPOINT_NAME).is_file():
         print(f"resuming from {out / CHECKPOINT_NAME}", file=sys.stderr)
     mesh = as_mesh(noisy, topology=not args.repair)
