@@ -54,7 +54,7 @@ def fit_kwargs(args) -> dict:
                    **({} if args.fused_norm is None else {"fused_norm": args.fused_norm})})
 
 
-def length_note(kwargs: dict):
+def length_note(kwargs: dict) -> str | None:
     """A line for a fit run longer than its preset's (or config file's) own length while that config's
     own stop is on, else ``None``: each stop was measured at its preset's length, and a longer fit can
     run past the best without stopping (carter at 15k faces, non-cad-hq to 2000: +0.18 deg;
