@@ -49,11 +49,6 @@ def look(page, path):
     return np.asarray(Image.open(path).convert("RGB"))
 
 
-def iteration(page) -> int:
-    found = re.search(r"iteration (\d+) of (\d+)", page.inner_text("body"))
-    return int(found.group(1)) if found else 0
-
-
 @pytest.fixture
 def fit_with_viewer(tmp_path):
     """``ddmp denoise --gt --viewer --keep-viewer`` of a 1,200-face part, 240 iterations; yields its URL."""
@@ -125,7 +120,7 @@ setInterval(() => {
 def test_the_page_shows_the_meshes_beside_the_panel_and_the_fit_going_on(fit_with_viewer, tmp_path):
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        pages = []
+        watched = None                      # the first page: open the longest, it keeps the iterations
         for size in ((1280, 800), (1400, 900)):
             page = browser.new_page(viewport={"width": size[0], "height": size[1]})
             page.add_init_script(WATCH)
@@ -136,11 +131,11 @@ def test_the_page_shows_the_meshes_beside_the_panel_and_the_fit_going_on(fit_wit
                                    "return m && +m[1] >= 40; }", timeout=60000)
             time.sleep(2)
             check_the_view(page, tmp_path, f"{size[0]}x{size[1]}")
-            pages.append(page)
+            watched = watched or page
         # the end is said
         page.wait_for_function("() => document.body.innerText.includes('done: 240 iterations')", timeout=180000)
         look(page, tmp_path / "done.png")
         # and the iteration went on while the fit ran, not only in the last word
-        seen = pages[0].evaluate("window.__seen")
+        seen = watched.evaluate("window.__seen")
         assert len([i for i in seen if i < 240]) >= 2, f"the iterations the page showed before the end: {seen}"
         browser.close()

@@ -242,8 +242,7 @@ def batch_command(args) -> int:
         raise InputError(f"{source}: not a folder")
     kwargs = fit_kwargs(args)
     kwargs.pop("progress")
-    note = length_note(kwargs)
-    if note:
+    if note := length_note(kwargs):
         print(note, file=sys.stderr)
     args.out = args.out or "ddmp_out/batch"
     rows = batch_folder(source, args.out, force=args.force, cpus_per_run=args.cpus, gpus_per_run=args.gpus,

@@ -53,14 +53,13 @@ def denoise_command(args) -> int:
             raise InputError(f"--{flag.replace('_', '-')} must be at least 1 (or 0: never), got {getattr(args, flag)}")
     if args.viewer and args.repair:
         raise InputError("--viewer shows the input's own faces: it cannot be combined with --repair")
-    note = length_note(kwargs)
-    if note:
-        print(note, file=sys.stderr)
     if args.checkpoint_every and (out / CHECKPOINT_NAME).is_file():
         print(f"resuming from {out / CHECKPOINT_NAME}", file=sys.stderr)
     mesh = as_mesh(noisy, topology=not args.repair)
     gt = load_ground_truth(args.gt, mesh)
     check_writable(out)                         # before the fit, not after it
+    if note := length_note(kwargs):             # after the input's checks: a bad input stays one line
+        print(note, file=sys.stderr)
     viewer = _viewer(args, mesh, gt)
     try:
         metrics, paths = _fit(args, mesh, gt, out, mesh_path, viewer, kwargs)
