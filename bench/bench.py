@@ -128,14 +128,14 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     import torch
 
     from ddmp.accel.engine import Engine
+    from ddmp.accel.process import release_freed_memory_promptly
     from ddmp.config import load_config
     from ddmp.io.meshfile import load, save
     from ddmp.mesh import Transform
-    from ddmp.method.nets import NormNet, PosNet
+    from ddmp.method.networks import NormNet, PosNet
     from ddmp.method.objective import loss_terms, weights
     from ddmp.method.objective import total as total_loss
     from ddmp.method.problem import prepare
-    from ddmp.runtime import release_freed_memory_promptly
 
     device = torch.device(device_name)
     cfg = load_config("cad")
@@ -262,7 +262,8 @@ def main(argv=None):
         print(f"{rows[-1]['faces']} faces: {rows[-1]['iteration_s']['iteration']} s/iteration "
               f"({rows[-1]['ratio_to_floor']} x floor)", file=sys.stderr)
     import ddmp
-    from ddmp.runtime import cpu_model, has_fast_bf16
+    from ddmp.accel.precision import has_fast_bf16
+    from ddmp.runtime import cpu_model
     result = {"machine": {"platform": platform.platform(), "processor": platform.processor(), "cpu": cpu_model(),
                           "cpus": os.cpu_count(), "fast_bf16": has_fast_bf16(args.device), "torch": torch.__version__,
                           "ddmp": ddmp.__version__},

@@ -13,7 +13,7 @@ default the one with them (the CLI runs itself again with ``GLIBC_TUNABLES=glibc
 since session 14; :mod:`ddmp.accel.fused_norm`) or without it (``off``: ``--no-fused-norm``), or each
 (``both``). ``--malloc`` compares glibc settings (issue 25 item 2, session 15): ``prompt``, the
 mode as it was (every freed block of 1 MiB or more unmapped at once,
-:func:`ddmp.runtime.release_freed_memory_promptly`); ``heap``, no mappings at all (``mmap_max=0``:
+:func:`ddmp.accel.process.release_freed_memory_promptly`); ``heap``, no mappings at all (``mmap_max=0``:
 every block from the heap, whose freed space is reused without faulting it in again) and the heap's
 top returned only beyond ``--trim-mb``; ``adaptive``, glibc's defaults (its mmap threshold rises as
 blocks are freed); ``cache``, the mode as shipped since then: ``prompt`` with the large freed blocks kept

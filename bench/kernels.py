@@ -49,10 +49,11 @@ def run_one(faces: int, precision: str, rounds: int, preset: str, low_memory: bo
     from bench.bench import ring_for
     from ddmp import Mesh
     from ddmp.accel import fused_norm, propagation
+    from ddmp.accel.process import huge_pages_on, release_freed_memory_promptly
     from ddmp.config import load_config
     from ddmp.run.entry import setup
     from ddmp.run.loop import step
-    from ddmp.runtime import cpu_model, huge_pages_on, release_freed_memory_promptly
+    from ddmp.runtime import cpu_model
 
     V, F = ring_for(faces)
     cfg = load_config(preset, precision=precision, recompute=low_memory)

@@ -177,7 +177,7 @@ def _write(out: Path, rows: list, argv) -> None:
     rows = sorted(rows, key=lambda r: (_key(r), r["faces"]))
     by_mode = {m: [r for r in rows if _key(r) == m] for m in sorted({_key(r) for r in rows})}
     slopes = {m: exponents(rs) for m, rs in by_mode.items()}
-    from ddmp.runtime import has_fast_bf16
+    from ddmp.accel.precision import has_fast_bf16
     result = {"machine": {"cpu": cpu_model(), "cpus": os.cpu_count(), "platform": platform.platform(),
                           "fast_bf16": has_fast_bf16("cpu")},
               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows, "exponents": slopes}

@@ -11,7 +11,8 @@ _EXPORTS = {
     "DenoiseResult": "run.result", "denoise": "run.entry", "run_baseline": "baselines",
     "Mesh": "mesh", "load": "io.meshfile", "save": "io.meshfile",
     "aad": "metrics", "ahd": "metrics", "evaluate": "metrics",
-    "PosNet": "method.nets", "NormNet": "method.nets",
+    "PosNet": "method.networks", "NormNet": "method.networks",
+    "register_network": "method.networks", "register_term": "method.objective",
 }
 __all__ = list(_EXPORTS)
 

@@ -15,7 +15,7 @@ import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal, Mapping, Optional, Tuple, Union, get_args, get_origin, get_type_hints
+from typing import Annotated, Any, Dict, Literal, Mapping, Optional, Tuple, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
@@ -54,12 +54,17 @@ SavedPrecision = Literal["fp32", "fp16", "bf16"]
 BnfSource = Literal["normnet", "posnet"]
 StopRule = Literal["loss", "movement", "whiteness"]
 
+#: the weight fields (``k_<name>``) of error terms registered from outside the paper's five, with
+#: their defaults: :func:`ddmp.method.objective.register_term` adds to it, so that the term's weight
+#: is a config field (in YAML, the CLI's ``--config`` and ``denoise(k_<name>=...)``) with no edit here
+TERM_WEIGHTS: Dict[str, float] = {}
+
 #: GCNConv output widths of the official code's 12 blocks (both networks)
 WIDTHS = (32, 64, 128, 256, 256, 512, 512, 256, 256, 128, 64, 32)
 #: initial smoothing methods of PosNet's base shape (Table 4)
 SMOOTHING_METHODS = get_args(Smoothing)
 #: old field name -> new one; the old name is still read, with a one-line deprecation note
-RENAMED = {"checkpoint": "recompute", "low_memory": "recompute"}
+RENAMED = {"checkpoint": "recompute", "low_memory": "recompute", "network": "architecture"}
 #: ``ddmp denoise --low-memory``, the bundle for large meshes (measured in bench/results/scale.md):
 #: activations recomputed, one network's at a time, the saved ones in bf16, bf16 compute where the
 #: chip has it, and batch norm + LeakyReLU fused (1.3x per iteration and 15 % less peak memory at
@@ -82,12 +87,15 @@ class Config:
     """
 
     # ---- the paper's parameters (Sec. 3-4)
-    # loss weights K = (k1..k5) of Eq. (10); each error term of ddmp.method.objective.TERMS names its field
+    # loss weights K = (k1..k5) of Eq. (10); each is the weight k_<name> of an error term of ddmp.method.objective
     k_pos: NonNegative = 3.0
     k_lap: NonNegative = 4.0
     k_nrm: NonNegative = 4.0
     k_bnf: NonNegative = 4.0
     k_con: NonNegative = 1.0
+    # the weights of registered terms that are not fields above (TERM_WEIGHTS); read as config.k_<name>,
+    # written flat into a config file
+    term_weights: Dict[str, float] = dataclasses.field(default_factory=dict)
     bnf_iterations: Count = 1        # t of Eq. (7): 5 for CAD, 1 for non-CAD
     bnf_sigma_s: Positive = 0.3
     bnf_warmup: Count = 100          # k_bnf is 0 for the first bnf_warmup iterations (Sec. 3.5)
@@ -108,7 +116,7 @@ class Config:
     negative_slope: NonNegative = 0.01
 
     # ---- the method's choices that the paper leaves open
-    network: str = "gcn"             # the networks' variant: an entry of ddmp.method.networks.NETWORKS (checked there)
+    architecture: str = "gcn"        # the networks' architecture: registered in ddmp.method.networks (checked there)
     bnf_target_grad: bool = True     # the gradient of E_bnf flows through the filtered target too
     bnf_source: BnfSource = "normnet"  # filter NormNet's normals (Eq. 7) or the normals of PosNet's surface
 
@@ -140,7 +148,12 @@ class Config:
     def __post_init__(self):
         hints = get_type_hints(type(self), include_extras=True)
         for f in dataclasses.fields(self):
-            setattr(self, f.name, check_field(f.name, getattr(self, f.name), hints[f.name]))
+            if f.name != "term_weights":
+                setattr(self, f.name, check_field(f.name, getattr(self, f.name), hints[f.name]))
+        unknown = sorted(set(self.term_weights) - set(TERM_WEIGHTS))
+        if unknown:
+            raise InputError(f"config: {', '.join(unknown)} is the weight of no registered error term")
+        self.term_weights = {k: check_field(k, v, NonNegative) for k, v in self.term_weights.items()}
         if self.stop_window % STOP_SAMPLE:
             raise InputError(f"config: stop_window must be a multiple of {STOP_SAMPLE} (the loss is sampled every "
                              f"{STOP_SAMPLE} iterations), got {self.stop_window}")
@@ -157,12 +170,21 @@ class Config:
         if self.output == "vertex_update" and self.networks == "posnet":
             raise InputError("config: output: vertex_update needs NormNet (networks: both or normnet)")
 
+    def __getattr__(self, name: str):
+        # only for names that are not attributes: the weight of a registered term (TERM_WEIGHTS)
+        if name in TERM_WEIGHTS:
+            return self.__dict__.get("term_weights", {}).get(name, TERM_WEIGHTS[name])
+        raise AttributeError(f"'{type(self).__name__}' object has no attribute '{name}'")
+
     def replace(self, **changes: Any) -> "Config":
         return from_dict({**self.to_dict(), **changes}, source="overrides", cls=type(self))
 
     def to_dict(self) -> dict:
+        """The fields, flat: the registered terms' weights as ``k_<name>`` beside the paper's."""
         d = dataclasses.asdict(self)
+        d.pop("term_weights")
         d.update({k: list(v) for k, v in d.items() if isinstance(v, tuple)})
+        d.update({k: getattr(self, k) for k in TERM_WEIGHTS})
         return d
 
     def to_yaml(self) -> str:
@@ -207,13 +229,13 @@ def check_field(name: str, value, hint):
     return value
 
 
-FIELDS = {f.name for f in dataclasses.fields(Config)}
 #: the fields of each group, in the order of :class:`Config`
 GROUPS = {
-    "paper": ("k_pos", "k_lap", "k_nrm", "k_bnf", "k_con", "bnf_iterations", "bnf_sigma_s", "bnf_warmup",
-              "iterations", "lr_pos", "lr_nrm", "betas", "grad_clip_nrm", "seed", "smoothing", "smoothing_iterations",
+    "paper": ("k_pos", "k_lap", "k_nrm", "k_bnf", "k_con", "term_weights", "bnf_iterations", "bnf_sigma_s",
+              "bnf_warmup", "iterations", "lr_pos", "lr_nrm", "betas", "grad_clip_nrm", "seed", "smoothing",
+              "smoothing_iterations",
               "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
-    "method": ("network", "bnf_target_grad", "bnf_source"),
+    "method": ("architecture", "bnf_target_grad", "bnf_source"),
     "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_window", "stop_tol", "stop_rule"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
@@ -259,10 +281,14 @@ def upgraded(d: Mapping[str, Any], source: Optional[str] = None) -> dict:
 
 def from_dict(d: Mapping[str, Any], source: str = "config", cls: type = Config) -> Config:
     d = upgraded(d, source)
+    weights = {k: d.pop(k) for k in list(d) if k in TERM_WEIGHTS}
+    if weights:
+        d["term_weights"] = {**d.get("term_weights", {}), **weights}
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(d) - known)
     if unknown:
-        raise InputError(f"{source}: unknown config field(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        named = sorted(known - {"term_weights"} | set(TERM_WEIGHTS))
+        raise InputError(f"{source}: unknown config field(s) {', '.join(unknown)} (known: {', '.join(named)})")
     try:
         return cls(**d)
     except TypeError as exc:

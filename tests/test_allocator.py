@@ -25,7 +25,7 @@ def test_a_freed_block_is_reused_and_the_cap_holds():
     r = run("""
         import json, torch
         from ddmp.accel import allocator
-        from ddmp.runtime import release_freed_memory_promptly
+        from ddmp.accel.process import release_freed_memory_promptly
         release_freed_memory_promptly()
         why = allocator.enable(cap=40 << 20)
         if why is not None:
@@ -75,7 +75,7 @@ PEAK_AND_FIT = """
     from ddmp import denoise, shapes
     from ddmp.accel import allocator
     from ddmp.noise import gaussian_noise
-    from ddmp.runtime import release_freed_memory_promptly
+    from ddmp.accel.process import release_freed_memory_promptly
     release_freed_memory_promptly()
     allocator.enable()
     def hwm():

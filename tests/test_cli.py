@@ -53,8 +53,8 @@ def test_version(capsys):
 def test_low_memory_flag_sets_the_large_mesh_mode(pair, tmp_path, cli):
     import yaml
 
+    from ddmp.accel.precision import resolve_precision
     from ddmp.config import LOW_MEMORY
-    from ddmp.runtime import resolve_precision
     noisy, _ = pair
     config = tmp_path / "c.yaml"
     config.write_text("preset: cad\nsaved_precision: fp16\n")
@@ -63,9 +63,11 @@ def test_low_memory_flag_sets_the_large_mesh_mode(pair, tmp_path, cli):
     assert code == 0
     used = yaml.safe_load((tmp_path / "o" / "config.yaml").read_text())
     assert used["preset"] == "cad" and used["recompute"] is True and used["saved_precision"] == "bf16"
-    assert used["precision"] == resolve_precision(LOW_MEMORY["precision"], "cpu") and used["fused_norm"] is True
+    # the config keeps what was asked for; the metrics say what it became on this chip
+    assert used["precision"] == LOW_MEMORY["precision"] == "auto" and used["fused_norm"] is True
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert metrics["precision"] == used["precision"] and np.isfinite(metrics["wall_time_s"])
+    assert metrics["precision"] == resolve_precision("auto", "cpu") and np.isfinite(metrics["wall_time_s"])
+    assert metrics["precision_requested"] == "auto"
     code, _, _ = cli("denoise", noisy, "--low-memory", "--no-fused-norm", "--iters", 1, "--quiet", "-o", tmp_path / "p")
     assert code == 0 and yaml.safe_load((tmp_path / "p" / "config.yaml").read_text())["fused_norm"] is False
 
@@ -162,9 +164,9 @@ def test_console_entry_point_has_no_traceback(tmp_path):
 
 
 def test_a_fit_that_cannot_fit_in_memory_is_refused_before_it_starts(pair, tmp_path, cli, monkeypatch):
-    import ddmp.runtime
+    import ddmp.accel.footprint
     noisy, _ = pair
-    monkeypatch.setattr(ddmp.runtime, "available_memory_bytes", lambda: 0.5e9)   # below any fit's need
+    monkeypatch.setattr(ddmp.accel.footprint, "available_memory_bytes", lambda: 0.5e9)   # below any fit's need
     code, _, err = cli("denoise", noisy, "--iters", 2, "--quiet", "-o", tmp_path / "o")
     assert code == 2 and "GB are available; --low-memory needs about" in err and "--no-memory-check" in err
     assert not (tmp_path / "o" / "metrics.json").exists()
@@ -175,7 +177,7 @@ def test_a_fit_that_cannot_fit_in_memory_is_refused_before_it_starts(pair, tmp_p
 
 
 def test_available_memory_is_the_least_of_meminfo_and_the_cgroup_limit(tmp_path):
-    from ddmp.runtime import available_memory_bytes, estimated_peak_bytes
+    from ddmp.accel.footprint import available_memory_bytes, estimated_peak_bytes
     meminfo = tmp_path / "meminfo"
     meminfo.write_text("MemTotal:       24000000 kB\nMemAvailable:   20000000 kB\n")
     cg = tmp_path / "cg"
@@ -215,7 +217,7 @@ def test_ctrl_c_during_a_fit_exits_130_and_writes_no_mesh(pair, tmp_path, cli, m
 
 
 def test_huge_pages_env_adds_glibcs_tunable_once():
-    from ddmp.runtime import HUGE_PAGES, huge_pages_env
+    from ddmp.accel.process import HUGE_PAGES, huge_pages_env
     assert huge_pages_env({}, "madvise")["GLIBC_TUNABLES"] == HUGE_PAGES
     assert huge_pages_env({"GLIBC_TUNABLES": "glibc.malloc.arena_max=2"}, "always")["GLIBC_TUNABLES"] == \
         f"glibc.malloc.arena_max=2:{HUGE_PAGES}"
@@ -228,7 +230,7 @@ def test_the_low_memory_command_runs_itself_again_with_huge_pages(pair, tmp_path
     """The console entry re-executes itself once for --low-memory (glibc reads the tunable at
     start-up only); the fit records whether it ran with it. Opted out, nothing runs again
     (huge_pages_env, above), so that case runs in this process."""
-    from ddmp.runtime import _thp_mode
+    from ddmp.accel.process import _thp_mode
     noisy, _ = pair
     env = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "DDMP_HUGE_PAGES")}
     r = subprocess.run([sys.executable, "-m", "ddmp", "denoise", str(noisy), "--low-memory", "--iters", "1",

@@ -173,7 +173,7 @@ def test_bf16_rounds_the_networks_outputs_by_its_precision_only(noisy_ring):
         out = {}
         for precision in ("fp32", "bf16"):
             engine = Engine(precision)
-            with torch.no_grad(), engine.precision(p.x_in.device):
+            with torch.no_grad(), engine.autocast():
                 out[precision] = (engine.forward(m.normnet, p.features, p.face_graph.adj_t, update_stats=False),
                                   engine.forward(m.posnet, m.z, p.vertex_graph.adj_t, update_stats=False))
         (n32, d32), (n16, d16) = out["fp32"], out["bf16"]
@@ -251,7 +251,7 @@ def test_low_memory_mode_returns_freed_memory():
     resident (in a subprocess, since the setting is process-wide)."""
     script = textwrap.dedent("""
         import sys, torch
-        from ddmp.runtime import release_freed_memory_promptly
+        from ddmp.accel.process import release_freed_memory_promptly
         def rss():
             return int(open("/proc/self/statm").read().split()[1]) * 4096 / 2 ** 20
         if sys.argv[1] != "off":
@@ -278,7 +278,7 @@ def test_low_memory_with_16_bit_saved_inputs_rounds_only_the_saved_inputs(ring, 
     its gradients by a few percent (fp16 3e-2, bf16 4e-2: batch norm's backward amplifies it)."""
     from ddmp.accel.engine import Engine
     from ddmp.method.graphs import vertex_graph
-    from ddmp.method.nets import PosNet
+    from ddmp.method.networks import PosNet
     V, F = ring
     adj = vertex_graph(F, len(V)).adj_t
     z = torch.randn(len(V), 16, generator=torch.Generator().manual_seed(0))
@@ -300,7 +300,7 @@ def test_low_memory_keeps_the_network_input_unrounded(ring, saved):
     so the recomputed first block sees exactly what the forward pass saw."""
     from ddmp.accel.engine import Engine
     from ddmp.method.graphs import vertex_graph
-    from ddmp.method.nets import PosNet
+    from ddmp.method.networks import PosNet
     V, F = ring
     adj = vertex_graph(F, len(V)).adj_t
     z = torch.randn(len(V), 16, generator=torch.Generator().manual_seed(0))

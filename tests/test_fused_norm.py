@@ -8,7 +8,7 @@ from ddmp import shapes
 from ddmp.accel import fused_norm
 from ddmp.accel.engine import Engine
 from ddmp.method.graphs import vertex_graph
-from ddmp.method.nets import PosNet
+from ddmp.method.networks import PosNet
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -56,7 +56,7 @@ def test_mean_adjacency_is_neighbour_mean(octa):
 def test_fast_gcn_path_equals_gcnconv(ring):
     """The optimized path gives the same outputs and gradients as PyG's GCNConv on edge_index."""
     from ddmp.accel.engine import Engine
-    from ddmp.method.nets import PosNet
+    from ddmp.method.networks import PosNet
     V, F = ring
     g = face_graph(F)
     torch.manual_seed(0)
@@ -89,7 +89,7 @@ def test_gcn_stack_equals_the_plain_formula(ring):
     import torch.nn.functional as fn
 
     from ddmp.accel.engine import Engine
-    from ddmp.method.nets import NormNet
+    from ddmp.method.networks import NormNet
     V, F = ring
     g = face_graph(F)
     A = g.adj_t.to(torch.float64).to_dense()

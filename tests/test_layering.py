@@ -157,6 +157,46 @@ def test_the_crossing_rule_sees_the_old_nets_and_memory():
         "ddmp.nets": ["ddmp.fused_norm", "ddmp.propagation"], "ddmp.memory": ["ddmp.nets"]}
 
 
+def through_the_door(graph: dict, package: str = "ddmp.accel") -> dict:
+    """``{module: [imports]}`` where a module of ddmp outside ``package`` imports one of its
+    modules instead of its public face (the package itself: ``from ddmp.accel import Engine``)."""
+    bad = {}
+    for m, deps in graph.items():
+        if m.startswith("ddmp") and not (m == package or m.startswith(package + ".")):
+            wrong = sorted(d for d in deps if d.startswith(package + "."))
+            if wrong:
+                bad[m] = wrong
+    return bad
+
+
+def test_the_machinery_is_reached_through_its_public_face_only():
+    """No module of ddmp outside ddmp/accel imports the allocator, the kernels, the memory model or
+    the engine's module itself: the run and the apps reach them through ``ddmp.accel``."""
+    graph = import_graph("ddmp")
+    assert any(m.startswith("ddmp.accel.") for m in graph)
+    assert through_the_door(graph) == {}
+
+
+def test_the_door_rule_sees_the_doors_of_before():
+    """The layout before the one door, where the entry imported the allocator and the machinery
+    half of runtime, and the provenance the kernels, breaks the rule (here a copy of its imports)."""
+    before = {"ddmp.run.entry": {"ddmp.accel.allocator", "ddmp.runtime", "ddmp.config"},
+              "ddmp.run.loop": {"ddmp.accel.engine"},
+              "ddmp.run.provenance": {"ddmp.accel.fused_norm", "ddmp.accel.propagation", "ddmp.runtime"},
+              "ddmp.accel.engine": {"ddmp.accel.propagation"}}
+    assert through_the_door(before) == {"ddmp.run.entry": ["ddmp.accel.allocator"],
+                                        "ddmp.run.loop": ["ddmp.accel.engine"],
+                                        "ddmp.run.provenance": ["ddmp.accel.fused_norm", "ddmp.accel.propagation"]}
+
+
+def test_runtime_holds_machine_facts_and_no_machinery():
+    """The precision switches, glibc's settings and the memory model are ddmp.accel's."""
+    import ddmp.runtime
+    machinery = {"resolve_precision", "set_precision", "has_fast_bf16", "release_freed_memory_promptly",
+                 "huge_pages_env", "huge_pages_on", "check_memory", "estimated_peak_bytes", "available_memory_bytes"}
+    assert not machinery & set(dir(ddmp.runtime))
+
+
 def test_experiment_scripts_import_the_rows_and_the_judging_never_each_other():
     graph = import_graph("experiments")
     shared = {"experiments", "experiments.rows", "experiments.judging", "experiments.common",

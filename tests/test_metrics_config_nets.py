@@ -7,7 +7,7 @@ import torch
 from ddmp import shapes
 from ddmp.config import Config, load_config, preset_dict
 from ddmp.errors import InputError
-from ddmp.method.nets import WIDTHS, NormNet, PosNet
+from ddmp.method.networks import WIDTHS, NormNet, PosNet
 from ddmp.metrics import aad, ahd, evaluate
 
 # --------------------------------------------------------------- metrics
@@ -114,9 +114,10 @@ def test_precision_auto_follows_the_chip(monkeypatch, flags, want):
     """``auto`` is bf16 only where the CPU has AMX-BF16: elsewhere bf16 is emulated and slower, or
     (AVX512-BF16 without AMX) faster but not measured to hold the result (``studies/bf16``)."""
     from ddmp import runtime
+    from ddmp.accel.precision import resolve_precision
     monkeypatch.setattr(runtime, "cpu_flags", lambda: frozenset(flags))
-    assert runtime.resolve_precision("auto", "cpu") == want
-    assert runtime.resolve_precision("fp32", "cpu") == "fp32"      # an explicit choice is kept
+    assert resolve_precision("auto", "cpu") == want
+    assert resolve_precision("fp32", "cpu") == "fp32"      # an explicit choice is kept
 
 
 def test_denoise_records_what_auto_resolved_to(monkeypatch, ring):

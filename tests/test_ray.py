@@ -157,11 +157,13 @@ def test_batch_refuses_gpus_the_cluster_does_not_have(tmp_path, cli):
 
 
 def test_tune_searches_the_weight_of_every_error_term(monkeypatch):
-    """A term added to the table is searched with the paper's five: the space is read from TERMS."""
+    """A registered term is searched with the paper's five: the space is read from the registry."""
     from ddmp.apps import tune
     from ddmp.method import objective
-    toy = objective.Term("toy", lambda x, n, p, c: x.sum() * 0, "k_toy", objective.POSNET)
-    monkeypatch.setattr(objective, "TERMS", (*objective.TERMS, toy))
-    space = tune.search_space()
+    objective.register_term("toy", lambda x, n, p, c: x.sum() * 0, objective.POSNET)
+    try:
+        space = tune.search_space()
+    finally:
+        objective.unregister_term("toy")
     assert set(space) == {"k_pos", "k_lap", "k_nrm", "k_bnf", "k_con", "k_toy", "bnf_iterations"}
     assert space["k_toy"].lower == tune.DEFAULT_RANGE[0] and space["k_toy"].upper == tune.DEFAULT_RANGE[1]

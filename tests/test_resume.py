@@ -189,7 +189,7 @@ def test_a_checkpoint_written_under_an_old_field_name_resumes(tmp_path, old):
     saved = torch.load(ckpt, weights_only=True)
     config = saved["fingerprint"]["config"]
     config[old] = config.pop("recompute")
-    config.pop("network")                       # a field added since: its default is the old behaviour
+    config.pop("architecture")                     # a field added since: its default is the old behaviour
     torch.save(saved, ckpt)
     resumed = denoise(noisy, checkpoint=ckpt, **kw)
     assert resumed.metrics["resumed_at"] == [2] and np.array_equal(resumed.mesh.V, whole.mesh.V)

@@ -1,7 +1,7 @@
 """A caching CPU allocator for every CPU fit: freed large blocks are reused, not faulted in again.
 
 The low-memory mode returns every freed block of 1 MiB or more to the OS at once
-(:func:`ddmp.runtime.release_freed_memory_promptly`), which keeps its peak at what is live but makes
+(:func:`ddmp.accel.process.release_freed_memory_promptly`), which keeps its peak at what is live but makes
 every new activation fault its pages in afresh: at 250k faces 66 of 193 CPU seconds were the
 kernel's (bench/NOTES.md, "glibc's settings, then a caching allocator"). The default mode meets the
 same from about 16k faces on, where the 512-wide layers' activations pass glibc's highest mmap

@@ -53,13 +53,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 def entry() -> None:
-    """The console script (``ddmp``, ``python -m ddmp``). For ``--low-memory`` the process is run
-    again once with glibc's huge-page tunable set (it is read at start-up only), which halved the
-    mode's system time and made an iteration 1.46x faster at 251,550 faces (bench/NOTES.md, session
-    12); ``DDMP_HUGE_PAGES=0`` keeps the process as it is."""
+    """The console script (``ddmp``, ``python -m ddmp``). A fit asked for with ``--low-memory`` is
+    run again once in the environment of :func:`ddmp.accel.process.huge_pages_env` (glibc reads
+    its tunables at start-up only; bench/NOTES.md, "Huge pages for the low-memory mode");
+    ``DDMP_HUGE_PAGES=0`` keeps the process as it is."""
     argv = sys.argv[1:]
-    if "--low-memory" in argv:
-        from ..runtime import huge_pages_env
+    known, _ = parser().parse_known_args(argv)      # a usage error ends here, as it would in main
+    if getattr(known, "low_memory", False):
+        from ..accel import huge_pages_env
         env = huge_pages_env(dict(os.environ))
         if env is not None:
             os.execve(sys.executable, [sys.executable, "-m", "ddmp", *argv], env)

@@ -29,9 +29,9 @@ DEFAULT_RANGE = (0.2, 10.0)
 
 
 def weight_fields() -> tuple:
-    """The weight field of every error term of :data:`ddmp.method.objective.TERMS`, in its order."""
-    from ..method.objective import TERMS
-    return tuple(t.weight for t in TERMS)
+    """The weight field of every registered error term (:func:`ddmp.method.objective.terms`), in its order."""
+    from ..method.objective import terms
+    return tuple(t.weight for t in terms())
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,15 @@
-"""The loss of Eq. (10), ``E = sum_t k_t E_t``, from one table of error terms.
+"""The loss of Eq. (10), ``E = sum_t k_t E_t``, from one registry of error terms.
 
-Each :class:`Term` says which function computes it (:mod:`ddmp.method.losses`), which config field
-holds its weight, which networks it needs and, optionally, which config field holds the number
-of iterations during which it is switched off. Everything else is derived from :data:`TERMS`:
-the terms a variant fits (:func:`active_terms`), their weights at an iteration (:func:`weights`),
-their values (:func:`loss_terms`) and the names in the log (``E_<name>``).
+Each :class:`Term` says which function computes it (:mod:`ddmp.method.losses`), which networks it
+needs and, optionally, which config field holds the number of iterations during which it is
+switched off; its weight is the config field ``k_<name>``. Everything else is derived from the
+registry (:func:`terms`): the terms a variant fits (:func:`active_terms`), their weights at an
+iteration (:func:`weights`), their values (:func:`loss_terms`) and the names in the log
+(``E_<name>``).
 
-Adding a term is one entry here and one weight field in :class:`ddmp.config.Config`
-(``k_<name>: NonNegative = ...``); a term whose weight field is missing is an error.
+A new term is one function and one :func:`register_term` call, from your own package too: its
+weight ``k_<name>`` becomes a config field by the registration (with the default given there)
+where :class:`ddmp.config.Config` has no such field, so nothing of ddmp is edited.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ from typing import Callable, Optional
 
 import torch
 
+from ..config import TERM_WEIGHTS, Config
 from ..errors import InputError
 from .losses import bilateral_loss, consistency_loss, laplacian_loss, normal_loss, position_loss
 
@@ -28,44 +31,68 @@ class Term:
     is the fit's :class:`ddmp.method.problem.Problem` (``x_in``, ``n_in``, ``faces``, both graphs).
     """
 
-    name: str                       # "pos": logged as E_pos
+    name: str                       # "pos": logged as E_pos, weighted by k_pos
     fn: Callable
-    weight: str                     # the config field of its weight k
     needs: frozenset                # the networks it needs: {"posnet"}, {"normnet"} or both
     warmup: Optional[str] = None    # a config field: the weight is 0 for that many first iterations
+
+    @property
+    def weight(self) -> str:
+        """The config field of its weight ``k``."""
+        return f"k_{self.name}"
 
 
 POSNET, NORMNET = frozenset({"posnet"}), frozenset({"normnet"})
 
-#: the five terms of the paper, in the order they are summed and logged
-TERMS = (
-    Term("pos", lambda x, n, p, c: position_loss(x, p.x_in), "k_pos", POSNET),
-    Term("lap", lambda x, n, p, c: laplacian_loss(x, p.vertex_graph.mean_t), "k_lap", POSNET),
-    Term("nrm", lambda x, n, p, c: normal_loss(n, p.n_in), "k_nrm", NORMNET),
-    Term("bnf", lambda x, n, p, c: bilateral_loss(n, x, p.faces, p.face_graph.edge_index, sigma_s=c.bnf_sigma_s,
-                                                  iterations=c.bnf_iterations, target_grad=c.bnf_target_grad,
-                                                  source=c.bnf_source),
-         "k_bnf", NORMNET, warmup="bnf_warmup"),
-    Term("con", lambda x, n, p, c: consistency_loss(x, n, p.faces), "k_con", POSNET | NORMNET),
-)
+_TERMS: dict = {}       # name -> Term, in the order they are summed and logged
+
+
+def register_term(name: str, fn: Callable, needs: frozenset, weight: float = 1.0,
+                  warmup: Optional[str] = None) -> Term:
+    """Add the error term ``name``, ``fn(x_out, n_out, problem, config) -> scalar``, which needs the
+    networks ``needs`` (:data:`POSNET`, :data:`NORMNET` or both). Its weight is the config field
+    ``k_<name>``: where :class:`ddmp.config.Config` has no such field it is made one, of default
+    ``weight`` (non-negative, like the paper's). A name taken already is an error."""
+    if name in _TERMS:
+        raise ValueError(f"error term '{name}' is registered already")
+    term = Term(name, fn, frozenset(needs), warmup)
+    if term.weight not in {f for f in Config.__dataclass_fields__}:
+        TERM_WEIGHTS[term.weight] = float(weight)
+    _TERMS[name] = term
+    return term
+
+
+def unregister_term(name: str) -> None:
+    """Take a registered term out (for tests and notebooks); its weight field goes with it."""
+    term = _TERMS.pop(name, None)
+    if term is not None:
+        TERM_WEIGHTS.pop(term.weight, None)
+
+
+def terms() -> tuple:
+    """The registered terms, the paper's five first, in the order they are summed and logged."""
+    return tuple(_TERMS.values())
+
+
+# the five terms of the paper (Eq. 10), their weights k1..k5 the Config fields k_pos..k_con
+register_term("pos", lambda x, n, p, c: position_loss(x, p.x_in), POSNET)
+register_term("lap", lambda x, n, p, c: laplacian_loss(x, p.vertex_graph.mean_t), POSNET)
+register_term("nrm", lambda x, n, p, c: normal_loss(n, p.n_in), NORMNET)
+register_term("bnf", lambda x, n, p, c: bilateral_loss(n, x, p.faces, p.face_graph.edge_index, sigma_s=c.bnf_sigma_s,
+                                                       iterations=c.bnf_iterations, target_grad=c.bnf_target_grad,
+                                                       source=c.bnf_source),
+              NORMNET, warmup="bnf_warmup")
+register_term("con", lambda x, n, p, c: consistency_loss(x, n, p.faces), POSNET | NORMNET)
 
 #: which networks each value of ``config.networks`` fits
 FITTED = {"both": POSNET | NORMNET, "posnet": POSNET, "normnet": NORMNET}
-
-
-def term(name: str) -> Term:
-    """The term called ``name``; :class:`InputError` for a name that is not in the table."""
-    for t in TERMS:
-        if t.name == name:
-            return t
-    raise InputError(f"unknown error term '{name}' (known: {', '.join(t.name for t in TERMS)})")
 
 
 def active_terms(config) -> tuple:
     """The terms a variant fits: those whose networks are all fitted (E_con only with both).
     Raises :class:`InputError` where a term's weight field is not a field of ``config``."""
     fitted = FITTED[config.networks]
-    active = tuple(t for t in TERMS if t.needs <= fitted)
+    active = tuple(t for t in terms() if t.needs <= fitted)
     for t in active:
         for field in (t.weight, t.warmup):
             if field is not None and not hasattr(config, field):
@@ -81,7 +108,7 @@ def weights(config, iteration: int) -> dict:
 
 
 def loss_terms(x_out: torch.Tensor, n_out: Optional[torch.Tensor], problem, config) -> dict:
-    """``{name: E_name}`` for one forward pass, in the order of :data:`TERMS`."""
+    """``{name: E_name}`` for one forward pass, in the order of :func:`terms`."""
     return {t.name: t.fn(x_out, n_out, problem, config) for t in active_terms(config)}
 
 

@@ -60,8 +60,10 @@ def fingerprint(state) -> dict:
     h = hashlib.sha256(p.x_in.detach().cpu().numpy().tobytes())
     h.update(p.faces.cpu().numpy().tobytes())
     d = (p.x_smooth - p.x_in).detach().double().norm(dim=1)
+    # the precision the engine resolved (auto resolves by chip): a fit resumes in the precision it began in
+    config = {**state.config.to_dict(), "precision": state.engine.precision}
     return {"input": f"{p.x_in.shape[0]} vertices, {p.faces.shape[0]} faces, sha256 {h.hexdigest()[:16]}",
-            "config": state.config.to_dict(), "base": [d.mean().item(), d.square().mean().sqrt().item()]}
+            "config": config, "base": [d.mean().item(), d.square().mean().sqrt().item()]}
 
 
 def check_fingerprint(mine: dict, theirs: dict, source: str) -> None:

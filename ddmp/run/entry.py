@@ -15,19 +15,12 @@ from typing import Optional, Sequence, Union
 import numpy as np
 import torch
 
-from ..accel import allocator
+from ..accel import Engine
 from ..config import Config, load_config, with_early_stop
 from ..io.cleanup import InputMap, prepare_input
 from ..mesh import Mesh, Transform
 from ..method.problem import prepare
-from ..runtime import (
-    check_memory,
-    release_freed_memory_promptly,
-    resolve_device,
-    resolve_precision,
-    set_precision,
-    versions,
-)
+from ..runtime import resolve_device, versions
 from .checkpoint import read_checkpoint
 from .hooks import Checkpoint, JsonlLog, ProgressBar, Score
 from .loop import FitState, fit, init_state
@@ -83,21 +76,20 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
             on (a preset's measured rule), else by the loss plateau (:func:`ddmp.config.with_early_stop`);
             ``False``: the fixed iteration count; ``None``: as the config says.
         memory_check: on the CPU, refuse a fit whose expected peak memory
-            (:func:`ddmp.runtime.estimated_peak_bytes`) exceeds what is available, with the
+            (:func:`ddmp.accel.footprint.estimated_peak_bytes`) exceeds what is available, with the
             estimate for the low-memory mode, instead of being killed part-way.
         overrides: any :class:`Config` field, e.g. ``iterations=200, seed=1`` (``None`` ignored).
     """
     mesh = as_mesh(mesh, topology=not repair)
     gt_mesh = load_ground_truth(gt, mesh)
     device = resolve_device(device)
-    cfg, requested = _resolve_config(preset, config, overrides, device, early_stop)
-    if memory_check and device.type == "cpu":
-        check_memory(mesh.name, mesh.n_faces, cfg.recompute, cfg.saved_precision)
-    if cfg.recompute:       # freed blocks go back to the OS at once: the peak is what is live
-        release_freed_memory_promptly()
+    cfg = _resolve_config(preset, config, overrides, early_stop)
+    engine = Engine.for_fit(cfg, device)          # the precision resolved, once
+    if memory_check:
+        engine.check_memory(mesh.name, mesh.n_faces)
 
     setup_start = time.perf_counter()
-    state = setup(mesh, cfg, device, repair)
+    state = setup(mesh, cfg, device, repair, engine)
     if checkpoint is not None and Path(checkpoint).is_file():
         state.load_state_dict(read_checkpoint(checkpoint, device), source=f"checkpoint {checkpoint}")
     setup_s = time.perf_counter() - setup_start
@@ -106,11 +98,11 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     # last, after the hooks that add to a record
     last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
     start = time.perf_counter()
-    with allocator.keeping(device.type == "cpu") as kept:    # large blocks reused: no page faults
+    with engine.session() as kept:
         history = fit(state, [*own, *hooks, *last])
     wall = state.provenance.elapsed_s + time.perf_counter() - start
     run = {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3), "alloc_cache": kept or "off"}
-    return _result(state, mesh, gt_mesh, run, requested, history)
+    return _result(state, mesh, gt_mesh, run, history)
 
 
 def _own_hooks(state: FitState, gt_mesh: Optional[Mesh], eval_every: int, log_path, progress: bool) -> list:
@@ -123,31 +115,29 @@ def _own_hooks(state: FitState, gt_mesh: Optional[Mesh], eval_every: int, log_pa
     return own
 
 
-def _resolve_config(preset, config, overrides: dict, device: torch.device, early_stop=None) -> tuple:
-    """The fit's :class:`Config` (``precision`` resolved for ``device`` and set) and the precision asked for."""
+def _resolve_config(preset, config, overrides: dict, early_stop=None) -> Config:
+    """The fit's :class:`Config`, as the user asked for it (``precision: auto`` stays ``auto``)."""
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if isinstance(config, Config):
         cfg = with_early_stop(config.replace(**overrides) if overrides else config, early_stop)
     else:
         cfg = load_config(preset, config, early_stop, **overrides)
-    requested = cfg.precision
-    cfg = cfg.replace(precision=resolve_precision(cfg.precision, device))
-    set_precision(cfg.precision, device)
-    return cfg, requested
+    return cfg
 
 
-def setup(mesh: Mesh, cfg: Config, device: torch.device, repair: bool = False) -> FitState:
+def setup(mesh: Mesh, cfg: Config, device: torch.device, repair: bool = False,
+          engine: Optional[Engine] = None) -> FitState:
     """A fresh :class:`FitState` for ``mesh``: duplicate vertices welded (and the mesh repaired if
-    asked), unreferenced vertices left out, the normalized frame, the fixed inputs, the networks."""
+    asked), unreferenced vertices left out, the normalized frame, the fixed inputs, the networks,
+    run by ``engine`` (by default ``Engine.for_fit(cfg, device)``)."""
     work, input_map = prepare_input(mesh, repair)
     transform = Transform.fit(work.V, work.F)
     torch.manual_seed(cfg.seed)
     p = prepare(transform.apply(work.V), work.F, cfg, device)
-    return init_state(p, cfg, InputFrame(input_map, transform))
+    return init_state(p, cfg, InputFrame(input_map, transform), engine)
 
 
-def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, requested: str,
-            history: list) -> DenoiseResult:
+def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, history: list) -> DenoiseResult:
     """The :class:`DenoiseResult` of a finished fit, in the input's frame, with its metrics; ``run``
     is what the loop measured (``setup_time_s``, ``wall_time_s``, ``alloc_cache``)."""
     cfg, pr, frame = state.config, state.progress, state.frame
@@ -155,7 +145,7 @@ def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, req
                info=frame.map.carried(mesh.info))
     normals = None if pr.n_out is None else pr.n_out.cpu().double().numpy()
     positions = None if state.model.posnet is None else frame.to_input(pr.x_out)
-    metrics = {"input": mesh.name, **fit_metrics(state, run, requested),
+    metrics = {"input": mesh.name, **fit_metrics(state, run),
                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "versions": versions()}
     input_map = frame.map
     if input_map.report:

@@ -2,7 +2,7 @@
 
 Read top to bottom:
 
-* :func:`init_state` builds the :class:`Model` (the two networks of ``config.network``, PosNet's
+* :func:`init_state` builds the :class:`Model` (the two networks of ``config.architecture``, PosNet's
   fixed code ``z``, the optimizers) for a :class:`~ddmp.method.problem.Problem` (the fixed inputs);
 * :func:`step` is one iteration: forward, the loss of Eq. (10) (:mod:`ddmp.method.objective`),
   backward, Adam. The networks run through the fit's :class:`~ddmp.accel.engine.Engine`, which
@@ -21,7 +21,7 @@ from typing import Optional, Sequence
 
 import torch
 
-from ..accel.engine import Engine
+from ..accel import Engine
 from ..config import Config
 from ..errors import FitError
 from ..method import objective
@@ -123,13 +123,14 @@ class FitState:
         return self._cache["V"]
 
 
-def init_state(p: Problem, cfg: Config, frame) -> FitState:
-    """Both networks (or the one a variant fits), the code ``z ~ N(0, 1)`` and one Adam each.
+def init_state(p: Problem, cfg: Config, frame, engine: Optional[Engine] = None) -> FitState:
+    """Both networks (or the one a variant fits), the code ``z ~ N(0, 1)`` and one Adam each, run
+    by ``engine`` (by default ``Engine.for_fit(cfg, device)``).
 
     ``torch.manual_seed(cfg.seed)`` must have been called before this for a run to be
     reproducible: the networks' initial weights come from the global generator.
     """
-    device, build = p.x_in.device, builder(cfg.network)
+    device, build = p.x_in.device, builder(cfg.architecture)
     posnet = build("posnet", cfg.code_dim, cfg).to(device) if cfg.networks != "normnet" else None
     normnet = build("normnet", p.features.shape[1], cfg).to(device) if cfg.networks != "posnet" else None
     nets = [n for n in (posnet, normnet) if n is not None]
@@ -138,8 +139,9 @@ def init_state(p: Problem, cfg: Config, frame) -> FitState:
     lrs = [cfg.lr_pos] * (posnet is not None) + [cfg.lr_nrm] * (normnet is not None)
     optimizers = [torch.optim.Adam(n.parameters(), lr=lr, betas=cfg.betas) for n, lr in zip(nets, lrs)]
     model = Model(posnet, normnet, z, optimizers, [lr_scheduler(o, cfg) for o in optimizers])
-    return FitState(cfg, p, frame, model, Engine.for_fit(cfg, nets), Progress(x_out=p.x_in),
-                    Provenance.here(device))
+    engine = Engine.for_fit(cfg, device) if engine is None else engine
+    engine.keep_apart(nets)
+    return FitState(cfg, p, frame, model, engine, Progress(x_out=p.x_in), Provenance.here(device))
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
@@ -170,7 +172,7 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     """
     cfg, p, m, run = state.config, state.problem, state.model, state.engine
     state._cache.pop("x", None), state._cache.pop("V", None)
-    with run.precision(p.x_in.device):
+    with run.autocast():
         x_out = p.x_in if m.posnet is None else p.x_smooth + run(m.posnet, m.z, p.vertex_graph.adj_t)   # Eq. (2)
         n_out = None if m.normnet is None else run(m.normnet, p.features, p.face_graph.adj_t)
     terms = objective.loss_terms(x_out, n_out, p, cfg)

@@ -5,8 +5,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..accel import fused_norm, propagation
-from ..runtime import huge_pages_on, machine
+from ..runtime import machine
 
 
 @dataclass
@@ -33,22 +32,22 @@ class Provenance:
                    threads=[*d.get("threads", unknown), torch.get_num_threads()])
 
 
-def fit_metrics(state, run: dict, requested: str) -> dict:
-    """The summary of a finished fit (before its scores): config, times, machine, versions; ``run``
-    is what the entry measured (``setup_time_s``, ``wall_time_s``, ``alloc_cache``)."""
+def fit_metrics(state, run: dict) -> dict:
+    """The summary of a finished fit (before its scores): config, times, machine, what the engine
+    ran (:meth:`ddmp.accel.engine.Engine.describe`: the precision it became, with the one asked
+    for where they differ); ``run`` is what the entry measured (``setup_time_s``, ``wall_time_s``,
+    ``alloc_cache``)."""
     cfg, pr, prov, device = state.config, state.progress, state.provenance, state.problem.x_in.device
-    wall = run["wall_time_s"]
-    cpu = device.type == "cpu"
-    return {"preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed, "precision": cfg.precision,
-            **({"precision_requested": requested} if requested != cfg.precision else {}),
+    wall, ran = run["wall_time_s"], state.engine.describe()
+    precision = ran.pop("precision")
+    return {"preset": cfg.preset, "iterations": cfg.iterations, "seed": cfg.seed, "precision": precision,
+            **({"precision_requested": cfg.precision} if cfg.precision != precision else {}),
             "setup_time_s": run["setup_time_s"], "wall_time_s": wall,
             "s_per_iteration": round(wall / max(pr.iteration, 1), 4),
             **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
             **({"resumed_at": prov.resumed_at, "machines": prov.machines, "threads_per_part": prov.threads}
                if prov.resumed_at else {}),
             "device": str(device), "machine": prov.machines[-1], "threads": prov.threads[-1],
-            **({"huge_pages": huge_pages_on()} if cfg.recompute else {}),
-            **({"alloc_cache": run["alloc_cache"]} if cpu else {}),
-            **({"propagation": propagation.status()} if cpu else {}),
-            **({"fused_norm": "compiled" if fused_norm.available() else "torch"} if cfg.fused_norm and cpu else {})}
-
+            **({"huge_pages": ran.pop("huge_pages")} if "huge_pages" in ran else {}),
+            **({"alloc_cache": run["alloc_cache"]} if device.type == "cpu" else {}),
+            **ran}

@@ -150,9 +150,7 @@ def sample_statistics(state, record: dict) -> None:
 
 def out_of_memory_message(it: int, state) -> str:
     p, device = state.problem, state.problem.x_in.device
-    hint = ("--low-memory (recompute: true with 16-bit saved activations) needs about a quarter of the memory"
-            if not state.config.recompute else
-            "activations are recomputed already (recompute: true): the mesh needs a machine with more memory")
+    hint = state.engine.out_of_memory_hint()
     return (f"out of memory at iteration {it} ({p.faces.shape[0]:,} faces on {device}); no mesh was written; "
             f"{hint}")
 
