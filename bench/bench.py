@@ -135,7 +135,7 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     from ddmp.method.networks import NormNet, PosNet
     from ddmp.method.objective import loss_terms, weights
     from ddmp.method.objective import total as total_loss
-    from ddmp.method.problem import prepare
+    from ddmp.method.problem import build_problem
 
     device = torch.device(device_name)
     cfg = load_config("cad")
@@ -156,7 +156,7 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
         lambda: smooth(Vn, mesh.F, cfg.smoothing, cfg.smoothing_iterations), device)
     from ddmp.method.graphs import face_graph, vertex_graph
     _, stage["graph_build"] = _timed(lambda: (vertex_graph(mesh.F, mesh.n_vertices), face_graph(mesh.F)), device)
-    p, stage["prepare_total"] = _timed(lambda: prepare(Vn, mesh.F, cfg, device), device)
+    p, stage["prepare_total"] = _timed(lambda: build_problem(Vn, mesh.F, cfg, device), device)
 
     torch.manual_seed(0)
     posnet, normnet = PosNet().to(device), NormNet().to(device)

@@ -51,7 +51,7 @@ def run_one(faces: int, precision: str, rounds: int, preset: str, low_memory: bo
     from ddmp.accel import fused_norm, propagation
     from ddmp.accel.process import huge_pages_on, release_freed_memory_promptly
     from ddmp.config import load_config
-    from ddmp.run.entry import setup
+    from ddmp.run.entry import build_fit
     from ddmp.run.loop import step
     from ddmp.runtime import cpu_model
 
@@ -59,7 +59,7 @@ def run_one(faces: int, precision: str, rounds: int, preset: str, low_memory: bo
     cfg = load_config(preset, precision=precision, recompute=low_memory)
     if low_memory:
         release_freed_memory_promptly()
-    state = setup(Mesh(V, F, "ring"), cfg, torch.device("cpu"))
+    state = build_fit(Mesh(V, F, "ring"), cfg, torch.device("cpu"))
     t = time.perf_counter()
     kernel = propagation.status() if lever == "propagation" else \
         ("compiled" if fused_norm.available() else "torch")

@@ -9,7 +9,7 @@ For each size, a fresh subprocess makes the procedural part with about that many
 OBJ, and times
 
 * ``load``: reading and checking the noisy file (``ddmp.io.meshfile.load``: parse, validate, weld);
-* ``input``: ``ddmp.io.cleanup.prepare_input`` (weld, compact) and the normalizing transform;
+* ``input``: ``ddmp.io.cleanup.clean_input`` (weld, compact) and the normalizing transform;
 * ``smoothing``: the base shape S(x) of the real-scan preset (30 uniform Laplacian steps);
 * ``graphs``: both dual graphs with their GCN and mean operators;
 * ``iteration``: seconds per iteration of ``ddmp.denoise`` with the real-scan preset (the mean over
@@ -41,7 +41,7 @@ def run_one(faces: int, iters: int, mode: str, precision: str = "fp32", device: 
     import torch
 
     from ddmp.config import load_config
-    from ddmp.io.cleanup import prepare_input
+    from ddmp.io.cleanup import clean_input
     from ddmp.io.meshfile import load, save
     from ddmp.mesh import Mesh, Transform
     from ddmp.method.graphs import face_graph, vertex_graph
@@ -67,7 +67,7 @@ def run_one(faces: int, iters: int, mode: str, precision: str = "fp32", device: 
                       saved_precision=mode.split("_")[-1] if mode.endswith(("fp16", "bf16")) else "fp32",
                       precision=precision)
     start = time.perf_counter()
-    work, _ = prepare_input(noisy)
+    work, _ = clean_input(noisy)
     transform = Transform.fit(work.V, work.F)
     Vn = transform.apply(work.V)
     t["input"] = time.perf_counter() - start

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import InputError
-from .io.cleanup import prepare_input
+from .io.cleanup import clean_input
 from .mesh import Mesh
 from .method.filters import (
     face_geometry,
@@ -156,7 +156,7 @@ def run_baseline(name: str, mesh, gt=None, **params) -> DenoiseResult:
     mesh = as_mesh(mesh)
     gt_mesh = load_ground_truth(gt, mesh)
     fn = get(name)
-    work, input_map = prepare_input(mesh)
+    work, input_map = clean_input(mesh)
     start = time.perf_counter()
     try:
         V = fn(work, **params).V

@@ -52,7 +52,7 @@ Schedule = Literal["constant", "cosine"]
 Precision = Literal["fp32", "tf32", "bf16", "auto"]
 SavedPrecision = Literal["fp32", "fp16", "bf16"]
 BnfSource = Literal["normnet", "posnet"]
-StopRule = Literal["loss", "movement", "whiteness"]
+StopRule = Literal["off", "loss", "movement", "whiteness"]
 
 #: the weight fields (``k_<name>``) of error terms registered from outside the paper's five, with
 #: their defaults: :func:`ddmp.method.objective.register_term` adds to it, so that the term's weight
@@ -127,15 +127,15 @@ class Config:
     output_ema: Unit = 0.0           # the output is an exponential moving average of PosNet's positions with
     #                                  this decay, started at the first positions (so no bias correction);
     #                                  0: the last positions (the paper)
-    # early stop without ground truth (ddmp.run.stopping), decided every 10 iterations. loss: stop when the
-    # mean loss of the last stop_window iterations fell by less than stop_tol (relative) against the
-    # window before; movement: when the output moved less than stop_tol mean edge lengths per iteration
-    # over the last stop_window; whiteness: when the correlation of the output's residual between
-    # neighbouring vertices is at most stop_tol over the last stop_window. 0: off, the fixed count of the
-    # paper. The schedule is still that of `iterations`.
-    stop_window: Annotated[int, Bounds(0)] = 0
+    # early stop without ground truth (ddmp.run.stopping), decided every STOP_SAMPLE iterations. off: the
+    # fixed count of the paper; loss: stop when the mean loss of the last stop_window iterations fell by
+    # less than stop_tol (relative) against the window before; movement: when the output moved less than
+    # stop_tol mean edge lengths per iteration over the last stop_window; whiteness: when the correlation
+    # of the output's residual between neighbouring vertices is at most stop_tol over the last
+    # stop_window. The schedule is still that of `iterations`.
+    stop_rule: StopRule = "off"
+    stop_window: Annotated[int, Bounds(STOP_SAMPLE)] = 200
     stop_tol: Annotated[float, Bounds(-1, high=1)] = 0.02   # a correlation for whiteness; >= 0 for the others
-    stop_rule: StopRule = "loss"
 
     # ---- the engine: speed and memory (ddmp.accel)
     recompute: bool = False          # activations recomputed in the backward pass, one network's at a time
@@ -143,7 +143,7 @@ class Config:
     precision: Precision = "fp32"    # tf32: CUDA matmuls; bf16: autocast; auto: bf16 where the chip has it
     fused_norm: bool = False         # batch norm + LeakyReLU as one compiled operator each way (CPU; other rounding)
 
-    preset: str = "non-cad"          # informational: which preset this came from
+    preset: str = "non-cad"          # which preset this came from (``base:`` in a config file)
 
     def __post_init__(self):
         hints = get_type_hints(type(self), include_extras=True)
@@ -157,10 +157,10 @@ class Config:
         if self.stop_window % STOP_SAMPLE:
             raise InputError(f"config: stop_window must be a multiple of {STOP_SAMPLE} (the loss is sampled every "
                              f"{STOP_SAMPLE} iterations), got {self.stop_window}")
-        if self.stop_tol < 0 and self.stop_rule != "whiteness":
+        if self.stop_tol < 0 and self.stop_rule in ("loss", "movement"):
             raise InputError(f"config: stop_tol must not be negative for stop_rule: {self.stop_rule} (only "
                              f"whiteness reads a correlation, which may be), got {self.stop_tol}")
-        if self.stop_window and self.stop_rule != "loss" and self.networks == "normnet":
+        if self.stop_rule in ("movement", "whiteness") and self.networks == "normnet":
             raise InputError(f"config: stop_rule: {self.stop_rule} needs PosNet (networks: both or posnet): it "
                              "watches PosNet's positions")
         if not self.widths:
@@ -188,7 +188,9 @@ class Config:
         return d
 
     def to_yaml(self) -> str:
-        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+        """The config as a file that ``--config`` reads back: its preset written as ``base:``."""
+        d = self.to_dict()
+        return yaml.safe_dump({("base" if k == "preset" else k): v for k, v in d.items()}, sort_keys=False)
 
 
 _WANT = {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}
@@ -236,7 +238,7 @@ GROUPS = {
               "smoothing_iterations",
               "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
     "method": ("architecture", "bnf_target_grad", "bnf_source"),
-    "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_window", "stop_tol", "stop_rule"),
+    "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
 }
@@ -249,8 +251,8 @@ def with_early_stop(cfg: Config, on: Optional[bool]) -> Config:
     if on is None:
         return cfg
     if not on:
-        return cfg.replace(stop_window=0)
-    return cfg if cfg.stop_window else cfg.replace(**EARLY_STOP)
+        return cfg.replace(stop_rule="off")
+    return cfg if cfg.stop_rule != "off" else cfg.replace(**EARLY_STOP)
 
 
 def presets() -> tuple:
@@ -263,20 +265,31 @@ PRESETS = presets()
 
 
 def upgraded(d: Mapping[str, Any], source: Optional[str] = None) -> dict:
-    """``d`` with the old names of renamed fields (:data:`RENAMED`) replaced by the new ones; with a
-    ``source``, each old name found gives a one-line :class:`FutureWarning` naming it."""
+    """``d`` with the old names of renamed fields (:data:`RENAMED`) replaced by the new ones, and the
+    old way of saying "no stop" (``stop_window: 0``) as ``stop_rule: off``; with a ``source``, each
+    old spelling found gives a one-line :class:`FutureWarning` naming it. A window without a rule
+    keeps the rule it had before there was ``off``: the loss plateau."""
     d = dict(d)
     for old, new in RENAMED.items():
         if old in d:
-            if source is not None:
-                warnings.warn(f"{source}: config field '{old}' is now called '{new}'; the old name will go",
-                              FutureWarning, stacklevel=4)
+            _deprecated(source, f"config field '{old}' is now called '{new}'; the old name will go")
             value = d.pop(old)
             if new in d and d[new] != value:
                 raise InputError(f"{source or 'config'}: both '{old}' (old name) and '{new}' are set, "
                                  "to different values")
             d.setdefault(new, value)
+    if d.get("stop_window") == 0:
+        _deprecated(source, "'stop_window: 0' is now 'stop_rule: off'; the old spelling will go")
+        d.pop("stop_window")
+        d["stop_rule"] = "off"
+    elif "stop_window" in d and "stop_rule" not in d:
+        d["stop_rule"] = "loss"
     return d
+
+
+def _deprecated(source: Optional[str], what: str) -> None:
+    if source is not None:
+        warnings.warn(f"{source}: {what}", FutureWarning, stacklevel=5)
 
 
 def from_dict(d: Mapping[str, Any], source: str = "config", cls: type = Config) -> Config:
@@ -324,7 +337,8 @@ def load_config(preset: Optional[str] = "non-cad", path: Optional[Union[str, Pat
     """Defaults <- preset <- YAML file at ``path`` <- keyword overrides (``None`` values ignored),
     then the early stop turned on or off (:func:`with_early_stop`).
 
-    A YAML file may name its own base with ``preset: cad``; an explicit ``preset`` argument wins.
+    A YAML file names the preset it overrides with ``base: cad``, as a preset file does (``preset:``,
+    the old spelling, still works with a one-line note); an explicit ``preset`` argument wins.
     """
     user = {}
     if path is not None:
@@ -332,7 +346,13 @@ def load_config(preset: Optional[str] = "non-cad", path: Optional[Union[str, Pat
         if not path.is_file():
             raise InputError(f"{path}: no such config file")
         user = _read_yaml(path.read_text(), str(path))
-    name = preset or user.get("preset") or "non-cad"
+        if "preset" in user:
+            _deprecated(str(path), "'preset:' is now 'base:', as in a preset file; the old spelling will go")
+            old = user.pop("preset")
+            if user.setdefault("base", old) != old:
+                raise InputError(f"{path}: both 'preset' (old name) and 'base' are set, to different values")
+    base = user.pop("base", None)
+    name = preset or base or "non-cad"
     merged = {**preset_dict(name), **user, "preset": name}
     merged.update({k: v for k, v in overrides.items() if v is not None})
     return with_early_stop(from_dict(merged, source=str(path) if path else "config"), early_stop)

@@ -1,6 +1,6 @@
 """Triangle meshes: the :class:`Mesh` arrays, geometry, and the normalizing transform.
 
-Reading and writing files is :mod:`ddmp.io`; what a mesh must be to be fitted, :mod:`ddmp.topology`.
+Reading and writing files is :mod:`ddmp.io`; what a mesh must be to be fitted, :mod:`ddmp.checks`.
 
 Arrays on the numpy side are ``V: float64 [N, 3]`` and ``F: int64 [M, 3]``; the geometry
 functions below take torch tensors (``x: [N, 3]``, ``faces: [M, 3]``) because the fitting

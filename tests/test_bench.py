@@ -93,14 +93,14 @@ def test_the_kernel_bench_switches_what_the_engine_runs():
     from bench.kernels import switches
     from ddmp import Mesh, shapes
     from ddmp.accel import fused_norm
-    from ddmp.run.entry import setup
+    from ddmp.run.entry import build_fit
     from ddmp.run.loop import step
     if not fused_norm.available():
         pytest.skip("the fused norm did not build here")
     V, F = shapes.flanged_ring(12)
     losses = {}
     for name in ("compiled", "torch"):
-        state = setup(Mesh(V, F, "ring"), load_config("cad"), torch.device("cpu"))
+        state = build_fit(Mesh(V, F, "ring"), load_config("cad"), torch.device("cpu"))
         with switches(state, "fused_norm")[name]():
             assert state.engine.fused_norm is (name == "compiled")
             losses[name] = step(state, 0)[0].item()

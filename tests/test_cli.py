@@ -57,12 +57,12 @@ def test_low_memory_flag_sets_the_large_mesh_mode(pair, tmp_path, cli):
     from ddmp.config import LOW_MEMORY
     noisy, _ = pair
     config = tmp_path / "c.yaml"
-    config.write_text("preset: cad\nsaved_precision: fp16\n")
+    config.write_text("base: cad\nsaved_precision: fp16\n")
     code, _, _ = cli("denoise", noisy, "--config", config, "--low-memory", "--iters", 2, "--quiet",
                      "-o", tmp_path / "o")
     assert code == 0
     used = yaml.safe_load((tmp_path / "o" / "config.yaml").read_text())
-    assert used["preset"] == "cad" and used["recompute"] is True and used["saved_precision"] == "bf16"
+    assert used["base"] == "cad" and used["recompute"] is True and used["saved_precision"] == "bf16"
     # the config keeps what was asked for; the metrics say what it became on this chip
     assert used["precision"] == LOW_MEMORY["precision"] == "auto" and used["fused_norm"] is True
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
@@ -270,7 +270,7 @@ def test_a_fit_longer_than_its_presets_measured_stop_says_so(pair, tmp_path, cli
     assert length_note({**base, "iterations": 2000, "early_stop": False}) is None
     assert length_note({**base, "preset": "cad", "iterations": 5000, "early_stop": True}) is None
     # a config file's own length counts, and the line reaches the user
-    (tmp_path / "short.yaml").write_text("preset: non-cad-hq\niterations: 5\n")
+    (tmp_path / "short.yaml").write_text("base: non-cad-hq\niterations: 5\n")
     code, _, err = cli("denoise", pair[0], "--config", tmp_path / "short.yaml", "--iters", 8, "--quiet",
                        "-o", tmp_path / "o")
     assert code == 0, err

@@ -164,11 +164,11 @@ def test_bf16_rounds_the_networks_outputs_by_its_precision_only(noisy_ring):
     iterations it is still falling fast, and any change of rounding moves it by about a degree."""
     from ddmp.accel.engine import Engine
     from ddmp.config import load_config
-    from ddmp.run.entry import setup
+    from ddmp.run.entry import build_fit
     noisy, _ = noisy_ring
     angles, errors = [], []
     for seed in (0, 1, 2):
-        state = setup(noisy, load_config("cad", seed=seed), torch.device("cpu"))
+        state = build_fit(noisy, load_config("cad", seed=seed), torch.device("cpu"))
         p, m = state.problem, state.model
         out = {}
         for precision in ("fp32", "bf16"):
@@ -318,7 +318,7 @@ def test_low_memory_step_has_the_default_steps_gradients_and_batch_norm_state(ri
     running statistics and batch counts of its batch norms, are those of the default step."""
     from ddmp.config import load_config
     from ddmp.mesh import Transform
-    from ddmp.method.problem import prepare
+    from ddmp.method.problem import build_problem
     from ddmp.noise import gaussian_noise
     from ddmp.run import loop as fitting
     V, F = ring
@@ -326,9 +326,9 @@ def test_low_memory_step_has_the_default_steps_gradients_and_batch_norm_state(ri
     out = {}
     for low in (False, True):
         cfg = load_config("cad", iterations=1, recompute=low)
-        p = prepare(Vn, F, cfg, torch.device("cpu"))
+        p = build_problem(Vn, F, cfg, torch.device("cpu"))
         torch.manual_seed(0)
-        state = fitting.init_state(p, cfg, None)
+        state = fitting.build_state(p, cfg, None)
         fitting.step(state, 200)
         out[low] = {k: v.clone() for k, v in state.model.posnet.state_dict().items()}
     assert out[False].keys() == out[True].keys()

@@ -2,8 +2,8 @@ import torch
 from torch_geometric.nn import GCNConv
 
 from ddmp import shapes
+from ddmp.checks import edge_face_counts
 from ddmp.method.graphs import face_graph, vertex_graph
-from ddmp.topology import edge_face_counts
 
 
 def test_closed_mesh_sizes(ring):

@@ -109,7 +109,7 @@ def test_repair_cuts_and_removes_what_cannot_be_fitted():
                       "non_manifold_edges": 1, "vertices_split": 2, "unreferenced_vertices_dropped": 2}
     np.testing.assert_array_equal(V_r, V[origin])
     assert (np.diff(origin) >= 0).all()                          # input order kept, copies beside their source
-    from ddmp.topology import check_topology
+    from ddmp.checks import check_topology
     check_topology(Mesh(V_r, F_r, "repaired"))                   # fits now
     r = denoise(Mesh(V, F, "scan"), iterations=3, repair=True)
     assert r.metrics["repair"] == report and np.array_equal(r.mesh.F, F_r)

@@ -61,7 +61,7 @@ def test_presets_have_the_paper_values():
 
 def test_user_yaml_overrides(tmp_path):
     p = tmp_path / "mine.yaml"
-    p.write_text("preset: cad\nk_con: 5\nsmoothing: cotangent\nsmoothing_iterations: 3\n")
+    p.write_text("base: cad\nk_con: 5\nsmoothing: cotangent\nsmoothing_iterations: 3\n")
     c = load_config(None, p, iterations=7)
     assert (c.preset, c.k_con, c.k_nrm, c.smoothing, c.iterations) == ("cad", 5, 3.0, "cotangent", 7)
     assert load_config("non-cad", p).k_nrm == 4.0   # an explicit preset wins over the file's

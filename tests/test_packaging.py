@@ -116,7 +116,7 @@ def test_a_built_wheel_carries_the_presets_and_runs_from_a_fresh_venv(tmp_path):
     where = subprocess.run([str(py), "-c", "import ddmp; print(ddmp.__file__)"], capture_output=True, text=True,
                            cwd=tmp_path, check=True).stdout
     assert str(env) in where                                  # the wheel's copy ran, not the checkout's
-    assert "preset: cad-fast" in (tmp_path / "out" / "config.yaml").read_text()
+    assert "base: cad-fast" in (tmp_path / "out" / "config.yaml").read_text()
     from ddmp.accel import propagation
     if propagation.compiled() is not None:                    # the wheel's kernel source found and loaded
         import json

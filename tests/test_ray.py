@@ -63,7 +63,7 @@ def test_batch_longer_than_its_presets_measured_stop_says_so(tmp_path, cli):
     src = tmp_path / "meshes"
     src.mkdir()
     _pair(src, "a", segments=8)
-    (tmp_path / "short.yaml").write_text("preset: non-cad-hq\niterations: 1\n")
+    (tmp_path / "short.yaml").write_text("base: non-cad-hq\niterations: 1\n")
     code, stdout, err = cli("batch", src, "-o", tmp_path / "out", "--config", tmp_path / "short.yaml", "--iters", 2,
                             "--cpus-per-run", 1, "--quiet")
     assert code == 0 and "1 of 1 meshes done" in stdout

@@ -13,9 +13,9 @@ import pytest
 
 from ddmp.io.obj import read_obj
 from ddmp.io.off import read_off
+from ddmp.io.parsing import ReadError, fan
 from ddmp.io.ply import read_ply
 from ddmp.io.stl import read_stl
-from ddmp.io.text import ReadError, fan
 
 FMT = {"uchar": "B", "char": "b", "ushort": "H", "short": "h", "int": "i", "uint": "I", "float": "f", "double": "d"}
 

@@ -80,11 +80,6 @@ def test_the_metrics_name_the_machine_of_each_part_of_a_resumed_fit(tmp_path, mo
     assert resumed.metrics["machine"] == "another chip [AVX2]"
     assert resumed.metrics["machines"] == [runtime.machine("cpu"), "another chip [AVX2]"]
     assert resumed.metrics["resumed_at"] == [1]      # the stop came in step 2, before its checkpoint
-    # a checkpoint written before machines were recorded: its parts say so
-    del old["machines"]
-    torch.save(old, ckpt)
-    again = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1)
-    assert again.metrics["machines"] == ["not recorded", "another chip [AVX2]"]
     fresh = denoise(noisy, preset="cad", iterations=2)
     assert fresh.metrics["machine"] == "another chip [AVX2]" and "machines" not in fresh.metrics
 
@@ -98,15 +93,10 @@ def test_the_metrics_name_the_threads_of_each_part_of_a_resumed_fit(tmp_path):
         torch.set_num_threads(1)
         with pytest.raises(KeyboardInterrupt):
             denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1, hooks=[StopAt(2)])
-        old = torch.load(ckpt, weights_only=False)
-        assert old["threads"] == [1]
+        assert torch.load(ckpt, weights_only=False)["threads"] == [1]
         torch.set_num_threads(2)
         resumed = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1)
         assert resumed.metrics["threads_per_part"] == [1, 2] and resumed.metrics["threads"] == 2
-        del old["threads"]                   # a checkpoint from before threads were recorded
-        torch.save(old, ckpt)
-        again = denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt, checkpoint_every=1)
-        assert again.metrics["threads_per_part"] == ["not recorded", 2]
         assert "threads_per_part" not in denoise(noisy, preset="cad", iterations=2).metrics
     finally:
         torch.set_num_threads(before)
@@ -141,10 +131,6 @@ def test_a_checkpoint_onto_another_smoothed_base_is_refused(tmp_path, monkeypatc
     monkeypatch.setattr(ddmp.method.problem, "smooth", lambda V, F, kind, n: V + 1.01 * (smooth(V, F, kind, n) - V))
     with pytest.raises(InputError, match=r"another smoothed base .*smoothing code changed"):
         denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt)
-    old = torch.load(ckpt, weights_only=False)
-    del old["fingerprint"]["base"]           # a checkpoint from before the base was recorded resumes as before
-    torch.save(old, ckpt)
-    assert denoise(noisy, preset="cad", iterations=4, checkpoint=ckpt).metrics["resumed_at"] == [1]
 
 
 def test_cli_resumes_a_stopped_fit_and_removes_the_checkpoint(tmp_path, cli, pair):
@@ -189,7 +175,6 @@ def test_a_checkpoint_written_under_an_old_field_name_resumes(tmp_path, old):
     saved = torch.load(ckpt, weights_only=True)
     config = saved["fingerprint"]["config"]
     config[old] = config.pop("recompute")
-    config.pop("architecture")                     # a field added since: its default is the old behaviour
     torch.save(saved, ckpt)
     resumed = denoise(noisy, checkpoint=ckpt, **kw)
     assert resumed.metrics["resumed_at"] == [2] and np.array_equal(resumed.mesh.V, whole.mesh.V)

@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 
 from ddmp import shapes
+from ddmp.checks import edge_face_counts
 from ddmp.mesh import mean_edge_length, vertex_normals
 from ddmp.method.smoothing import cotangent_smooth, laplacian_smooth, smooth
 from ddmp.metrics import aad
 from ddmp.noise import add_noise, gaussian_noise, impulsive_noise
-from ddmp.topology import edge_face_counts
 
 
 @pytest.mark.parametrize("method,iters", [("uniform", 30), ("cotangent", 3)])

@@ -81,8 +81,37 @@ def test_stop_window_is_validated():
     with pytest.raises(InputError, match="stop_tol must not be negative for stop_rule: loss"):
         load_config("cad", stop_window=20, stop_tol=-0.05)
     assert load_config("cad", stop_window=20, stop_tol=-0.05, stop_rule="whiteness").stop_tol == -0.05
-    with pytest.raises(InputError, match="stop_rule must be one of loss, movement"):
+    with pytest.raises(InputError, match="stop_rule must be one of off, loss, movement"):
         load_config("cad", stop_rule="moves")
+    with pytest.raises(InputError, match="stop_window must not be negative|stop_window must be"):
+        load_config("cad", stop_rule="loss", stop_window=-10)
+
+
+def test_off_is_the_rule_of_no_stop_and_a_zero_window_still_reads_as_it(tmp_path):
+    assert load_config("cad").stop_rule == "off" and load_config("cad", early_stop=True).stop_rule == "loss"
+    assert load_config("non-cad-hq", early_stop=False).stop_rule == "off"
+    old = tmp_path / "old.yaml"
+    old.write_text("stop_window: 0\nstop_rule: whiteness\n")
+    with pytest.warns(FutureWarning, match="'stop_window: 0' is now 'stop_rule: off'"):
+        assert load_config("non-cad-hq", old).stop_rule == "off"
+    old.write_text("stop_window: 300\n")            # a window alone meant the loss plateau, and still does
+    cfg = load_config("cad", old)
+    assert (cfg.stop_rule, cfg.stop_window) == ("loss", 300)
+
+
+def test_base_names_the_preset_in_a_config_file_as_in_a_preset_file(tmp_path):
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("base: cad\nseed: 3\n")
+    cfg = load_config(None, mine)
+    assert cfg.preset == "cad" and cfg.bnf_iterations == load_config("cad").bnf_iterations and cfg.seed == 3
+    # a run's config.yaml is such a file: it reads back to the same config
+    again = tmp_path / "again.yaml"
+    again.write_text(cfg.to_yaml())
+    assert "base: cad" in cfg.to_yaml() and "preset:" not in cfg.to_yaml()
+    assert load_config(None, again) == cfg
+    mine.write_text("preset: cad\n")
+    with pytest.warns(FutureWarning, match="'preset:' is now 'base:'"):
+        assert load_config(None, mine).preset == "cad"
     with pytest.raises(InputError, match="stop_rule: movement needs PosNet"):
         load_config("cad", stop_window=20, stop_rule="movement", networks="normnet", output="vertex_update")
 
@@ -161,40 +190,30 @@ def test_early_stop_flag(cli, tmp_path):
     stop = {k: getattr(run("--preset", "cad", "--early-stop"), k) for k in EARLY_STOP}
     assert stop == EARLY_STOP                               # a preset without a stop of its own: the loss plateau
     own = tmp_path / "own.yaml"
-    own.write_text("preset: non-cad\nstop_rule: whiteness\nstop_window: 30\nstop_tol: 0.0\n")
+    own.write_text("base: non-cad\nstop_rule: whiteness\nstop_window: 30\nstop_tol: 0.0\n")
     cfg = run("--config", own, "--early-stop")              # a config with its own rule keeps it
     assert (cfg.stop_rule, cfg.stop_window, cfg.stop_tol) == ("whiteness", 30, 0.0)
-    assert run("--config", own, "--no-early-stop").stop_window == 0     # and can be fitted at fixed length
+    assert run("--config", own, "--no-early-stop").stop_rule == "off"    # and can be fitted at fixed length
     assert run("--config", own).stop_window == 30
 
 
-def test_the_windowed_variance_and_the_turn_by_hand():
-    from ddmp.run.stopping import turn, windowed_variance
-    # one vertex at x = 0, 1, 2, 3, 4 (edge 1): variance 2 in x, 0 in y and z; a second vertex still
-    window = torch.zeros(5, 2, 3)
-    window[:, 0, 0] = torch.arange(5.0)
-    assert windowed_variance(window, 1.0) == pytest.approx(1.0)      # (2 + 0) / 2 vertices
-    assert windowed_variance(window, 2.0) == pytest.approx(0.25)     # in squared mean edge lengths
-    a = torch.tensor([[1.0, 0, 0], [0, 1.0, 0]])
-    b = torch.tensor([[0, 1.0, 0], [0, 1.0, 0]])
-    assert turn(a, b, 10) == pytest.approx((90 + 0) / 2 / 10)
-
-
-def test_every_sample_records_the_statistics_and_a_resumed_fit_records_the_same(tmp_path):
-    """move, face_turn and normal_turn from the second sample on, wmv once 5 samples are there;
-    a fit stopped and resumed between samples records what the fit never stopped records."""
+def test_every_sample_records_the_shipped_rules_statistics_and_a_resumed_fit_records_the_same(tmp_path):
+    """residual_corr at every sample, move from the second on, nothing a study alone reads; the
+    checkpoint keeps only the last sample's output; a fit stopped and resumed between samples
+    records what the fit never stopped records."""
     V, F = shapes.flanged_ring(8)
     noisy = (gaussian_noise(V, F, 0.3, seed=0), F)
-    kw = dict(preset="non-cad-hq", iterations=70, precision="fp32", bnf_warmup=5)
+    kw = dict(preset="non-cad-hq", iterations=70, precision="fp32", bnf_warmup=5, early_stop=False)
     whole = denoise(noisy, **kw)
     samples = [r for r in whole.history if r["iteration"] % 10 == 0]
-    assert "move" not in samples[0] and "normal_turn" not in samples[0]
-    assert all(k in r for r in samples[1:] for k in ("move", "face_turn", "normal_turn"))
-    assert ["wmv" in r for r in samples] == [False] * 4 + [True] * 3
-    assert all(r["wmv"] > 0 and r["face_turn"] > 0 for r in samples[4:])
+    assert "move" not in samples[0] and all("move" in r and r["move"] > 0 for r in samples[1:])
+    assert all("residual_corr" in r for r in samples)
+    assert not {"face_turn", "normal_turn", "wmv"} & {k for r in whole.history for k in r}
     ckpt = tmp_path / "c.pt"
     with pytest.raises(KeyboardInterrupt):
         denoise(noisy, checkpoint=ckpt, checkpoint_every=45, hooks=[StopAt(47)], **kw)
+    saved = torch.load(ckpt, weights_only=True)
+    assert saved["x_sampled"] is not None and not {"n_sampled", "x_window"} & set(saved)
     resumed = denoise(noisy, checkpoint=ckpt, **kw)
     assert resumed.metrics["resumed_at"] == [45] and resumed.history == whole.history
 

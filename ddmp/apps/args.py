@@ -63,7 +63,7 @@ def length_note(kwargs: dict) -> str | None:
     if kwargs["iterations"] is None or kwargs["early_stop"] is False:
         return None
     own = load_config(kwargs["preset"], kwargs["config"])
-    if not own.stop_window or kwargs["iterations"] <= own.iterations:
+    if own.stop_rule == "off" or kwargs["iterations"] <= own.iterations:
         return None
     return (f"note: {own.preset}'s stop ({own.stop_rule}, stop_tol {own.stop_tol:g}) was measured at its own "
             f"{own.iterations} iterations; at {kwargs['iterations']} it may run past the best without stopping "

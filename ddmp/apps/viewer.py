@@ -286,7 +286,7 @@ class ViewerHook(OnMesh):
 
     def __call__(self, iteration, record, state):
         cfg = state.config
-        self.viewer.total, self.viewer.rule = cfg.iterations, (cfg.stop_rule if cfg.stop_window else None)
+        self.viewer.total, self.viewer.rule = cfg.iterations, (cfg.stop_rule if cfg.stop_rule != "off" else None)
         self.iteration = iteration
         super().__call__(iteration, record, state)
 

@@ -5,14 +5,11 @@
   connectivity). Always on; a mesh without duplicates is left exactly as it is.
 * :func:`repair` (``ddmp denoise --repair``) removes degenerate, zero-area and duplicate faces,
   cuts non-manifold edges and vertices apart and drops unreferenced vertices.
-* :class:`InputMap` remembers how the fitted vertices relate to the input's, so that the result
-  is written in the input's vertex order (and the input's faces) wherever the input was fitted
-  as it is, and as the repaired mesh, with the input vertex each of its vertices came from,
-  where it was repaired.
+* :func:`clean_input` does all of it and returns, beside the mesh to fit, the
+  :class:`ddmp.io.frame.InputMap` of its vertices to the input's.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Optional
 
 import igl
@@ -20,8 +17,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from ..checks import check_arrays, check_topology, edge_face_counts, referenced
 from ..mesh import Mesh
-from ..topology import check_arrays, check_topology, edge_face_counts, referenced
+from .frame import InputMap
 
 #: vertices closer than this times the bounding-box diagonal (per coordinate) are one vertex
 WELD_TOLERANCE = 1e-9
@@ -149,58 +147,7 @@ def drop_unreferenced(V: np.ndarray, F: np.ndarray):
     return V_c, F_c, kept.ravel(), remap.ravel()
 
 
-@dataclass
-class InputMap:
-    """How the fitted mesh relates to the input mesh.
-
-    ``source [K]``: for each fitted vertex, the input vertex it stands for (the first of its
-    welded group). ``index [N]``: for each input vertex, its fitted vertex, ``-1`` if it takes no
-    part (unreferenced). ``faces``: the fitted faces. ``repaired``: the fitted mesh is a repair,
-    so results are written as it, not onto the input's faces. ``report``: what was changed.
-    """
-
-    mesh: Mesh
-    source: np.ndarray
-    index: np.ndarray
-    faces: np.ndarray
-    repaired: bool = False
-    report: dict = field(default_factory=dict)
-
-    def positions(self, V_fit: np.ndarray) -> np.ndarray:
-        """Fitted positions ``[K, 3]`` as the output's vertex positions: every input vertex
-        (unreferenced ones unchanged, welded duplicates at their group's position), or the
-        repaired mesh's vertices."""
-        if self.repaired:
-            return V_fit
-        V = self.mesh.V.copy()
-        used = self.index >= 0
-        V[used] = V_fit[self.index[used]]
-        return V
-
-    def output_faces(self) -> np.ndarray:
-        return self.faces if self.repaired else self.mesh.F
-
-    def carried(self, info: Optional[dict]) -> Optional[dict]:
-        """The input file's ``info`` for the output: as it is, or, for a repaired output, with the
-        per-vertex rows taken at each repaired vertex's input vertex and the per-corner texture
-        indices left out (the faces are new)."""
-        if info is None or not self.repaired:
-            return info
-        out = {k: v for k, v in info.items() if k != "uv_index"}
-        for key in ("vertex", "v_extra"):
-            if out.get(key) is not None:
-                out[key] = out[key][self.source]
-        return out
-
-    def restrict(self, other: Mesh) -> Mesh:
-        """``other`` (the input, or a ground truth with the input's faces) on the output's
-        structure, for scoring the output against it."""
-        if not self.repaired:
-            return other
-        return Mesh(other.V[self.source], self.faces, other.name)
-
-
-def prepare_input(mesh: Mesh, repair_mesh: bool = False) -> tuple[Mesh, InputMap]:
+def clean_input(mesh: Mesh, repair_mesh: bool = False) -> tuple[Mesh, InputMap]:
     """Weld, repair (if asked), check and compact ``mesh``: the mesh to fit and its map back.
 
     Raises :class:`ddmp.InputError` where the mesh cannot be fitted (naming ``--repair`` where

@@ -18,7 +18,7 @@ from ..mesh import Mesh
 from .cleanup import validate
 from .files import atomic_path
 from .formats import FORMATS
-from .text import ReadError
+from .parsing import ReadError
 
 #: file suffix -> reader: ``(bytes, info dict) -> (V float64 [N, 3], F int64 [M, 3])``; the reader
 #: puts into ``info`` what its writer needs to write a denoised copy as the file came in

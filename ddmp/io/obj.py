@@ -7,7 +7,7 @@ from typing import Optional
 
 import numpy as np
 
-from .text import ReadError, Tokens, check_corners, coordinates, fan, numbers, rows, text, to_index, within
+from .parsing import ReadError, Tokens, check_corners, coordinates, fan, numbers, rows, text, to_index, within
 
 #: a ``vn`` line: the first word of a line (after spaces) is ``vn``
 VN_LINE = re.compile(rb"(?:\A|[\r\n])[ \t]*vn[ \t]")

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .text import ReadError, Tokens, check_corners, coordinates, fan, numbers, rows, text, to_index, within
+from .parsing import ReadError, Tokens, check_corners, coordinates, fan, numbers, rows, text, to_index, within
 
 
 def read_off(data: bytes, info=None):

@@ -6,7 +6,7 @@ from typing import Optional
 
 import numpy as np
 
-from .text import ReadError, Tokens, check_corners, fan, numbers, rows, text, to_float, to_index, within
+from .parsing import ReadError, Tokens, check_corners, fan, numbers, rows, text, to_float, to_index, within
 
 #: the longest PLY header (bytes) read before giving up on finding ``end_header``
 MAX_PLY_HEADER = 1 << 20

@@ -5,7 +5,7 @@ from typing import Optional
 
 import numpy as np
 
-from .text import ReadError, Tokens, coordinates, joined, numbers, text
+from .parsing import ReadError, Tokens, coordinates, joined, numbers, text
 
 RECORD = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 

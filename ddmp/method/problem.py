@@ -25,7 +25,7 @@ class Problem:
     face_graph: Data          # edge_index, adj_t
 
 
-def prepare(V: np.ndarray, F: np.ndarray, config, device: torch.device) -> Problem:
+def build_problem(V: np.ndarray, F: np.ndarray, config, device: torch.device) -> Problem:
     """Build the fixed inputs of the fit from a normalized mesh ``(V, F)``."""
     V_smooth = smooth(V, F, config.smoothing, config.smoothing_iterations)
     to = dict(device=device, dtype=torch.float32)

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from ..checks import edge_face_counts
 from ..config import SMOOTHING_METHODS as METHODS
-from ..topology import edge_face_counts
 from .filters import filter_normals_bnf, vertex_update
 
 

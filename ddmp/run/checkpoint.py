@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from ..config import Config, upgraded
+from ..config import upgraded
 from ..errors import InputError
 
 
@@ -42,9 +42,8 @@ def load_state_dict(state, d: dict, source: str = "checkpoint") -> None:
         opt.load_state_dict(sd)
     for sched, sd in zip(m.schedulers, d["schedulers"]):
         sched.load_state_dict(sd)
-    # .get: a checkpoint from before a tensor was added to Progress
     progress = type(state.progress)
-    tensors = {k: None if d.get(k) is None else d[k].to(device) for k in progress.TENSORS}
+    tensors = {k: None if d[k] is None else d[k].to(device) for k in progress.TENSORS}
     state.progress = progress(**tensors, iteration=d["iteration"], history=list(d["history"]))
     state.provenance = type(state.provenance).resumed(d, device)
     state.forget()
@@ -71,15 +70,13 @@ def check_fingerprint(mine: dict, theirs: dict, source: str) -> None:
     if theirs.get("input") != mine["input"]:
         raise InputError(f"{source} was written for another mesh ({theirs.get('input')}, this one is "
                          f"{mine['input']}); delete it to start afresh")
-    # a field added since the checkpoint was written counts as its default (which keeps the old
-    # behaviour), and a renamed one by its new name
-    ours, old = mine["config"], {**Config().to_dict(), **upgraded(theirs.get("config", {}))}
+    # read as a config file is (a renamed field by its new name), so that only a real change counts
+    ours, old = mine["config"], upgraded(theirs.get("config", {}))
     changed = sorted(k for k in set(ours) | set(old) if ours.get(k) != old.get(k))
     if changed:
         diffs = ", ".join(f"{k}: {old.get(k)!r} -> {ours.get(k)!r}" for k in changed)
         raise InputError(f"{source} was written with another config ({diffs}); delete it to start afresh")
-    # absent from a checkpoint written before the base was recorded: that one resumes as before
-    if "base" in theirs and not np.allclose(theirs["base"], mine["base"], rtol=1e-4, atol=1e-12):
+    if not np.allclose(theirs["base"], mine["base"], rtol=1e-4, atol=1e-12):
         raise InputError(f"{source} was written onto another smoothed base S(x_in) (mean, RMS displacement "
                          f"{_pair(theirs['base'])} -> {_pair(mine['base'])}: was the smoothing code changed?); "
                          "delete it to start afresh")

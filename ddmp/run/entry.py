@@ -1,48 +1,30 @@
 """``denoise``: one mesh in, the denoised mesh out, in the input's own coordinate frame.
 
 It welds (or repairs) the input, normalizes it (:class:`ddmp.mesh.Transform`), builds the fixed
-inputs (:func:`ddmp.method.problem.prepare`) and the fit (:func:`ddmp.run.loop.init_state`),
+inputs (:func:`ddmp.method.problem.build_problem`) and the fit (:func:`ddmp.run.loop.build_state`),
 resumes it from a checkpoint where one is given and exists, runs the loop with its hooks, and
-maps the result back (:class:`InputFrame`).
+maps the result back (:class:`ddmp.io.frame.InputFrame`).
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
-import numpy as np
 import torch
 
 from ..accel import Engine
 from ..config import Config, load_config, with_early_stop
-from ..io.cleanup import InputMap, prepare_input
+from ..io.cleanup import clean_input
+from ..io.frame import InputFrame
 from ..mesh import Mesh, Transform
-from ..method.problem import prepare
+from ..method.problem import build_problem
 from ..runtime import resolve_device, versions
 from .checkpoint import read_checkpoint
 from .hooks import Checkpoint, JsonlLog, ProgressBar, Score
-from .loop import FitState, fit, init_state
+from .loop import FitState, build_state, fit
 from .provenance import fit_metrics
 from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
-
-
-@dataclass
-class InputFrame:
-    """Maps the fit's normalized positions back to the output mesh in the input's frame."""
-
-    map: InputMap             # fitted vertices <-> input vertices (welding, repair, unreferenced)
-    transform: Transform      # input frame -> the fit's normalized frame
-
-    def to_input(self, x: torch.Tensor) -> np.ndarray:
-        """``[K, 3]`` fitted positions -> the output's vertex positions in the input's frame."""
-        return self.map.positions(self.transform.invert(x.detach().cpu().double().numpy()))
-
-    @property
-    def faces(self) -> np.ndarray:
-        """The output's faces: the input's, or the repaired mesh's."""
-        return self.map.output_faces()
 
 
 def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str] = None,
@@ -89,7 +71,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
         engine.check_memory(mesh.name, mesh.n_faces)
 
     setup_start = time.perf_counter()
-    state = setup(mesh, cfg, device, repair, engine)
+    state = build_fit(mesh, cfg, device, repair, engine)
     if checkpoint is not None and Path(checkpoint).is_file():
         state.load_state_dict(read_checkpoint(checkpoint, device), source=f"checkpoint {checkpoint}")
     setup_s = time.perf_counter() - setup_start
@@ -125,16 +107,16 @@ def _resolve_config(preset, config, overrides: dict, early_stop=None) -> Config:
     return cfg
 
 
-def setup(mesh: Mesh, cfg: Config, device: torch.device, repair: bool = False,
+def build_fit(mesh: Mesh, cfg: Config, device: torch.device, repair: bool = False,
           engine: Optional[Engine] = None) -> FitState:
     """A fresh :class:`FitState` for ``mesh``: duplicate vertices welded (and the mesh repaired if
     asked), unreferenced vertices left out, the normalized frame, the fixed inputs, the networks,
     run by ``engine`` (by default ``Engine.for_fit(cfg, device)``)."""
-    work, input_map = prepare_input(mesh, repair)
+    work, input_map = clean_input(mesh, repair)
     transform = Transform.fit(work.V, work.F)
     torch.manual_seed(cfg.seed)
-    p = prepare(transform.apply(work.V), work.F, cfg, device)
-    return init_state(p, cfg, InputFrame(input_map, transform), engine)
+    p = build_problem(transform.apply(work.V), work.F, cfg, device)
+    return build_state(p, cfg, InputFrame(input_map, transform), engine)
 
 
 def _result(state: FitState, mesh: Mesh, gt_mesh: Optional[Mesh], run: dict, history: list) -> DenoiseResult:

@@ -2,7 +2,7 @@
 
 Read top to bottom:
 
-* :func:`init_state` builds the :class:`Model` (the two networks of ``config.architecture``, PosNet's
+* :func:`build_state` builds the :class:`Model` (the two networks of ``config.architecture``, PosNet's
   fixed code ``z``, the optimizers) for a :class:`~ddmp.method.problem.Problem` (the fixed inputs);
 * :func:`step` is one iteration: forward, the loss of Eq. (10) (:mod:`ddmp.method.objective`),
   backward, Adam. The networks run through the fit's :class:`~ddmp.accel.engine.Engine`, which
@@ -22,7 +22,7 @@ from typing import Optional, Sequence
 import torch
 
 from ..accel import Engine
-from ..config import Config
+from ..config import STOP_SAMPLE, Config
 from ..errors import FitError
 from ..method import objective
 from ..method.filters import vertex_update
@@ -55,18 +55,16 @@ class Progress:
     n_out: Optional[torch.Tensor] = None              # [N_f, 3] NormNet's normals (detached)
     x_avg: Optional[torch.Tensor] = None              # [N_v, 3] their moving average (config.output_ema)
     x_sampled: Optional[torch.Tensor] = None          # [N_v, 3] the output positions at the last stop sample
-    n_sampled: Optional[torch.Tensor] = None          # [N_f, 3] NormNet's normals there
-    x_window: Optional[torch.Tensor] = None           # [<= WINDOW, N_v, 3] the output at the last samples
     iteration: int = 0                                # steps taken
     history: list = field(default_factory=list)       # their records
 
-    TENSORS = ("x_out", "n_out", "x_avg", "x_sampled", "n_sampled", "x_window")
+    TENSORS = ("x_out", "n_out", "x_avg", "x_sampled")
 
 
 @dataclass
 class FitState:
     """One fit: its config, the fixed inputs, the way back to the input's frame
-    (:class:`ddmp.run.entry.InputFrame`), the :class:`Model`, the engine that runs it, the loop's
+    (:class:`ddmp.io.frame.InputFrame`), the :class:`Model`, the engine that runs it, the loop's
     :class:`Progress` and where it ran (:class:`~ddmp.run.provenance.Provenance`)."""
 
     config: Config
@@ -123,7 +121,7 @@ class FitState:
         return self._cache["V"]
 
 
-def init_state(p: Problem, cfg: Config, frame, engine: Optional[Engine] = None) -> FitState:
+def build_state(p: Problem, cfg: Config, frame, engine: Optional[Engine] = None) -> FitState:
     """Both networks (or the one a variant fits), the code ``z ~ N(0, 1)`` and one Adam each, run
     by ``engine`` (by default ``Engine.for_fit(cfg, device)``).
 
@@ -219,7 +217,7 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
             record = {"iteration": it + 1, "loss": values[0], **dict(zip(names, values[1:]))}
             if not math.isfinite(values[0]):
                 raise FitError(stopping.nonfinite_message(it, record, state))
-            if state.model.posnet is not None and (it + 1) % stopping.SAMPLE == 0:
+            if state.model.posnet is not None and (it + 1) % STOP_SAMPLE == 0:
                 stopping.sample_statistics(state, record)
             # counted before the hooks run, so that a checkpoint written by one includes this step
             pr.iteration = it + 1

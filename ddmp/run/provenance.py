@@ -24,12 +24,9 @@ class Provenance:
 
     @classmethod
     def resumed(cls, d: dict, device: torch.device) -> "Provenance":
-        """The parts of a checkpoint ``d`` and the one that starts now, on this machine. A
-        checkpoint from before machines (threads) were recorded says so for its parts."""
-        unknown = ["not recorded"] * (len(d["resumed_at"]) + 1)
+        """The parts of a checkpoint ``d`` and the one that starts now, on this machine."""
         return cls(elapsed_s=d["elapsed_s"], resumed_at=[*d["resumed_at"], d["iteration"]],
-                   machines=[*d.get("machines", unknown), machine(device)],
-                   threads=[*d.get("threads", unknown), torch.get_num_threads()])
+                   machines=[*d["machines"], machine(device)], threads=[*d["threads"], torch.get_num_threads()])
 
 
 def fit_metrics(state, run: dict) -> dict:

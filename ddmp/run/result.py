@@ -15,13 +15,13 @@ from typing import Optional, Union
 import numpy as np
 import yaml
 
+from ..checks import check_arrays
 from ..errors import InputError
 from ..io.cleanup import validate
 from ..io.files import write_text_atomic
 from ..io.meshfile import load, save
 from ..mesh import Mesh
 from ..metrics import check_same_connectivity, evaluate
-from ..topology import check_arrays
 
 MeshLike = Union[str, os.PathLike, Mesh, tuple, list, object]
 #: the saved curve keeps every CURVE_EVERY-th record (the AAD is scored every 10) and the last

@@ -1,10 +1,10 @@
-"""What ends a fit before its last iteration: an early stop without ground truth (``stop_window > 0``,
-by one of two rules, ``stop_rule``), or a failure (:func:`nonfinite_message`, :func:`out_of_memory_message`).
+"""What ends a fit before its last iteration: an early stop without ground truth (``stop_rule``: one
+of the three rules below, or ``off``), or a failure (:func:`nonfinite_message`, :func:`out_of_memory_message`).
 
-Every ``SAMPLE`` iterations (the iterations a saved curve keeps, so that a finished fit's
+Every ``STOP_SAMPLE`` iterations (the iterations a saved curve keeps, so that a finished fit's
 ``curve.jsonl`` tells where a stop would have come) the fit records its loss ``E`` of Eq. (10)
 and, where PosNet is fitted, how far its output moved since the last sample (``"move"``,
-:func:`movement`). With ``w = stop_window / SAMPLE`` samples per window, at sample ``j``:
+:func:`movement`). With ``w = stop_window / STOP_SAMPLE`` samples per window, at sample ``j``:
 
 * ``loss``: stop when the last window's mean loss is less than ``stop_tol`` (relative) below the
   window before it,
@@ -32,11 +32,8 @@ from typing import Sequence
 
 import torch
 
-from ..config import STOP_SAMPLE as SAMPLE
-from ..mesh import area_vertex_normals, face_normals
-
-#: samples in the windowed moving variance of the output (``wmv``): 5 samples, 50 iterations
-WINDOW = 5
+from ..config import STOP_SAMPLE
+from ..mesh import area_vertex_normals
 
 #: the record field each rule reads
 KEYS = {"loss": "loss", "movement": "move", "whiteness": "residual_corr"}
@@ -75,26 +72,20 @@ def should_stop(history: Sequence[dict], stop_window: int, stop_tol: float, warm
                 rule: str = "loss") -> bool:
     """The rule ``rule`` of the module's docstring, after the record ``history[-1]`` (records are
     1-based ``{"iteration", "loss", "move", ...}``, one per step, as :func:`ddmp.run.loop.fit` keeps them)."""
-    if stop_window <= 0 or not history or history[-1]["iteration"] % SAMPLE:
+    if rule == "off" or not history or history[-1]["iteration"] % STOP_SAMPLE:
         return False
     key, span = KEYS[rule], 2 * stop_window if rule == "loss" else stop_window
     last = history[-1]["iteration"]
     if last - span < warmup:
         return False
     value = {r["iteration"]: r[key] for r in history[-span:] if key in r}
-    wanted = range(last - span + SAMPLE, last + 1, SAMPLE)
+    wanted = range(last - span + STOP_SAMPLE, last + 1, STOP_SAMPLE)
     if any(i not in value for i in wanted):
         return False
-    values, w = [value[i] for i in wanted], stop_window // SAMPLE
+    values, w = [value[i] for i in wanted], stop_window // STOP_SAMPLE
     if rule == "loss":
         return plateau(values, w, stop_tol)
     return settled(values, w, stop_tol, strict=rule == "movement")
-
-
-def turn(now: torch.Tensor, then: torch.Tensor, steps: int) -> float:
-    """The mean angle between unit vectors ``now`` and ``then`` ``[M, 3]``, in degrees per iteration."""
-    cos = (now * then).sum(dim=1).clamp(-1.0, 1.0)
-    return float(torch.rad2deg(torch.acos(cos)).mean()) / steps
 
 
 def residual_correlation(x: torch.Tensor, x_in: torch.Tensor, faces: torch.Tensor,
@@ -113,39 +104,24 @@ def residual_correlation(x: torch.Tensor, x_in: torch.Tensor, faces: torch.Tenso
     return float((r[i] * r[j]).mean() / power) if power > 0 else 0.0
 
 
-def windowed_variance(window: torch.Tensor, mean_edge: float) -> float:
-    """ES-WMV's statistic (Wang et al., "Early Stopping for Deep Image Prior") for positions
-    ``window [W, N_v, 3]``: the variance of each coordinate over the window, summed over x, y, z and
-    averaged over the vertices, in squared mean edge lengths."""
-    return float(window.double().var(dim=0, unbiased=False).sum(dim=1).mean()) / mean_edge ** 2
-
-
 def sample_statistics(state, record: dict) -> None:
-    """Add to the record what a stop without ground truth can read, and keep this sample's outputs
-    for the next (in the checkpoint, so that a resumed fit records the same):
+    """Add to the record what the shipped rules read, whatever rule the fit itself uses (so that a
+    finished fit's curve tells where each of them would have stopped), and keep this sample's
+    output for the next (in the checkpoint, so that a resumed fit records the same):
 
     * ``move``: how far the output (PosNet's positions, their average where ``output_ema`` is on)
       moved per iteration since the last sample, in mean edge lengths (:func:`movement`);
-    * ``face_turn``, ``normal_turn``: how far the output's face normals, and NormNet's normals,
-      turned per iteration since the last sample, in degrees (:func:`turn`);
-    * ``wmv``: the windowed variance of the output over the last :data:`WINDOW` samples
-      (:func:`windowed_variance`), once there are that many;
     * ``residual_corr``: the neighbour correlation of the output's residual against the noisy input
       (:func:`residual_correlation`).
+
+    A study that needs more adds it with a hook (``studies/stop_rules/statistics.py``).
     """
-    pr, edge, faces = state.progress, state.mean_edge(), state.problem.faces
+    pr, faces = state.progress, state.problem.faces
     x = pr.x_avg if pr.x_avg is not None else pr.x_out
     record["residual_corr"] = residual_correlation(x, state.problem.x_in, faces, state.problem.vertex_graph.edge_index)
     if pr.x_sampled is not None:
-        record["move"] = movement(x, pr.x_sampled, edge, SAMPLE)
-        record["face_turn"] = turn(face_normals(x, faces), face_normals(pr.x_sampled, faces), SAMPLE)
-    if pr.n_out is not None and pr.n_sampled is not None:
-        record["normal_turn"] = turn(pr.n_out, pr.n_sampled, SAMPLE)
-    window = x[None].clone() if pr.x_window is None else torch.cat([pr.x_window[1 - WINDOW:], x[None]])
-    if window.shape[0] == WINDOW:
-        record["wmv"] = windowed_variance(window, edge)
-    pr.x_sampled, pr.x_window = x.clone(), window
-    pr.n_sampled = None if pr.n_out is None else pr.n_out.clone()
+        record["move"] = movement(x, pr.x_sampled, state.mean_edge(), STOP_SAMPLE)
+    pr.x_sampled = x.clone()
 
 
 def out_of_memory_message(it: int, state) -> str:

@@ -40,7 +40,8 @@ to 15k faces, re-noised) with the quality preset, and ``collect`` reports the sh
 
 The rules, their replay and the choice are in :mod:`studies.stop_rules.rules`; the real scans in
 :mod:`studies.stop_rules.scan`; the held-out meshes in :mod:`studies.stop_rules.heldout`; this
-module fits the rows and writes the tables.
+module fits the rows and writes the tables; the statistics beside the shipped rules' are added to
+the fits by the hook of :mod:`studies.stop_rules.statistics`.
 """
 from __future__ import annotations
 
@@ -72,6 +73,7 @@ from .rules import (
     shipped_stop,
 )
 from .scan import SCAN_ITERS, SCAN_PRESET, fit_scan, scan_table
+from .statistics import StudyStatistics
 
 OUT = shared.results_of("stop_rules")
 SEED = 0
@@ -109,7 +111,7 @@ def fit_one(name: str, cfg: dict, results: Path, out: Path = OUT, device=None, p
 
     def run(checkpoint):
         return rows.fit_row(cfg, preset=preset, device=device, progress=progress, results=results,
-                            checkpoint=checkpoint, checkpoint_every=25, **settings)
+                            checkpoint=checkpoint, checkpoint_every=25, hooks=[StudyStatistics()], **settings)
     folder = fits_of(out, preset) / (f"{name}-s{SEED}" if iters is None else f"{name}-it{iters}-s{SEED}")
     metrics, _ = fit_into(folder, run, stem=f"{name}_{preset}", reuse=True, keep_mesh=False)
     return metrics

@@ -1,7 +1,14 @@
 """studies.stop_rules"""
 import json
 
+import pytest
+import torch
+
+from ddmp import shapes
+from ddmp.noise import gaussian_noise
+from ddmp.run.entry import denoise
 from studies.stop_rules import study as stop_rules
+from studies.stop_rules.statistics import StudyStatistics, turn, windowed_variance
 
 
 def test_a_fit_records_the_statistics_and_collect_reads_its_curve(results, out, data, monkeypatch):
@@ -108,10 +115,10 @@ def test_the_quality_preset_stops_by_the_rule_the_committed_fits_choose():
 
     from ddmp.config import load_config
     cfg = load_config("non-cad-hq")
-    assert cfg.stop_window > 0 and load_config("non-cad-hq", early_stop=False).stop_window == 0
+    assert cfg.stop_rule != "off" and load_config("non-cad-hq", early_stop=False).stop_rule == "off"
     assert load_config("non-cad-hq", early_stop=True) == cfg              # --early-stop: the preset's own rule
     for fixed in ("cad", "non-cad", "cad-hq", "real-scan"):
-        assert load_config(fixed).stop_window == 0
+        assert load_config(fixed).stop_rule == "off"
     curves = stop_rules.curves_of(stop_rules.OUT, "choose")
     if len(curves) < len(stop_rules.FITS["choose"]):
         pytest.skip("the committed choice fits are not all there")
@@ -128,7 +135,8 @@ def test_the_fast_preset_ships_the_quality_preset_stop_where_its_own_fits_show_i
     from ddmp.config import load_config
     fast, hq = load_config("non-cad-fast"), load_config("non-cad-hq")
     assert (fast.stop_rule, fast.stop_window, fast.stop_tol) == (hq.stop_rule, hq.stop_window, hq.stop_tol)
-    assert load_config("non-cad-fast", early_stop=False).stop_window == 0 and load_config("cad-fast").stop_window == 0
+    assert load_config("non-cad-fast", early_stop=False).stop_rule == "off"
+    assert load_config("cad-fast").stop_rule == "off"
     curves = stop_rules.curves_of(stop_rules.OUT, "choose", "non-cad-fast")
     if len(curves) < len(stop_rules.FITS["choose"]):
         pytest.skip("the committed fast fits are not all there")
@@ -188,3 +196,31 @@ def test_the_quality_preset_stop_holds_on_each_committed_confirm_fit():
     for name, records in curves.items():
         j = stop_rules.judge({name: records}, cfg.stop_rule, (cfg.stop_window, cfg.stop_tol), cfg.bnf_warmup)
         assert j["n"] == 1 and j["best"] <= stop_rules.WITHIN_BEST and j["fixed"] <= stop_rules.OVER_FIXED, name
+
+
+def test_the_windowed_variance_and_the_turn_by_hand():
+    # one vertex at x = 0, 1, 2, 3, 4 (edge 1): variance 2 in x, 0 in y and z; a second vertex still
+    window = torch.zeros(5, 2, 3)
+    window[:, 0, 0] = torch.arange(5.0)
+    assert windowed_variance(window, 1.0) == pytest.approx(1.0)      # (2 + 0) / 2 vertices
+    assert windowed_variance(window, 2.0) == pytest.approx(0.25)     # in squared mean edge lengths
+    a = torch.tensor([[1.0, 0, 0], [0, 1.0, 0]])
+    b = torch.tensor([[0, 1.0, 0], [0, 1.0, 0]])
+    assert turn(a, b, 10) == pytest.approx((90 + 0) / 2 / 10)
+
+
+def test_the_hook_adds_the_study_statistics_and_changes_nothing_of_the_fit():
+    """face_turn and normal_turn from the second sample on, wmv once 5 samples are there; the
+    fit's own records and output are those of the fit without the hook."""
+    V, F = shapes.flanged_ring(8)
+    noisy = (gaussian_noise(V, F, 0.3, seed=0), F)
+    kw = dict(preset="non-cad-hq", iterations=70, precision="fp32", bnf_warmup=5, early_stop=False)
+    plain, studied = denoise(noisy, **kw), denoise(noisy, hooks=[StudyStatistics()], **kw)
+    samples = [r for r in studied.history if r["iteration"] % 10 == 0]
+    assert "normal_turn" not in samples[0] and "face_turn" not in samples[0]
+    assert all(k in r for r in samples[1:] for k in ("face_turn", "normal_turn"))
+    assert ["wmv" in r for r in samples] == [False] * 4 + [True] * 3
+    assert all(r["wmv"] > 0 and r["face_turn"] > 0 for r in samples[4:])
+    extra = {"face_turn", "normal_turn", "wmv"}
+    assert [{k: v for k, v in r.items() if k not in extra} for r in studied.history] == plain.history
+    assert (studied.mesh.V == plain.mesh.V).all()
