@@ -52,6 +52,7 @@ Schedule = Literal["constant", "cosine"]
 Precision = Literal["fp32", "tf32", "bf16", "auto"]
 SavedPrecision = Literal["fp32", "fp16", "bf16"]
 BnfSource = Literal["normnet", "posnet"]
+PartLoss = Literal["own", "part"]
 StopRule = Literal["off", "loss", "movement", "whiteness"]
 
 #: the weight fields (``k_<name>``) of error terms registered from outside the paper's five, with
@@ -136,6 +137,11 @@ class Config:
     stop_rule: StopRule = "off"
     stop_window: Annotated[int, Bounds(STOP_SAMPLE)] = 200
     stop_tol: Annotated[float, Bounds(-1, high=1)] = 0.02   # a correlation for whiteness; >= 0 for the others
+    # the subgraph mode (ddmp.method.parts): each iteration a round of steps, one per part of about
+    # part_faces faces with a halo of part_halo rings. 0, or at least the mesh's faces: the whole mesh
+    part_faces: Count = 0
+    part_halo: Count = 12
+    part_loss: PartLoss = "own"      # own: Eq. (10) on a part's own nodes; part: on all of them, the halo's too
 
     # ---- the engine: speed and memory (ddmp.accel)
     recompute: bool = False          # activations recomputed in the backward pass, one network's at a time
@@ -238,7 +244,8 @@ GROUPS = {
               "smoothing_iterations",
               "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
     "method": ("architecture", "bnf_target_grad", "bnf_source"),
-    "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol"),
+    "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol",
+                 "part_faces", "part_halo", "part_loss"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
 }

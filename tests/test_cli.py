@@ -115,7 +115,7 @@ def test_gt_with_other_faces(pair, tmp_path, cli):
 
 def test_nan_during_fit_writes_nothing(pair, tmp_path, cli, monkeypatch):
     noisy, _ = pair
-    monkeypatch.setattr(ddmp.method.objective, "consistency_loss", lambda x, n, f: torch.tensor(float("inf")))
+    monkeypatch.setattr(ddmp.method.objective, "consistency_loss", lambda *a: torch.tensor(float("inf")))
     code, _, err = cli("denoise", noisy, "--iters", 3, "--quiet", "-o", tmp_path / "out")
     assert code == 1 and "loss became inf" in err          # a fit that failed: 1, not the usage code 2
     # no mesh, metrics or config; only the log, which says what went wrong

@@ -75,14 +75,17 @@ def terms() -> tuple:
 
 
 # the five terms of the paper (Eq. 10), their weights k1..k5 the Config fields k_pos..k_con
-register_term("pos", lambda x, n, p, c: position_loss(x, p.x_in), POSNET)
-register_term("lap", lambda x, n, p, c: laplacian_loss(x, p.vertex_graph.mean_t), POSNET)
-register_term("nrm", lambda x, n, p, c: normal_loss(n, p.n_in), NORMNET)
+# (each over the problem's own vertices and faces: all of them, or a part's own in the subgraph mode)
+register_term("pos", lambda x, n, p, c: position_loss(p.own_vertices(x), p.own_vertices(p.x_in)), POSNET)
+register_term("lap", lambda x, n, p, c: laplacian_loss(x, p.vertex_graph.mean_t, p.vertex_rows), POSNET)
+register_term("nrm", lambda x, n, p, c: normal_loss(p.own_faces(n), p.own_faces(p.n_in)), NORMNET)
 register_term("bnf", lambda x, n, p, c: bilateral_loss(n, x, p.faces, p.face_graph.edge_index, sigma_s=c.bnf_sigma_s,
                                                        iterations=c.bnf_iterations, target_grad=c.bnf_target_grad,
-                                                       source=c.bnf_source),
+                                                       source=c.bnf_source, rows=p.face_rows),
               NORMNET, warmup="bnf_warmup")
-register_term("con", lambda x, n, p, c: consistency_loss(x, n, p.faces), POSNET | NORMNET)
+register_term("con", lambda x, n, p, c: consistency_loss(x, p.own_faces(n), p.own_faces(p.faces),
+                                                         None if p.vertex_rows is None else len(p.vertex_rows)),
+              POSNET | NORMNET)
 
 #: which networks each value of ``config.networks`` fits
 FITTED = {"both": POSNET | NORMNET, "posnet": POSNET, "normnet": NORMNET}

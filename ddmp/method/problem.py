@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import torch
@@ -23,6 +24,17 @@ class Problem:
     features: torch.Tensor    # [N_f, 7] NormNet's input: centroid, normal, area
     vertex_graph: Data        # edge_index, adj_t, mean_t
     face_graph: Data          # edge_index, adj_t
+    # the nodes whose error counts in the loss: a part's own (ddmp.method.parts); None: all of them
+    vertex_rows: Optional[torch.Tensor] = None
+    face_rows: Optional[torch.Tensor] = None
+
+    def own_vertices(self, t: torch.Tensor) -> torch.Tensor:
+        """``t [N_v, ...]`` on the vertices whose error counts (all of them outside the subgraph mode)."""
+        return t if self.vertex_rows is None else t[self.vertex_rows]
+
+    def own_faces(self, t: torch.Tensor) -> torch.Tensor:
+        """``t [N_f, ...]`` on the faces whose error counts."""
+        return t if self.face_rows is None else t[self.face_rows]
 
 
 def build_problem(V: np.ndarray, F: np.ndarray, config, device: torch.device) -> Problem:

@@ -67,11 +67,13 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     device = resolve_device(device)
     cfg = _resolve_config(preset, config, overrides, early_stop)
     engine = Engine.for_fit(cfg, device)          # the precision resolved, once
-    if memory_check:
+    if memory_check and not cfg.part_faces:
         engine.check_memory(mesh.name, mesh.n_faces)
 
     setup_start = time.perf_counter()
     state = build_fit(mesh, cfg, device, repair, engine)
+    if memory_check and state.parts:        # a step holds one part and its halo (the output pass is not counted)
+        engine.check_memory(mesh.name, max(len(part.faces) for part in state.parts))
     if checkpoint is not None and Path(checkpoint).is_file():
         state.load_state_dict(read_checkpoint(checkpoint, device), source=f"checkpoint {checkpoint}")
     setup_s = time.perf_counter() - setup_start
@@ -93,7 +95,8 @@ def _own_hooks(state: FitState, gt_mesh: Optional[Mesh], eval_every: int, log_pa
     own = [] if gt_mesh is None else [Score(torch.as_tensor(frame.transform.apply(gt_mesh.V[frame.map.source]),
                                                             device=device), eval_every)]
     own += [JsonlLog(log_path, pr.history)] if log_path is not None else []
-    own += [ProgressBar(state.config.iterations, initial=pr.iteration)] if progress else []
+    parts = len(state.parts or ())
+    own += [ProgressBar(state.config.iterations, initial=pr.iteration, parts=parts)] if progress else []
     return own
 
 

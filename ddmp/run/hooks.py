@@ -86,11 +86,13 @@ class JsonlLog(Hook):
 
 
 class ProgressBar(Hook):
-    """A tqdm bar over the iterations, showing the loss (and AAD when scored)."""
+    """A tqdm bar over the iterations, showing the loss (and AAD when scored); over rounds of
+    ``parts`` steps each in the subgraph mode."""
 
-    def __init__(self, total: int, desc: str = "ddmp", initial: int = 0):
+    def __init__(self, total: int, desc: str = "ddmp", initial: int = 0, parts: int = 0):
         from tqdm.auto import tqdm
-        self.bar = tqdm(total=total, initial=initial, desc=desc, unit="it", dynamic_ncols=True)
+        desc, unit = (f"{desc} ({parts} parts)", "round") if parts else (desc, "it")
+        self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, dynamic_ncols=True)
         self.shown = {}
 
     def __call__(self, iteration, record, state):

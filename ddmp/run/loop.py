@@ -27,6 +27,7 @@ from ..errors import FitError
 from ..method import objective
 from ..method.filters import vertex_update
 from ..method.networks import builder
+from ..method.parts import make_parts, n_parts_for
 from ..method.problem import Problem
 from . import checkpoint, stopping
 from .provenance import Provenance
@@ -74,6 +75,7 @@ class FitState:
     engine: Engine
     progress: Progress
     provenance: Provenance
+    parts: Optional[list] = None                      # the subgraph mode's parts (ddmp.method.parts); None: off
     _cache: dict = field(default_factory=dict)
 
     def state_dict(self) -> dict:
@@ -139,7 +141,9 @@ def build_state(p: Problem, cfg: Config, frame, engine: Optional[Engine] = None)
     model = Model(posnet, normnet, z, optimizers, [lr_scheduler(o, cfg) for o in optimizers])
     engine = Engine.for_fit(cfg, device) if engine is None else engine
     engine.keep_apart(nets)
-    return FitState(cfg, p, frame, model, engine, Progress(x_out=p.x_in), Provenance.here(device))
+    n_parts = n_parts_for(p.faces.shape[0], cfg.part_faces)
+    parts = make_parts(p, n_parts, cfg.part_halo, cfg.part_loss == "own") if n_parts > 1 else None
+    return FitState(cfg, p, frame, model, engine, Progress(x_out=p.x_in), Provenance.here(device), parts)
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
@@ -162,16 +166,39 @@ def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
 
 
 def step(state: FitState, iteration: int) -> torch.Tensor:
-    """One iteration (0-based ``iteration``): forward both networks, the loss of Eq. (10),
-    backward, gradient clipping (NormNet), one Adam step each, the learning-rate schedule.
+    """One iteration (0-based ``iteration``): :func:`descend` on the whole mesh, then the
+    learning-rate schedule. In the subgraph mode (``config.part_faces``) one iteration is a round:
+    :func:`descend` on each part in a shuffled order, the schedule, then the output of a forward
+    pass over the whole mesh without a graph (:func:`output_pass`).
 
     Returns the detached ``[1 + T]`` tensor ``(E, E_1, ..., E_T)`` on the device, in the order of
-    :func:`ddmp.method.objective.active_terms`; reading it is the step's only host synchronization.
+    :func:`ddmp.method.objective.active_terms` (a round's: the mean over its parts); reading it is
+    the step's only host synchronization.
     """
-    cfg, p, m, run = state.config, state.problem, state.model, state.engine
+    cfg, m = state.config, state.model
     state._cache.pop("x", None), state._cache.pop("V", None)
+    if not state.parts:
+        values, x_out, n_out = descend(state, state.problem, m.z, iteration)
+    else:
+        # the order depends on the seed and the round alone, so a resumed fit takes the same
+        shuffle = torch.Generator().manual_seed(cfg.seed * 100_003 + iteration)
+        order = torch.randperm(len(state.parts), generator=shuffle)
+        values = torch.stack([descend(state, part.problem, m.z[part.vertices], iteration)[0]
+                              for part in (state.parts[k] for k in order.tolist())]).mean(dim=0)
+        x_out, n_out = output_pass(state)
+    for sched in m.schedulers:
+        sched.step()
+    _track(state.progress, x_out, n_out, cfg.output_ema if m.posnet is not None else 0.0)
+    return values
+
+
+def descend(state: FitState, p: Problem, z: torch.Tensor, iteration: int) -> tuple:
+    """One descent step on the problem ``p`` (the whole mesh's, or a part's) with PosNet's code
+    ``z``: forward both networks, the loss of Eq. (10), backward, gradient clipping (NormNet), one
+    Adam step each. Returns the detached values ``(E, E_1, ..., E_T)`` and both networks' outputs."""
+    cfg, m, run = state.config, state.model, state.engine
     with run.autocast():
-        x_out = p.x_in if m.posnet is None else p.x_smooth + run(m.posnet, m.z, p.vertex_graph.adj_t)   # Eq. (2)
+        x_out = p.x_in if m.posnet is None else p.x_smooth + run(m.posnet, z, p.vertex_graph.adj_t)   # Eq. (2)
         n_out = None if m.normnet is None else run(m.normnet, p.features, p.face_graph.adj_t)
     terms = objective.loss_terms(x_out, n_out, p, cfg)
     loss = objective.total(terms, objective.weights(cfg, iteration))
@@ -180,11 +207,21 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     run.backward(loss)
     if m.normnet is not None:
         torch.nn.utils.clip_grad_norm_(m.normnet.parameters(), cfg.grad_clip_nrm)
-    for opt, sched in zip(m.optimizers, m.schedulers):
+    for opt in m.optimizers:
         opt.step()
-        sched.step()
-    _track(state.progress, x_out, n_out, cfg.output_ema if m.posnet is not None else 0.0)
-    return torch.stack([loss.detach(), *(v.detach() for v in terms.values())])
+    return torch.stack([loss.detach(), *(v.detach() for v in terms.values())]), x_out, n_out
+
+
+def output_pass(state: FitState) -> tuple:
+    """Both networks' outputs on the whole mesh, without a graph, with the whole mesh's batch
+    statistics (as a full fit's forward pass has them); the running statistics are left as they are."""
+    p, m, run = state.problem, state.model, state.engine
+    with torch.no_grad(), run.autocast():
+        x_out = p.x_in if m.posnet is None else p.x_smooth + run.forward(m.posnet, m.z, p.vertex_graph.adj_t,
+                                                                         update_stats=False).float()
+        n_out = None if m.normnet is None else run.forward(m.normnet, p.features, p.face_graph.adj_t,
+                                                           update_stats=False).float()
+    return x_out, n_out
 
 
 def _track(progress: Progress, x_out: torch.Tensor, n_out: Optional[torch.Tensor], ema: float) -> None:

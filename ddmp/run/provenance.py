@@ -42,6 +42,8 @@ def fit_metrics(state, run: dict) -> dict:
             "setup_time_s": run["setup_time_s"], "wall_time_s": wall,
             "s_per_iteration": round(wall / max(pr.iteration, 1), 4),
             **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
+            **({"parts": len(state.parts), "part_faces_max": max(len(p.faces) for p in state.parts)}
+               if state.parts else {}),
             **({"resumed_at": prov.resumed_at, "machines": prov.machines, "threads_per_part": prov.threads}
                if prov.resumed_at else {}),
             "device": str(device), "machine": prov.machines[-1], "threads": prov.threads[-1],

@@ -1,0 +1,182 @@
+"""Steps on parts of the mesh (``part_faces``): does a fit on parts reach the full fit's result in
+less wall time? First on a small mesh, at equal wall time, each variant beside the full fit.
+
+``python -m studies.subgraph small --mesh fertility --budget 600 --threads 1`` fits the mesh's
+Table 1 row with the ``--preset`` (``non-cad-fast`` by default) once per variant of
+:data:`VARIANTS`, each stopped at ``--budget`` seconds of fitting, scoring the output against the
+ground truth every :data:`SAMPLE` iterations (rounds, for the part fits) with the wall time there.
+Each fit writes ``results/small/<mesh>/<variant>.json``; ``collect`` writes ``results/small.md``,
+the AAD of each variant at fixed wall times, and ``results/small_<mesh>.png``, the curves.
+
+Only the variants' AAD against wall time is compared, on one chip and thread count: the fits run
+one after another or two at a time (``--only``), and each file records its chip, threads and the
+load when it began.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+from ddmp.io.files import markdown_table, write_text_atomic
+from experiments import rows
+from experiments.common import RESULTS
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "results"
+#: iterations (rounds) between two scores of the output
+SAMPLE = 5
+#: the variants: config overrides on the preset (part_faces as a fraction of the mesh's faces)
+VARIANTS = {
+    "full": {},
+    "parts2-own": {"parts": 2, "part_loss": "own"},
+    "parts2-part": {"parts": 2, "part_loss": "part"},
+    "parts4-own": {"parts": 4, "part_loss": "own"},
+    "parts4-part": {"parts": 4, "part_loss": "part"},
+    "parts4-own-halo4": {"parts": 4, "part_loss": "own", "part_halo": 4},
+}
+#: the wall times (s) the table reads the curves at
+AT = (60, 120, 240, 480, 600, 900)
+
+
+class TimeUp(Exception):
+    """Raised by :class:`Clock` once the budget is spent: the fit stops there."""
+
+
+class Clock:
+    """A hook: the wall time since the fit began in every record, the AAD every ``SAMPLE``
+    iterations, and :class:`TimeUp` after ``budget`` seconds."""
+
+    def __init__(self, gt, budget: float):
+        self.gt, self.budget, self.start, self.samples = gt, budget, time.perf_counter(), []
+
+    def __call__(self, iteration, record, state):
+        from ddmp.metrics import aad
+        wall = time.perf_counter() - self.start
+        if iteration % SAMPLE == 0 or iteration == 1:
+            score = aad(state.output_in_input_frame(), self.gt.V, self.gt.F)
+            self.samples.append({"iteration": iteration, "wall_s": round(wall, 2), "aad_deg": round(score, 4),
+                                 "loss": round(record["loss"], 5)})
+        if wall > self.budget:
+            raise TimeUp
+
+
+def row(mesh: str) -> dict:
+    found = [c for c in rows.configs(1, mesh, "ddmp")] or [c for c in rows.configs(3, mesh, "ddmp")]
+    if not found:
+        raise SystemExit(f"studies.subgraph: no Table 1 or 3 DDMP row for '{mesh}'")
+    return found[0]
+
+
+def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, results: Path = RESULTS) -> dict:
+    """One time-boxed fit of ``variant`` on ``mesh``'s row; writes and returns its record."""
+    import torch
+
+    from ddmp.config import load_config
+    from ddmp.mesh import Mesh
+    from ddmp.run.entry import build_fit
+    from ddmp.run.loop import fit
+    from ddmp.runtime import cpu_model
+    noisy, gt = rows.inputs(row(mesh), results)
+    settings = dict(VARIANTS[variant])
+    parts = settings.pop("parts", 0)
+    if parts:
+        settings["part_faces"] = -(-noisy.n_faces // parts)
+    cfg = load_config(preset, precision="fp32", seed=0, **settings)
+    load = os.getloadavg()
+    start = time.perf_counter()
+    state = build_fit(Mesh(noisy.V, noisy.F, mesh), cfg, torch.device("cpu"))
+    setup_s = time.perf_counter() - start
+    clock = Clock(gt, budget)
+    try:
+        fit(state, [clock])
+    except TimeUp:
+        pass
+    record = {"mesh": mesh, "variant": variant, "preset": preset, "settings": settings, "faces": noisy.n_faces,
+              "parts": len(state.parts or ()) or 1,
+              "part_faces_max": max((len(p.faces) for p in state.parts or ()), default=noisy.n_faces),
+              "setup_s": round(setup_s, 2), "budget_s": budget, "iterations": state.progress.iteration,
+              "machine": cpu_model(), "threads": torch.get_num_threads(), "load_before": load,
+              "samples": clock.samples}
+    path = out / "small" / mesh / f"{variant}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(path, json.dumps(record, indent=1) + "\n")
+    return record
+
+
+def at(samples: list, wall: float):
+    """The AAD of the last sample at or before ``wall`` seconds (``None`` before the first)."""
+    seen = [s for s in samples if s["wall_s"] <= wall]
+    return seen[-1]["aad_deg"] if seen else None
+
+
+def collect(out: Path) -> str:
+    fits = sorted((out / "small").glob("*/*.json"))
+    records = [json.loads(p.read_text()) for p in fits]
+    if not records:
+        return "No fit has finished.\n"
+    head = ["mesh", "variant", "parts", "largest part (faces)", "iterations (rounds)", "best AAD (at s)",
+            *[f"AAD at {t} s" for t in AT]]
+    lines = []
+    for r in sorted(records, key=lambda r: (r["mesh"], list(VARIANTS).index(r["variant"]))):
+        best = min(r["samples"], key=lambda s: s["aad_deg"])
+        read = [at(r["samples"], t) if t <= r["budget_s"] * 1.05 else None for t in AT]
+        lines.append([r["mesh"], r["variant"], r["parts"], r["part_faces_max"], r["iterations"],
+                      f"{best['aad_deg']:.2f} ({best['wall_s']:.0f})",
+                      *["" if v is None else f"{v:.2f}" for v in read]])
+    machines = sorted({f"{r['machine']}, {r['threads']} thread(s)" for r in records})
+    for mesh in sorted({r["mesh"] for r in records}):
+        _plot([r for r in records if r["mesh"] == mesh], out / f"small_{mesh}.png")
+    return ("# Steps on parts of a mesh, small meshes at equal wall time\n\nGenerated by `python -m studies.subgraph "
+            "collect` from `results/small/`. Each fit: the mesh's Table 1 row, seed 0, fp32, time-boxed; AAD "
+            f"against the ground truth every {SAMPLE} iterations (rounds). Machine: {'; '.join(machines)}.\n\n"
+            + markdown_table(head, lines))
+
+
+def _plot(records: list, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for r in records:
+        ax.plot([s["wall_s"] for s in r["samples"]], [s["aad_deg"] for s in r["samples"]], label=r["variant"],
+                lw=2 if r["variant"] == "full" else 1.2)
+    ax.set_xlabel("wall time (s)")
+    ax.set_ylabel("AAD (deg)")
+    ax.set_title(f"{records[0]['mesh']}: the full fit against fits on parts")
+    lows = [s["aad_deg"] for r in records for s in r["samples"]]
+    ax.set_ylim(min(lows) * 0.95, min(max(lows), 3 * min(lows)))
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m studies.subgraph", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    small = sub.add_parser("small", help="time-boxed fits of each variant on a small mesh")
+    small.add_argument("--mesh", default="fertility")
+    small.add_argument("--preset", default="non-cad-fast")
+    small.add_argument("--budget", type=float, default=600.0, help="seconds of fitting per variant")
+    small.add_argument("--only", nargs="*", choices=list(VARIANTS), help="these variants (default: all)")
+    small.add_argument("--threads", type=int, default=1)
+    small.add_argument("--out", type=Path, default=OUT)
+    small.add_argument("--results", type=Path, default=RESULTS)
+    col = sub.add_parser("collect", help="the table and the plots from the fits")
+    col.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args(argv)
+    if args.command == "small":
+        from ddmp.runtime import set_threads
+        set_threads(args.threads)
+        for variant in args.only or VARIANTS:
+            r = fit_variant(args.mesh, variant, args.preset, args.budget, args.out, args.results)
+            best = min(r["samples"], key=lambda s: s["aad_deg"])
+            print(f"{args.mesh} {variant}: {r['iterations']} iterations, best {best['aad_deg']:.2f} at "
+                  f"{best['wall_s']:.0f} s, last {r['samples'][-1]['aad_deg']:.2f}", flush=True)
+        return 0
+    write_text_atomic(args.out / "small.md", collect(args.out))
+    print(args.out / "small.md")
+    return 0

@@ -1,0 +1,172 @@
+"""The subgraph mode (``part_faces``; ddmp.method.parts): parts, halos, the loss on own nodes, rounds."""
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import torch
+from test_resume import StopAt
+
+import ddmp
+from ddmp import shapes
+from ddmp.config import load_config
+from ddmp.method import objective
+from ddmp.method.networks import NormNet, PosNet
+from ddmp.method.parts import bisection, make_parts, n_parts_for, rings, seam_faces
+from ddmp.method.problem import build_problem
+from ddmp.metrics import face_angle_errors
+from ddmp.noise import gaussian_noise
+
+
+@pytest.fixture(scope="module")
+def ring():
+    V, F = shapes.flanged_ring(16)
+    return gaussian_noise(V, F, 0.3, seed=0), F, V
+
+
+@pytest.fixture(scope="module")
+def problem(ring):
+    noisy, F, _ = ring
+    return build_problem(noisy, F, load_config("cad"), torch.device("cpu"))
+
+
+def test_bisection_makes_parts_of_equal_size_that_are_compact():
+    rng = np.random.default_rng(0)
+    points = rng.random((1000, 3)) * [4, 1, 1]
+    for k in (2, 3, 7):
+        labels = bisection(points, k)
+        sizes = np.bincount(labels, minlength=k)
+        assert sizes.min() >= 1000 // k - 1 and sizes.max() <= -(-1000 // k) + 1, sizes
+    # two parts of a long box: cut across its long axis, so each is one half of it
+    labels = bisection(points, 2)
+    assert points[labels == 0, 0].max() <= points[labels == 1, 0].min()
+
+
+def test_rings_against_a_slow_breadth_first_search():
+    rng = np.random.default_rng(1)
+    n = 60
+    i, j = rng.integers(0, n, 150), rng.integers(0, n, 150)
+    adj = sp.csr_matrix((np.ones(300, np.int8), (np.r_[i, j], np.r_[j, i])), shape=(n, n))
+    seed = np.zeros(n, bool)
+    seed[[3, 17]] = True
+    dist = {3: 0, 17: 0}
+    frontier = [3, 17]
+    while frontier:
+        nxt = []
+        for u in frontier:
+            for v in adj[u].indices:
+                if v not in dist:
+                    dist[v] = dist[u] + 1
+                    nxt.append(v)
+        frontier = nxt
+    for depth in (0, 1, 2, 5):
+        want = np.array([dist.get(v, 99) <= depth for v in range(n)])
+        assert np.array_equal(rings(adj, seed, depth), want), depth
+
+
+def test_every_vertex_and_face_is_owned_by_exactly_one_part(problem):
+    parts = make_parts(problem, 4, 2)
+    owned_v = torch.cat([p.own_vertices for p in parts]).sort().values
+    owned_f = torch.cat([p.own_faces for p in parts]).sort().values
+    assert torch.equal(owned_v, torch.arange(problem.x_in.shape[0]))
+    assert torch.equal(owned_f, torch.arange(problem.faces.shape[0]))
+    for part in parts:                  # a part's faces use only its vertices, and match the whole mesh's
+        sub = part.problem
+        assert torch.equal(part.vertices[sub.faces], problem.faces[part.faces])
+        assert torch.equal(sub.n_in, problem.n_in[part.faces]) and torch.equal(sub.x_in, problem.x_in[part.vertices])
+
+
+@pytest.mark.parametrize("net_class,graph", [(PosNet, "vertex"), (NormNet, "face")])
+def test_with_fixed_batch_statistics_a_part_over_its_halo_is_the_whole_graph_on_its_own_nodes(problem, net_class,
+                                                                                              graph):
+    """A halo of as many rings as the network has layers (12) makes each own node's output exact."""
+    torch.manual_seed(0)
+    net = net_class()
+    for norm in net.norms:                      # fixed statistics, far from the defaults
+        norm.running_mean.normal_(0, 0.1)
+        norm.running_var.uniform_(0.5, 2.0)
+    net.eval()
+    z = torch.randn(problem.x_in.shape[0], 16, generator=torch.Generator().manual_seed(1))
+    x, adj = (z, problem.vertex_graph.adj_t) if graph == "vertex" else (problem.features, problem.face_graph.adj_t)
+    with torch.no_grad():
+        whole = net(x, adj)
+        for part in make_parts(problem, 3, len(net.convs)):
+            sub = part.problem
+            if graph == "vertex":
+                out = net(z[part.vertices], sub.vertex_graph.adj_t)[sub.vertex_rows]
+                want = whole[part.own_vertices]
+            else:
+                out = net(sub.features, sub.face_graph.adj_t)[sub.face_rows]
+                want = whole[part.own_faces]
+            torch.testing.assert_close(out, want, rtol=1e-5, atol=1e-6)
+        # and a halo too thin is not exact: the check can fail
+        part = make_parts(problem, 3, 2)[0]
+        sub = part.problem
+        if graph == "vertex":
+            thin, want = net(z[part.vertices], sub.vertex_graph.adj_t)[sub.vertex_rows], whole[part.own_vertices]
+        else:
+            thin, want = net(sub.features, sub.face_graph.adj_t)[sub.face_rows], whole[part.own_faces]
+        assert (thin - want).abs().max() > 1e-4
+
+
+def test_a_parts_loss_is_each_terms_mean_over_its_own_nodes(problem):
+    """Against a slow version: each term on the whole mesh restricted by hand to the part's own nodes."""
+    cfg = load_config("cad")
+    torch.manual_seed(0)
+    x = problem.x_smooth + 0.01 * torch.randn_like(problem.x_in)
+    n = torch.nn.functional.normalize(problem.n_in + 0.1 * torch.randn_like(problem.n_in), dim=1)
+    part = make_parts(problem, 4, 12)[1]
+    sub = part.problem
+    got = objective.loss_terms(x[part.vertices], n[part.faces], sub, cfg)
+    ov, of = part.own_vertices, part.own_faces
+    mean_t = problem.vertex_graph.mean_t
+    lap_rows = (x - mean_t @ x)[ov]
+    from ddmp.mesh import face_areas, face_centroids
+    from ddmp.method.filters import bilateral_filter
+    target = bilateral_filter(n, face_centroids(x, problem.faces), face_areas(x, problem.faces),
+                              problem.face_graph.edge_index, sigma_s=cfg.bnf_sigma_s, iterations=cfg.bnf_iterations)
+    tri = x[problem.faces[of]]
+    want = {"pos": (x[ov] - problem.x_in[ov]).pow(2).sum(1).mean().sqrt(),
+            "lap": lap_rows.pow(2).sum(1).mean().sqrt(),
+            "nrm": (n[of] - problem.n_in[of]).abs().sum(1).mean(),
+            "bnf": (n[of] - target[of]).abs().sum(1).mean(),
+            "con": ((tri - tri.mean(1, keepdim=True)) * n[of][:, None]).sum(2).abs().sum() / len(ov)}
+    for k in want:
+        torch.testing.assert_close(got[k], want[k], rtol=2e-5, atol=1e-7, msg=k)
+
+
+def test_one_part_is_the_full_fit_bit_for_bit(ring):
+    noisy, F, V = ring
+    kw = dict(preset="cad", iterations=5, seed=0, memory_check=False)
+    full = ddmp.denoise((noisy, F), **kw)
+    one = ddmp.denoise((noisy, F), part_faces=F.shape[0], **kw)
+    assert n_parts_for(F.shape[0], F.shape[0]) == 1 and n_parts_for(F.shape[0], 0) == 1
+    assert [h["loss"] for h in one.history] == [h["loss"] for h in full.history]
+    assert np.array_equal(one.mesh.V, full.mesh.V)
+
+
+@pytest.mark.parametrize("part_loss", ["own", "part"])
+def test_a_fit_on_parts_learns_resumes_bit_for_bit_and_its_seams_are_not_worse(ring, tmp_path, part_loss):
+    """The machinery, not the method's quality (that is the study's, studies/subgraph): a fit of
+    rounds over three parts lowers its loss and its error, records its parts, and a fit stopped
+    and resumed is the fit never stopped."""
+    noisy, F, V = ring
+    kw = dict(preset="cad", iterations=40, seed=0, memory_check=False, part_faces=-(-F.shape[0] // 3), part_halo=4,
+              part_loss=part_loss)
+    fit = ddmp.denoise((noisy, F), gt=(V, F), eval_every=5, **kw)
+    assert all(np.isfinite(h["loss"]) for h in fit.history) and fit.history[-1]["loss"] < fit.history[0]["loss"]
+    aad = [h["aad_deg"] for h in fit.history if "aad_deg" in h]
+    assert aad[-1] < aad[0] and fit.metrics["parts"] == 3
+    # the seams: faces within 3 rings of a part boundary, against the rest
+    cfg = load_config("cad", **{k: kw[k] for k in ("part_faces", "part_halo", "part_loss")})
+    state = ddmp.run.entry.build_fit(ddmp.Mesh(noisy, F), cfg, torch.device("cpu"))
+    assert len(state.parts) == 3
+    seam = seam_faces(state.parts, state.problem, 3)
+    assert 0 < seam.sum() < len(F)
+    err = face_angle_errors(fit.mesh.V, V, F).numpy()
+    assert err[seam].mean() < 1.5 * err[~seam].mean(), (err[seam].mean(), err[~seam].mean())
+    if part_loss == "part":             # the loss on all of a part's nodes: its rows are all of them
+        assert all(part.problem.vertex_rows is None for part in state.parts)
+    ckpt = tmp_path / "c.pt"
+    with pytest.raises(KeyboardInterrupt):
+        ddmp.denoise((noisy, F), checkpoint=ckpt, checkpoint_every=5, hooks=[StopAt(12)], **kw)
+    resumed = ddmp.denoise((noisy, F), gt=(V, F), checkpoint=ckpt, **kw)
+    assert resumed.metrics["resumed_at"] == [10] and np.array_equal(resumed.mesh.V, fit.mesh.V)
