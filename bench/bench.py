@@ -124,7 +124,7 @@ def traffic_floor(n_v, n_f, cfg, device, repeats):
 
 
 def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fast: bool = True,
-            checkpoint: bool = False, prompt_release: bool = False) -> dict:
+            recompute: bool = False, prompt_release: bool = False) -> dict:
     import torch
 
     from ddmp.accel.engine import Engine
@@ -141,10 +141,10 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
     cfg = load_config("cad")
     V, F = ring_for(target_faces)
     rec = {"faces": int(F.shape[0]), "vertices": int(V.shape[0]), "threads": torch.get_num_threads(),
-           "device": str(device), "fast_path": fast, "low_memory": checkpoint, "precision": cfg.precision,
+           "device": str(device), "fast_path": fast, "low_memory": recompute, "precision": cfg.precision,
            "load_before": os.getloadavg()}
     # the low-memory mode of a fit (recompute: true) also returns freed memory at once; so does the bench
-    rec["prompt_release"] = (checkpoint or prompt_release) and release_freed_memory_promptly()
+    rec["prompt_release"] = (recompute or prompt_release) and release_freed_memory_promptly()
     stage = {}
     with tempfile.TemporaryDirectory() as tmp:
         save(Path(tmp) / "m.obj", V, F)
@@ -160,7 +160,7 @@ def run_one(target_faces: int, iters: int, device_name: str, warmup: int = 3, fa
 
     torch.manual_seed(0)
     posnet, normnet = PosNet().to(device), NormNet().to(device)
-    engine = Engine(fast=fast, recompute=checkpoint)
+    engine = Engine(fast=fast, recompute=recompute)
     z = torch.randn(mesh.n_vertices, cfg.code_dim, device=device)
     opt_p = torch.optim.Adam(posnet.parameters(), lr=cfg.lr_pos)
     opt_n = torch.optim.Adam(normnet.parameters(), lr=cfg.lr_nrm)
@@ -239,23 +239,23 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", default="bench/results/results.json")
     ap.add_argument("--reference-path", action="store_true", help="GCNConv.forward instead of the fast path")
-    ap.add_argument("--low-memory", action="store_true", dest="checkpoint",
-                    help="the low-memory mode: activation checkpointing, freed memory returned at once")
+    ap.add_argument("--low-memory", action="store_true", dest="recompute",
+                    help="the low-memory mode: activations recomputed, freed memory returned at once")
     ap.add_argument("--prompt-release", action="store_true",
-                    help="only return freed memory at once (glibc's mmap threshold fixed), no checkpointing")
+                    help="only return freed memory at once (glibc's mmap threshold fixed), no recomputation")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     import torch
     torch.set_num_threads(args.threads)
     if args.one:
         print(json.dumps(run_one(args.one, args.iters, args.device, fast=not args.reference_path,
-                                 checkpoint=args.checkpoint, prompt_release=args.prompt_release)))
+                                 recompute=args.recompute, prompt_release=args.prompt_release)))
         return 0
     rows = []
     for faces in args.faces:
         cmd = [sys.executable, "-m", "bench.bench", "--one", str(faces), "--iters", str(args.iters),
                "--threads", str(args.threads), "--device", args.device] + \
-              (["--reference-path"] if args.reference_path else []) + (["--low-memory"] if args.checkpoint else []) + \
+              (["--reference-path"] if args.reference_path else []) + (["--low-memory"] if args.recompute else []) + \
               (["--prompt-release"] if args.prompt_release else [])
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))

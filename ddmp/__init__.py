@@ -5,6 +5,8 @@ not load torch and PyG until something needs them.
 """
 __version__ = "0.1.0"
 
+from .lazy import exports  # noqa: E402
+
 _EXPORTS = {
     "Config": "config", "load_config": "config",
     "DDMPError": "errors", "FitError": "errors", "InputError": "errors",
@@ -17,13 +19,7 @@ _EXPORTS = {
 __all__ = list(_EXPORTS)
 
 
-def __getattr__(name):
-    if name in _EXPORTS:
-        import importlib
-        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'ddmp' has no attribute '{name}'")
+__getattr__ = exports(__name__, _EXPORTS, globals())
 
 
 def __dir__():

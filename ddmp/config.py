@@ -142,6 +142,7 @@ class Config:
     part_faces: Count = 0
     part_halo: Count = 12
     part_loss: PartLoss = "own"      # own: Eq. (10) on a part's own nodes; part: on all of them, the halo's too
+    part_spread: Annotated[int, Bounds(1)] = 1   # clusters per part, spread over the surface (1: one compact part)
 
     # ---- the engine: speed and memory (ddmp.accel)
     recompute: bool = False          # activations recomputed in the backward pass, one network's at a time
@@ -245,7 +246,7 @@ GROUPS = {
               "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
     "method": ("architecture", "bnf_target_grad", "bnf_source"),
     "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol",
-                 "part_faces", "part_halo", "part_loss"),
+                 "part_faces", "part_halo", "part_loss", "part_spread"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
 }

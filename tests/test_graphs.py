@@ -105,12 +105,12 @@ def test_gcn_stack_equals_the_plain_formula(ring):
         lin1, _, lin2 = net.head
         return fn.normalize(torch.tanh(lin2(fn.leaky_relu(lin1(h), 0.01))), dim=1)
 
-    for checkpoint in (None, False, True):
+    for recompute in (None, False, True):
         net = NormNet(7).double()
         torch.manual_seed(1)
         for p in net.parameters():
             p.data.normal_(0, 0.3)
-        run = net if checkpoint is None else lambda *a: Engine(recompute=checkpoint)(net, *a)
+        run = net if recompute is None else lambda *a: Engine(recompute=recompute)(net, *a)
         out = run(x, g.adj_t.to(torch.float64))
         ref = plain(net)
         torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-8)
@@ -119,8 +119,8 @@ def test_gcn_stack_equals_the_plain_formula(ring):
         grads_ref = torch.autograd.grad((ref[:, 0] ** 3).sum(), params)
         biases = {id(conv.bias) for conv in net.convs}
         for (name, p), a, b in zip(net.named_parameters(), grads, grads_ref):
-            if id(p) in biases and checkpoint is not None:
+            if id(p) in biases and recompute is not None:
                 assert a is None, name
                 torch.testing.assert_close(b, torch.zeros_like(b), rtol=0, atol=1e-8, msg=name)
             else:
-                torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-8, msg=f"{name} (checkpoint={checkpoint})")
+                torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-8, msg=f"{name} (recompute={recompute})")

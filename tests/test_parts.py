@@ -40,6 +40,14 @@ def test_bisection_makes_parts_of_equal_size_that_are_compact():
     assert points[labels == 0, 0].max() <= points[labels == 1, 0].min()
 
 
+def test_spread_parts_are_spread_over_the_surface(problem):
+    """Four parts of four clusters each reach around the ring; four compact parts do not."""
+    def extent(parts):
+        c = problem.features[:, :3]
+        return np.mean([float((c[p.own_faces].max(0).values - c[p.own_faces].min(0).values).norm()) for p in parts])
+    assert extent(make_parts(problem, 4, 1, spread=4)) > 1.3 * extent(make_parts(problem, 4, 1))
+
+
 def test_rings_against_a_slow_breadth_first_search():
     rng = np.random.default_rng(1)
     n = 60
@@ -62,8 +70,9 @@ def test_rings_against_a_slow_breadth_first_search():
         assert np.array_equal(rings(adj, seed, depth), want), depth
 
 
-def test_every_vertex_and_face_is_owned_by_exactly_one_part(problem):
-    parts = make_parts(problem, 4, 2)
+@pytest.mark.parametrize("spread", [1, 4])
+def test_every_vertex_and_face_is_owned_by_exactly_one_part(problem, spread):
+    parts = make_parts(problem, 4, 2, spread=spread)
     owned_v = torch.cat([p.own_vertices for p in parts]).sort().values
     owned_f = torch.cat([p.own_faces for p in parts]).sort().values
     assert torch.equal(owned_v, torch.arange(problem.x_in.shape[0]))

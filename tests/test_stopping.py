@@ -122,6 +122,27 @@ def noisy():
     return Mesh(gaussian_noise(V, F, 0.3, seed=0), F, "noisy"), Mesh(V, F, "gt")
 
 
+def test_a_fit_its_stop_ends_early_says_so_in_the_end_line_and_the_metrics(noisy, tmp_path, cli):
+    """"30 of 60 iterations, stopped: loss plateau", with iterations_run and the rule in metrics.json;
+    a fit run to its end says its length alone, and a metrics file from before iterations_run reads."""
+    from ddmp.apps.args import summary
+    from ddmp.io.meshfile import save
+    mesh, gt = noisy
+    path, gt_path = save(tmp_path / "noisy.obj", mesh.V, mesh.F), save(tmp_path / "gt.obj", gt.V, gt.F)
+    (tmp_path / "stop.yaml").write_text("base: cad\nbnf_warmup: 5\nstop_rule: loss\nstop_window: 10\nstop_tol: 0.5\n")
+    code, out, err = cli("denoise", path, "--gt", gt_path, "--config", tmp_path / "stop.yaml", "--iters", 60,
+                         "--quiet", "-o", tmp_path / "o")
+    assert code == 0, err
+    line = [x for x in (out + err).splitlines() if x.startswith("AAD ")][-1]
+    assert "(30 of 60 iterations, stopped: loss plateau; " in line and " s on cpu)" in line, line
+    m = json.loads(next(tmp_path.glob("**/metrics.json")).read_text())
+    assert (m["iterations"], m["iterations_run"], m["stop_rule"], m["stopped_by"]) == (60, 30, "loss", "loss plateau")
+    full = {"iterations": 60, "iterations_run": 60, "wall_time_s": 1.0, "device": "cpu"}
+    assert summary(full) == "60 iterations, 1.0 s on cpu"
+    old = {"iterations": 60, "stopped_at": 30, "wall_time_s": 1.0, "device": "cpu"}
+    assert summary(old) == "30 of 60 iterations, stopped early; 1.0 s on cpu"
+
+
 def test_a_stopped_fit_is_the_first_part_of_the_full_one(noisy, tmp_path):
     mesh, gt = noisy
     kw = dict(gt=gt, preset="cad", seed=0, bnf_warmup=5, iterations=60)

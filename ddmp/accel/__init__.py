@@ -6,6 +6,8 @@ The names below are this package's public face, the one door through which the r
 (:mod:`ddmp.run`, :mod:`ddmp.apps`) reaches the machinery (``tests/test_layering.py`` holds it to
 that). They are imported on first use, so that ``ddmp --help`` loads no torch.
 """
+from ..lazy import exports
+
 _FACE = {
     "Engine": "engine",                     # runs the networks, and the fit's door to the rest
     "huge_pages_env": "process",            # the ddmp command's environment for --low-memory
@@ -13,10 +15,4 @@ _FACE = {
 __all__ = list(_FACE)
 
 
-def __getattr__(name):
-    if name in _FACE:
-        import importlib
-        value = getattr(importlib.import_module(f".{_FACE[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'ddmp.accel' has no attribute '{name}'")
+__getattr__ = exports(__name__, _FACE, globals())

@@ -73,7 +73,14 @@ def length_note(kwargs: dict) -> str | None:
 def summary(metrics: dict) -> str:
     """One line: AAD/AHD before and after (with a ground truth), then what the run took."""
     if "iterations" in metrics:
-        took = f"{metrics['iterations']} iterations, {metrics['wall_time_s']:.1f} s on {metrics['device']}"
+        # metrics.json from before iterations_run says stopped_at where a stop ended the fit
+        ran = metrics.get("iterations_run", metrics.get("stopped_at", metrics["iterations"]))
+        if ran < metrics["iterations"]:
+            stopped = f", stopped: {metrics['stopped_by']}" if "stopped_by" in metrics else ", stopped early"
+            took = (f"{ran} of {metrics['iterations']} iterations{stopped}; {metrics['wall_time_s']:.1f} s on "
+                    f"{metrics['device']}")
+        else:
+            took = f"{metrics['iterations']} iterations, {metrics['wall_time_s']:.1f} s on {metrics['device']}"
     else:                                   # a classical baseline: no iterations, no device
         took = f"{metrics['wall_time_s']:.2f} s"
     if "output_aad_deg" not in metrics:

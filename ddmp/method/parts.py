@@ -98,13 +98,16 @@ def n_parts_for(n_faces: int, part_faces: int) -> int:
     return max(1, math.ceil(n_faces / part_faces)) if part_faces else 1
 
 
-def make_parts(p: Problem, n_parts: int, halo: int, own_loss: bool = True) -> list:
+def make_parts(p: Problem, n_parts: int, halo: int, own_loss: bool = True, spread: int = 1) -> list:
     """The mesh of ``p`` cut into ``n_parts`` parts (:func:`bisection` of the face centroids), each
     with its own nodes and a halo of ``halo`` rings (see the module's docstring). ``own_loss=False``:
-    the loss is taken on all of a part's nodes, its halo's included (``part_loss: part``)."""
+    the loss is taken on all of a part's nodes, its halo's included (``part_loss: part``).
+    ``spread > 1``: each part is ``spread`` clusters spread over the surface (the mesh is cut into
+    ``n_parts * spread`` clusters, and neighbouring clusters go to different parts)."""
     F = p.faces.cpu().numpy()
     M, N = F.shape[0], p.x_in.shape[0]
-    labels = bisection(p.features[:, :3].cpu().numpy(), n_parts)
+    # bisection numbers its clusters so that neighbours have nearby labels: label mod n_parts spreads them
+    labels = bisection(p.features[:, :3].cpu().numpy(), n_parts * spread) % n_parts
     first_face = np.full(N, M, dtype=np.int64)
     np.minimum.at(first_face, F.ravel(), np.repeat(np.arange(M), 3))
     vertex_labels = labels[first_face]

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 import torch
 
 from ..runtime import machine
+from .stopping import LABELS
 
 
 @dataclass
@@ -41,7 +42,9 @@ def fit_metrics(state, run: dict) -> dict:
             **({"precision_requested": cfg.precision} if cfg.precision != precision else {}),
             "setup_time_s": run["setup_time_s"], "wall_time_s": wall,
             "s_per_iteration": round(wall / max(pr.iteration, 1), 4),
-            **({"stopped_at": pr.iteration} if pr.iteration < cfg.iterations else {}),
+            "iterations_run": pr.iteration, "stop_rule": cfg.stop_rule,
+            **({"stopped_at": pr.iteration, "stopped_by": LABELS[cfg.stop_rule]}
+               if pr.iteration < cfg.iterations and cfg.stop_rule in LABELS else {}),
             **({"parts": len(state.parts), "part_faces_max": max(len(p.faces) for p in state.parts)}
                if state.parts else {}),
             **({"resumed_at": prov.resumed_at, "machines": prov.machines, "threads_per_part": prov.threads}

@@ -37,6 +37,8 @@ from ..mesh import area_vertex_normals
 
 #: the record field each rule reads
 KEYS = {"loss": "loss", "movement": "move", "whiteness": "residual_corr"}
+#: what each rule's stop says in the end line and ``metrics.json`` (``stopped_by``)
+LABELS = {"loss": "loss plateau", "movement": "output settled", "whiteness": "residual white"}
 
 
 def plateau(losses: Sequence[float], window: int, tol: float) -> bool:

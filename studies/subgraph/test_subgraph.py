@@ -24,3 +24,10 @@ def test_small_fits_each_variant_time_boxed_and_collect_tabulates_and_plots_them
 def test_the_aad_at_a_wall_time_is_the_last_sample_before_it():
     samples = [{"wall_s": 10, "aad_deg": 5.0}, {"wall_s": 20, "aad_deg": 4.0}]
     assert subgraph.at(samples, 5) is None and subgraph.at(samples, 15) == 5.0 and subgraph.at(samples, 20) == 4.0
+
+
+def test_the_ring_sets_each_choice_of_rows_beside_the_full_fit(monkeypatch):
+    monkeypatch.setattr(subgraph, "RING", subgraph.RING[:1] + subgraph.RING[2:5])
+    table = subgraph.ring(iterations=2)
+    assert "| full fit, 40 iterations |" in table and "| 2 random halves of the nodes |" in table
+    assert len([line for line in table.splitlines() if line.startswith("| ")]) == 1 + 4
