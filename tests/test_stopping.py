@@ -292,3 +292,12 @@ def test_the_whiteness_rule_stops_where_the_residual_is_white_and_is_the_first_p
         assert "stopped_at" not in never.metrics and never.history == full.history
     with pytest.raises(InputError, match="stop_rule: whiteness needs PosNet"):
         load_config("cad", stop_window=20, stop_rule="whiteness", networks="normnet", output="vertex_update")
+
+
+def test_the_progress_bar_of_a_fit_its_stop_ends_early_says_so(noisy, capsys):
+    mesh, gt = noisy
+    denoise(mesh, preset="cad", seed=0, bnf_warmup=5, iterations=60, stop_window=10, stop_tol=0.5, progress=True)
+    bar = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
+    assert "30/60" in bar and "stopped=loss plateau" in bar, bar
+    denoise(mesh, preset="cad", seed=0, iterations=3, progress=True)
+    assert "stopped" not in capsys.readouterr().err

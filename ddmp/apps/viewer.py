@@ -132,7 +132,8 @@ class Viewer:
         gui = self.server.gui
         with gui.add_folder("ddmp") as folder:
             self._status = gui.add_markdown("waiting for the first iteration")
-        # the curve is made at the first snapshot: a plot made empty keeps an empty x range
+        # the curve is made at the second snapshot: a plot made empty keeps an empty x range, one of a
+        # single sample stacks its legend down the box
         self._folder, self._curve = folder, None
         if scored:
             with gui.add_folder("colours"):
@@ -237,7 +238,9 @@ class Viewer:
         its, loss, aad = self._history
         its.append(iteration), loss.append(record.get("loss", float("nan"))), aad.append(record.get("aad_deg"))
         spec = _curve_spec(self.gt is not None, its, loss, aad, self.total or iteration)
-        if self._curve is None:
+        if self._curve is None and len(its) < 2:
+            pass                        # one sample draws no line, and uPlot squashes its legend down the box
+        elif self._curve is None:
             with self._folder:
                 self._curve = self.server.gui.add_uplot(**spec, aspect=1.6)
         else:

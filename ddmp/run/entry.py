@@ -25,6 +25,7 @@ from .hooks import Checkpoint, JsonlLog, ProgressBar, Score
 from .loop import FitState, build_state, fit
 from .provenance import fit_metrics
 from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
+from .stopping import LABELS
 
 
 def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str] = None,
@@ -96,7 +97,8 @@ def _own_hooks(state: FitState, gt_mesh: Optional[Mesh], eval_every: int, log_pa
                                                             device=device), eval_every)]
     own += [JsonlLog(log_path, pr.history)] if log_path is not None else []
     parts = len(state.parts or ())
-    own += [ProgressBar(state.config.iterations, initial=pr.iteration, parts=parts)] if progress else []
+    stop = LABELS.get(state.config.stop_rule)
+    own += [ProgressBar(state.config.iterations, initial=pr.iteration, parts=parts, stop=stop)] if progress else []
     return own
 
 

@@ -87,13 +87,15 @@ class JsonlLog(Hook):
 
 class ProgressBar(Hook):
     """A tqdm bar over the iterations, showing the loss (and AAD when scored); over rounds of
-    ``parts`` steps each in the subgraph mode."""
+    ``parts`` steps each in the subgraph mode. A fit that its stop ends early closes the bar with
+    ``stopped: <stop>`` (``stop``: what the rule's stop is called, :data:`ddmp.run.stopping.LABELS`)."""
 
-    def __init__(self, total: int, desc: str = "ddmp", initial: int = 0, parts: int = 0):
+    def __init__(self, total: int, desc: str = "ddmp", initial: int = 0, parts: int = 0,
+                 stop: Optional[str] = None):
         from tqdm.auto import tqdm
         desc, unit = (f"{desc} ({parts} parts)", "round") if parts else (desc, "it")
         self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, dynamic_ncols=True)
-        self.shown = {}
+        self.shown, self.stop = {}, stop
 
     def __call__(self, iteration, record, state):
         self.shown.update({k: round(v, 3) for k, v in record.items() if k in ("loss", "aad_deg")})
@@ -101,6 +103,8 @@ class ProgressBar(Hook):
         self.bar.update(1)
 
     def close(self, error):
+        if error is None and self.stop and self.bar.n < self.bar.total:
+            self.bar.set_postfix({**self.shown, "stopped": self.stop}, refresh=True)
         self.bar.close()
 
 
