@@ -70,6 +70,17 @@ def test_rings_against_a_slow_breadth_first_search():
         assert np.array_equal(rings(adj, seed, depth), want), depth
 
 
+def test_rings_reach_a_node_with_more_marked_neighbours_than_its_dtype_counts():
+    """A pole of 256 neighbours in an int8 pattern: the count of its marked neighbours (256, 0 in
+    int8) must not wrap."""
+    n = 257
+    adj = sp.csr_matrix((np.ones(512, np.int8), (np.r_[np.zeros(256, int), np.arange(1, n)],
+                                                  np.r_[np.arange(1, n), np.zeros(256, int)])), shape=(n, n))
+    seed = np.ones(n, bool)
+    seed[0] = False
+    assert rings(adj, seed, 1)[0]
+
+
 @pytest.mark.parametrize("spread", [1, 4])
 def test_every_vertex_and_face_is_owned_by_exactly_one_part(problem, spread):
     parts = make_parts(problem, 4, 2, spread=spread)

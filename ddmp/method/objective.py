@@ -56,7 +56,7 @@ def register_term(name: str, fn: Callable, needs: frozenset, weight: float = 1.0
     if name in _TERMS:
         raise ValueError(f"error term '{name}' is registered already")
     term = Term(name, fn, frozenset(needs), warmup)
-    if term.weight not in {f for f in Config.__dataclass_fields__}:
+    if term.weight not in Config.__dataclass_fields__:
         TERM_WEIGHTS[term.weight] = float(weight)
     _TERMS[name] = term
     return term
@@ -76,14 +76,14 @@ def terms() -> tuple:
 
 # the five terms of the paper (Eq. 10), their weights k1..k5 the Config fields k_pos..k_con
 # (each over the problem's own vertices and faces: all of them, or a part's own in the subgraph mode)
-register_term("pos", lambda x, n, p, c: position_loss(p.own_vertices(x), p.own_vertices(p.x_in)), POSNET)
+register_term("pos", lambda x, n, p, c: position_loss(p.at_own_vertices(x), p.at_own_vertices(p.x_in)), POSNET)
 register_term("lap", lambda x, n, p, c: laplacian_loss(x, p.vertex_graph.mean_t, p.vertex_rows), POSNET)
-register_term("nrm", lambda x, n, p, c: normal_loss(p.own_faces(n), p.own_faces(p.n_in)), NORMNET)
+register_term("nrm", lambda x, n, p, c: normal_loss(p.at_own_faces(n), p.at_own_faces(p.n_in)), NORMNET)
 register_term("bnf", lambda x, n, p, c: bilateral_loss(n, x, p.faces, p.face_graph.edge_index, sigma_s=c.bnf_sigma_s,
                                                        iterations=c.bnf_iterations, target_grad=c.bnf_target_grad,
                                                        source=c.bnf_source, rows=p.face_rows),
               NORMNET, warmup="bnf_warmup")
-register_term("con", lambda x, n, p, c: consistency_loss(x, p.own_faces(n), p.own_faces(p.faces),
+register_term("con", lambda x, n, p, c: consistency_loss(x, p.at_own_faces(n), p.at_own_faces(p.faces),
                                                          None if p.vertex_rows is None else len(p.vertex_rows)),
               POSNET | NORMNET)
 

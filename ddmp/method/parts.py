@@ -54,29 +54,34 @@ def rings(adjacency: sp.csr_matrix, seed: np.ndarray, depth: int) -> np.ndarray:
     """The nodes within ``depth`` hops of the boolean mask ``seed`` (itself included), as a mask."""
     mask = seed.copy()
     for _ in range(depth):
-        mask = mask | (adjacency @ mask.astype(np.int8) > 0)
+        # counted in int64: a count of marked neighbours in the pattern's own (small) dtype could wrap
+        mask = mask | (adjacency @ mask.astype(np.int64) > 0)
     return mask
 
 
-def _restricted(op: torch.Tensor, nodes: torch.Tensor) -> torch.Tensor:
-    """The sparse CSR ``op [n, n]`` restricted to the rows and columns ``nodes`` (in their order)."""
-    coo = op.to_sparse_coo().coalesce()
-    where = torch.full((op.shape[0],), -1, dtype=torch.long)
+def _local(n: int, nodes: torch.Tensor) -> torch.Tensor:
+    """``[n]``: each of ``n`` nodes' index among ``nodes``, ``-1`` where it is not one of them."""
+    where = torch.full((n,), -1, dtype=torch.long)
     where[nodes] = torch.arange(len(nodes))
+    return where
+
+
+def _restricted(op: torch.Tensor, where: torch.Tensor) -> torch.Tensor:
+    """The sparse CSR ``op [n, n]`` restricted to the rows and columns that ``where`` (:func:`_local`) keeps."""
+    coo = op.to_sparse_coo().coalesce()
     (r, c), v = coo.indices(), coo.values()
     keep = (where[r] >= 0) & (where[c] >= 0)
-    n = len(nodes)
+    n = int((where >= 0).sum())
     return torch.sparse_coo_tensor(torch.stack([where[r[keep]], where[c[keep]]]), v[keep], (n, n)) \
         .coalesce().to_sparse_csr()
 
 
 def _subgraph(graph: Data, nodes: torch.Tensor) -> Data:
-    where = torch.full((graph.num_nodes,), -1, dtype=torch.long)
-    where[nodes] = torch.arange(len(nodes))
+    where = _local(graph.num_nodes, nodes)
     e = where[graph.edge_index]
-    out = Data(edge_index=e[:, (e >= 0).all(dim=0)], num_nodes=len(nodes), adj_t=_restricted(graph.adj_t, nodes))
+    out = Data(edge_index=e[:, (e >= 0).all(dim=0)], num_nodes=len(nodes), adj_t=_restricted(graph.adj_t, where))
     if "mean_t" in graph:
-        out.mean_t = _restricted(graph.mean_t, nodes)
+        out.mean_t = _restricted(graph.mean_t, where)
     return out
 
 
@@ -146,10 +151,8 @@ def _part(p: Problem, vertices: torch.Tensor, faces: torch.Tensor, own_v: np.nda
     """The part of ``vertices`` and ``faces`` (whole-mesh ids, ascending) that owns the nodes of the
     masks ``own_v``, ``own_f``; its loss on those alone where ``own_loss``, else on all."""
     device = p.x_in.device
-    where = torch.full((p.x_in.shape[0],), -1, dtype=torch.long)
-    where[vertices] = torch.arange(len(vertices))
+    where = _local(p.x_in.shape[0], vertices)
     v, f = vertices.to(device), faces.to(device)
-
     rows_v, rows_f = (torch.from_numpy(np.flatnonzero(m)).to(device) for m in (own_v, own_f))
     sub = Problem(p.x_in[v], p.x_smooth[v], where[p.faces.cpu()[faces]].to(device), p.n_in[f], p.features[f],
                   _subgraph(p.vertex_graph.cpu(), vertices).to(device), _subgraph(p.face_graph.cpu(), faces).to(device),

@@ -28,11 +28,11 @@ class Problem:
     vertex_rows: Optional[torch.Tensor] = None
     face_rows: Optional[torch.Tensor] = None
 
-    def own_vertices(self, t: torch.Tensor) -> torch.Tensor:
+    def at_own_vertices(self, t: torch.Tensor) -> torch.Tensor:
         """``t [N_v, ...]`` on the vertices whose error counts (all of them outside the subgraph mode)."""
         return t if self.vertex_rows is None else t[self.vertex_rows]
 
-    def own_faces(self, t: torch.Tensor) -> torch.Tensor:
+    def at_own_faces(self, t: torch.Tensor) -> torch.Tensor:
         """``t [N_f, ...]`` on the faces whose error counts."""
         return t if self.face_rows is None else t[self.face_rows]
 
