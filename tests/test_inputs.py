@@ -175,6 +175,23 @@ def test_coordinates_near_float_overflow_are_named_at_load(tmp_path):
         load(p)
 
 
+@pytest.mark.parametrize("bits", [0x7F800001, 0x7FC00000, 0x7F800000])   # signalling NaN, quiet NaN, inf
+def test_a_binary_stl_with_a_nan_gives_its_line_and_no_numpy_warning(tmp_path, bits):
+    import warnings
+
+    from ddmp.io.meshfile import save
+    V, F = shapes.flanged_ring(6)
+    p = save(tmp_path / "ring.stl", V, F)
+    data = bytearray(p.read_bytes())
+    data[84 + 12:84 + 16] = int(bits).to_bytes(4, "little")     # the first corner's x of the first facet
+    p.write_bytes(bytes(data))
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        with pytest.raises(InputError, match="NaN or infinite coordinates"):
+            load(p)
+    assert not [w for w in seen if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in seen]
+
+
 def test_a_nan_loss_from_a_collapsed_component_says_so(monkeypatch):
     import torch
 

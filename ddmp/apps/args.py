@@ -57,8 +57,7 @@ def fit_kwargs(args) -> dict:
 def length_note(kwargs: dict) -> str | None:
     """A line for a fit run longer than its preset's (or config file's) own length while that config's
     own stop is on, else ``None``: each stop was measured at its preset's length, and a longer fit can
-    run past the best without stopping (carter at 15k faces, non-cad-hq to 2000: +0.18 deg;
-    studies/stop_rules/README.md)."""
+    run past the best without stopping (studies/stop_rules/README.md)."""
     from ..config import load_config
     if kwargs["iterations"] is None or kwargs["early_stop"] is False:
         return None

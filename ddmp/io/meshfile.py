@@ -50,7 +50,10 @@ def load(path: PathLike, validate_mesh: bool = True) -> Mesh:
         raise InputError(f"{name}: unsupported format '{path.suffix}' (use one of {', '.join(MESH_SUFFIXES)})")
     info = {}
     try:
-        V, F = read(path, info)
+        # a signalling NaN or an overflowing number in the file would warn in numpy's casts; the
+        # check below reports such coordinates in one line
+        with np.errstate(invalid="ignore", over="ignore"):
+            V, F = read(path, info)
     except ReadError as exc:
         raise InputError(f"{name}: {exc}") from None
     except MemoryError:

@@ -6,8 +6,8 @@ base: non-cad
 iterations: 450
 lr_schedule: cosine
 lr_final: 0.1
-# bf16 where the chip has it (AMX-BF16, or CUDA 8.0+); fp32 elsewhere. Within 0.05 deg of fp32 on fandisk
-# and block, cad-fast and cad, one seed each (studies/bf16/results/bf16.md).
+# bf16 where the chip has it (AMX-BF16, or CUDA 8.0+); fp32 elsewhere. On fertility with this preset bf16
+# ended 0.01 deg below fp32, one seed (studies/bf16/results/bf16.md).
 precision: auto
 # non-cad-hq's stop (the residual's neighbour correlation at most -0.065), measured on the same four
 # organic fits with this preset: within 0.03 deg of each curve's best, never above the fixed 450;
