@@ -11,7 +11,7 @@ STAMP      := $(VENV)/.ddmp-installed
 # OpenMP threads spin while waiting; on a shared 2-core machine that starves the neighbour
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install install-extras bench-viewer demo test test-times data clean table1 table3 table4 bench bench-scale real-scans bench-kernels bench-memory
+.PHONY: install install-extras bench-viewer bench-per-100k demo test test-times data clean table1 table3 table4 bench bench-scale real-scans bench-kernels bench-memory
 
 install: $(STAMP)
 
@@ -59,6 +59,10 @@ real-scans: install
 
 bench: install
 	$(BIN)/python -m bench.bench $(ARGS)
+
+# Seconds per iteration per 100k faces as a user measures them, 1 and 2 threads (bench/results/per_100k.json, .md)
+bench-per-100k: install
+	$(BIN)/python -m bench.per_100k $(ARGS)
 
 # Whole iterations with the compiled propagation kernel against torch's sparse product, interleaved
 # (bench/results/kernels_20k.json; ARGS="--faces 250000 --preset real-scan --low-memory --threads 2 --out ...")

@@ -106,3 +106,16 @@ def test_the_kernel_bench_switches_what_the_engine_runs():
             losses[name] = step(state, 0)[0].item()
         assert state.engine.fused_norm is False                    # the config's own setting again
     assert losses["compiled"] != losses["torch"] and losses["compiled"] == pytest.approx(losses["torch"], rel=1e-5)
+
+
+def test_per_100k_times_a_user_run_and_scales_it_to_100k_faces(tmp_path, monkeypatch):
+    from bench import per_100k
+    monkeypatch.setitem(per_100k.KINDS, "cad", ("procedural:8", "cad", []))
+    out = tmp_path / "per_100k.json"
+    assert per_100k.main(["--iters", "2", "--threads", "1", "--only", "cad", "--out", str(out)]) == 0
+    (row,) = json.loads(out.read_text())
+    assert row["iterations"] == 2 and row["threads"] == 1 and row["faces"] > 0
+    assert row["s_per_iteration_per_100k"] == pytest.approx(row["s_per_iteration"] * 1e5 / row["faces"], rel=1e-2)
+    assert row["peak_rss_mb"] > 50 and row["machine"]
+    assert "ddmp denoise part_noise.obj --preset cad --iters 2" in row["command"]
+    assert "| cad |" in out.with_suffix(".md").read_text()

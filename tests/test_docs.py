@@ -11,7 +11,8 @@ from ddmp import shapes
 from ddmp.method import networks, objective
 from ddmp.noise import gaussian_noise
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "extending.md"
 
 
 def examples() -> list:
@@ -41,3 +42,31 @@ def test_the_extending_examples_fit(registered):
     assert mine.history[0]["loss"] != paper.history[0]["loss"]
     assert np.isfinite(mine.mesh.V).all() and not np.array_equal(mine.mesh.V, paper.mesh.V)
     assert mine.config.architecture == "residual" and mine.config.k_centre == 0.5
+
+
+def test_the_readme_synopsis_names_every_command_and_option():
+    """The README's "Use" block is the one synopsis: every subcommand and every long option of it
+    appears there (batch may name denoise's shared options as a group)."""
+    import argparse
+
+    from ddmp.apps.cli import parser
+    text = (ROOT / "README.md").read_text()
+    use = text[text.index("## Use"):]
+    block = use[use.index("```"):use.index("```", use.index("```") + 3)]
+    sub = next(a for a in parser()._actions if isinstance(a, argparse._SubParsersAction))
+    missing = []
+    for name, p in sub.choices.items():
+        line = re.search(rf"^ddmp {name}\b.*?(?=^ddmp |\Z)", block, re.S | re.M)
+        if line is None:
+            missing.append(name)
+            continue
+        shared = "every option of denoise" in line.group(0)
+        for action in p._actions:
+            if not action.option_strings or "--help" in action.option_strings:
+                continue
+            named = [o for o in action.option_strings
+                     if re.search(rf"(?<![\w-]){re.escape(o)}(?![\w-])", line.group(0) if not shared else
+                                  line.group(0) + block[block.index("ddmp denoise"):block.index("ddmp batch")])]
+            if not named:
+                missing.append(f"{name} {action.option_strings[-1]}")
+    assert not missing, missing
