@@ -53,6 +53,7 @@ Precision = Literal["fp32", "tf32", "bf16", "auto"]
 SavedPrecision = Literal["fp32", "fp16", "bf16"]
 BnfSource = Literal["normnet", "posnet"]
 PartLoss = Literal["own", "part"]
+PartStep = Literal["each", "sum"]
 StopRule = Literal["off", "loss", "movement", "whiteness"]
 
 #: the weight fields (``k_<name>``) of error terms registered from outside the paper's five, with
@@ -143,6 +144,7 @@ class Config:
     part_halo: Count = 12
     part_loss: PartLoss = "own"      # own: Eq. (10) on a part's own nodes; part: on all of them, the halo's too
     part_spread: Annotated[int, Bounds(1)] = 1   # clusters per part, spread over the surface (1: one compact part)
+    part_step: PartStep = "each"     # each: one Adam step per part; sum: the parts' gradients summed, one step a round
 
     # ---- the engine: speed and memory (ddmp.accel)
     recompute: bool = False          # activations recomputed in the backward pass, one network's at a time
@@ -246,7 +248,7 @@ GROUPS = {
               "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
     "method": ("architecture", "bnf_target_grad", "bnf_source"),
     "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol",
-                 "part_faces", "part_halo", "part_loss", "part_spread"),
+                 "part_faces", "part_halo", "part_loss", "part_spread", "part_step"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
 }

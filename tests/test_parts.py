@@ -163,20 +163,21 @@ def test_one_part_is_the_full_fit_bit_for_bit(ring):
     assert np.array_equal(one.mesh.V, full.mesh.V)
 
 
-@pytest.mark.parametrize("part_loss", ["own", "part"])
-def test_a_fit_on_parts_learns_resumes_bit_for_bit_and_its_seams_are_not_worse(ring, tmp_path, part_loss):
+@pytest.mark.parametrize("part_loss, part_step", [("own", "each"), ("part", "each"), ("own", "sum")])
+def test_a_fit_on_parts_learns_resumes_bit_for_bit_and_its_seams_are_not_worse(ring, tmp_path, part_loss,
+                                                                               part_step):
     """The machinery, not the method's quality (that is the study's, studies/subgraph): a fit of
     rounds over three parts lowers its loss and its error, records its parts, and a fit stopped
     and resumed is the fit never stopped."""
     noisy, F, V = ring
     kw = dict(preset="cad", iterations=40, seed=0, memory_check=False, part_faces=-(-F.shape[0] // 3), part_halo=4,
-              part_loss=part_loss)
+              part_loss=part_loss, part_step=part_step)
     fit = ddmp.denoise((noisy, F), gt=(V, F), eval_every=5, **kw)
     assert all(np.isfinite(h["loss"]) for h in fit.history) and fit.history[-1]["loss"] < fit.history[0]["loss"]
     aad = [h["aad_deg"] for h in fit.history if "aad_deg" in h]
     assert aad[-1] < aad[0] and fit.metrics["parts"] == 3
     # the seams: faces within 3 rings of a part boundary, against the rest
-    cfg = load_config("cad", **{k: kw[k] for k in ("part_faces", "part_halo", "part_loss")})
+    cfg = load_config("cad", **{k: kw[k] for k in ("part_faces", "part_halo", "part_loss", "part_step")})
     state = ddmp.run.entry.build_fit(ddmp.Mesh(noisy, F), cfg, torch.device("cpu"))
     assert len(state.parts) == 3
     seam = seam_faces(state.parts, state.problem, 3)
@@ -190,3 +191,21 @@ def test_a_fit_on_parts_learns_resumes_bit_for_bit_and_its_seams_are_not_worse(r
         ddmp.denoise((noisy, F), checkpoint=ckpt, checkpoint_every=5, hooks=[StopAt(12)], **kw)
     resumed = ddmp.denoise((noisy, F), gt=(V, F), checkpoint=ckpt, **kw)
     assert resumed.metrics["resumed_at"] == [10] and np.array_equal(resumed.mesh.V, fit.mesh.V)
+
+
+def test_a_summed_round_is_the_mean_of_its_parts_gradients(ring):
+    """``part_step: sum`` takes one Adam step on the mean of its parts' gradients: with the whole
+    mesh given as both "parts" (each loss halved, which is exact in binary), the update is the
+    full step's to the bit."""
+    from ddmp.run.loop import descend
+    noisy, F, _ = ring
+    cfg = load_config("cad", iterations=3, seed=0)
+    states = [ddmp.run.entry.build_fit(ddmp.Mesh(noisy, F), cfg, torch.device("cpu")) for _ in range(2)]
+    for it in range(2):
+        a = descend(states[0], states[0].problem, states[0].model.z, it)[0]
+        p, z = states[1].problem, states[1].model.z
+        b = descend(states[1], [(p, z), (p, z)], None, it)[0]
+        assert torch.equal(a, b)
+    for net in ("posnet", "normnet"):
+        for x, y in zip(getattr(states[0].model, net).parameters(), getattr(states[1].model, net).parameters()):
+            assert torch.equal(x, y), net

@@ -178,3 +178,28 @@ def test_a_checkpoint_written_under_an_old_field_name_resumes(tmp_path, old):
     torch.save(saved, ckpt)
     resumed = denoise(noisy, checkpoint=ckpt, **kw)
     assert resumed.metrics["resumed_at"] == [2] and np.array_equal(resumed.mesh.V, whole.mesh.V)
+
+
+@pytest.mark.parametrize("age", ["before part_step", "stop_window 0"])
+def test_a_checkpoint_from_before_a_field_or_with_its_old_spelling_resumes(tmp_path, age):
+    """A checkpoint whose config predates a field (read at the field's default), or says "no stop" as
+    ``stop_window: 0``, is the same fit's; a field it predates set to another value is still refused."""
+    noisy, _ = part()
+    ckpt = tmp_path / "c.pt"
+    kw = dict(preset="cad", iterations=4)
+    whole = denoise(noisy, **kw)
+    with pytest.raises(KeyboardInterrupt):
+        denoise(noisy, checkpoint=ckpt, checkpoint_every=1, hooks=[StopAt(3)], **kw)
+    saved = torch.load(ckpt, weights_only=True)
+    config = saved["fingerprint"]["config"]
+    if age == "before part_step":
+        del config["part_step"]
+    else:
+        del config["stop_rule"], config["stop_window"]
+        config["stop_window"] = 0
+    torch.save(saved, ckpt)
+    resumed = denoise(noisy, checkpoint=ckpt, **kw)
+    assert resumed.metrics["resumed_at"] == [2] and np.array_equal(resumed.mesh.V, whole.mesh.V)
+    if age == "before part_step":
+        with pytest.raises(InputError, match=r"part_step: 'each' -> 'sum'"):
+            denoise(noisy, checkpoint=ckpt, part_step="sum", **kw)

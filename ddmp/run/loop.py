@@ -183,8 +183,11 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
         # the order depends on the seed and the round alone, so a resumed fit takes the same
         shuffle = torch.Generator().manual_seed(cfg.seed * 100_003 + iteration)
         order = torch.randperm(len(state.parts), generator=shuffle)
-        values = torch.stack([descend(state, part.problem, m.z[part.vertices], iteration)[0]
-                              for part in (state.parts[k] for k in order.tolist())]).mean(dim=0)
+        parts = [(part.problem, m.z[part.vertices]) for part in (state.parts[k] for k in order.tolist())]
+        if cfg.part_step == "each":
+            values = torch.stack([descend(state, p, z, iteration)[0] for p, z in parts]).mean(dim=0)
+        else:
+            values = descend(state, parts, None, iteration)[0]
         x_out, n_out = output_pass(state)
     for sched in m.schedulers:
         sched.step()
@@ -192,24 +195,33 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     return values
 
 
-def descend(state: FitState, p: Problem, z: torch.Tensor, iteration: int) -> tuple:
+def descend(state: FitState, p, z: Optional[torch.Tensor], iteration: int) -> tuple:
     """One descent step on the problem ``p`` (the whole mesh's, or a part's) with PosNet's code
     ``z``: forward both networks, the loss of Eq. (10), backward, gradient clipping (NormNet), one
-    Adam step each. Returns the detached values ``(E, E_1, ..., E_T)`` and both networks' outputs."""
+    Adam step each. Returns the detached values ``(E, E_1, ..., E_T)`` and both networks' outputs.
+
+    ``p`` may also be a list of ``(problem, code)`` pairs, the parts of a round under ``part_step:
+    sum``: the gradient is then that of the mean of their losses, one part's graph alive at a time,
+    the single-machine form of one data-parallel step with a part per worker; the outputs returned
+    are the last part's."""
     cfg, m, run = state.config, state.model, state.engine
-    with run.autocast():
-        x_out = p.x_in if m.posnet is None else p.x_smooth + run(m.posnet, z, p.vertex_graph.adj_t)   # Eq. (2)
-        n_out = None if m.normnet is None else run(m.normnet, p.features, p.face_graph.adj_t)
-    terms = objective.loss_terms(x_out, n_out, p, cfg)
-    loss = objective.total(terms, objective.weights(cfg, iteration))
     for opt in m.optimizers:
         opt.zero_grad(set_to_none=True)
-    run.backward(loss)
+    pairs = p if isinstance(p, list) else [(p, z)]
+    values = []
+    for prob, code in pairs:
+        with run.autocast():                        # Eq. (2), PosNet's output added to the base
+            x_out = prob.x_in if m.posnet is None else prob.x_smooth + run(m.posnet, code, prob.vertex_graph.adj_t)
+            n_out = None if m.normnet is None else run(m.normnet, prob.features, prob.face_graph.adj_t)
+        terms = objective.loss_terms(x_out, n_out, prob, cfg)
+        loss = objective.total(terms, objective.weights(cfg, iteration))
+        run.backward(loss if len(pairs) == 1 else loss / len(pairs))
+        values.append(torch.stack([loss.detach(), *(v.detach() for v in terms.values())]))
     if m.normnet is not None:
         torch.nn.utils.clip_grad_norm_(m.normnet.parameters(), cfg.grad_clip_nrm)
     for opt in m.optimizers:
         opt.step()
-    return torch.stack([loss.detach(), *(v.detach() for v in terms.values())]), x_out, n_out
+    return values[0] if len(values) == 1 else torch.stack(values).mean(dim=0), x_out, n_out
 
 
 def output_pass(state: FitState) -> tuple:

@@ -20,6 +20,7 @@ import os
 import time
 from pathlib import Path
 
+from ddmp.config import WIDTHS
 from ddmp.io.files import markdown_table, write_text_atomic
 from experiments import rows
 from experiments.common import RESULTS
@@ -39,6 +40,11 @@ VARIANTS = {
     "parts2-spread8-own-halo4": {"parts": 2, "part_loss": "own", "part_halo": 4, "part_spread": 8},
     "parts4-spread8-own-halo4": {"parts": 4, "part_loss": "own", "part_halo": 4, "part_spread": 8},
     "parts4-spread8-part-halo2": {"parts": 4, "part_loss": "part", "part_halo": 2, "part_spread": 8},
+    # one Adam step a round on the mean of the parts' gradients: a data-parallel step, on one machine
+    "parts2-sum": {"parts": 2, "part_loss": "own", "part_step": "sum"},
+    "parts4-sum": {"parts": 4, "part_loss": "own", "part_step": "sum"},
+    # the whole mesh each step, with networks of half the official widths (not a part mode: its cheaper step)
+    "half-width": {"widths": tuple(w // 2 for w in WIDTHS)},
 }
 #: the wall times (s) the table reads the curves at
 AT = (60, 120, 240, 480, 600, 900)
@@ -50,7 +56,7 @@ class TimeUp(Exception):
 
 class Clock:
     """A hook: the wall time since the fit began in every record, the AAD every ``SAMPLE``
-    iterations, and :class:`TimeUp` after ``budget`` seconds."""
+    iterations, and :class:`TimeUp` after ``budget`` seconds (0: none, the fit runs to its end)."""
 
     def __init__(self, gt, budget: float):
         self.gt, self.budget, self.start, self.samples = gt, budget, time.perf_counter(), []
@@ -62,7 +68,7 @@ class Clock:
             score = aad(state.output_in_input_frame(), self.gt.V, self.gt.F)
             self.samples.append({"iteration": iteration, "wall_s": round(wall, 2), "aad_deg": round(score, 4),
                                  "loss": round(record["loss"], 5)})
-        if wall > self.budget:
+        if self.budget and wall > self.budget:
             raise TimeUp
 
 
@@ -73,8 +79,10 @@ def row(mesh: str) -> dict:
     return found[0]
 
 
-def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, results: Path = RESULTS) -> dict:
-    """One time-boxed fit of ``variant`` on ``mesh``'s row; writes and returns its record."""
+def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, results: Path = RESULTS,
+                kind: str = "small") -> dict:
+    """One fit of ``variant`` on ``mesh``'s row, time-boxed to ``budget`` s (0: to the preset's
+    end); writes ``out/<kind>/<mesh>/<variant>.json`` and returns its record."""
     import torch
 
     from ddmp.config import load_config
@@ -103,7 +111,7 @@ def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, 
               "setup_s": round(setup_s, 2), "budget_s": budget, "iterations": state.progress.iteration,
               "machine": cpu_model(), "threads": torch.get_num_threads(), "load_before": load,
               "samples": clock.samples}
-    path = out / "small" / mesh / f"{variant}.json"
+    path = out / kind / mesh / f"{variant}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(record, indent=1) + "\n")
     return record
@@ -207,24 +215,36 @@ def ring(iterations: int = 40) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m studies.subgraph", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
-    small = sub.add_parser("small", help="time-boxed fits of each variant on a small mesh")
-    small.add_argument("--mesh", default="fertility")
-    small.add_argument("--preset", default="non-cad-fast")
-    small.add_argument("--budget", type=float, default=600.0, help="seconds of fitting per variant")
-    small.add_argument("--only", nargs="*", choices=list(VARIANTS), help="these variants (default: all)")
-    small.add_argument("--threads", type=int, default=1)
-    small.add_argument("--out", type=Path, default=OUT)
-    small.add_argument("--results", type=Path, default=RESULTS)
+    for name, budget, what in (("small", 600.0, "time-boxed fits of each variant on a small mesh"),
+                               ("long", 0.0, "fits of each variant to the preset's end (results/long/)")):
+        small = sub.add_parser(name, help=what)
+        small.add_argument("--mesh", default="fertility")
+        small.add_argument("--preset", default="non-cad-fast")
+        small.add_argument("--budget", type=float, default=budget, help="seconds of fitting per variant (0: no limit)")
+        small.add_argument("--only", nargs="*", choices=list(VARIANTS), help="these variants (default: all)")
+        small.add_argument("--threads", type=int, default=1)
+        small.add_argument("--out", type=Path, default=OUT)
+        small.add_argument("--results", type=Path, default=RESULTS)
     rg = sub.add_parser("ring", help="the 256-face ring: which nodes' loss a compact part's step takes")
     rg.add_argument("--out", type=Path, default=OUT)
+    co = sub.add_parser("coarse", help="coarse to fine: most iterations on a decimated copy")
+    co.add_argument("--mesh", default="fertility")
+    co.add_argument("--coarse-faces", type=int, default=7000)
+    co.add_argument("--coarse-iters", type=int, default=300)
+    co.add_argument("--fine-iters", type=int, default=60)
+    co.add_argument("--carry", choices=("transfer", "base"), default="transfer")
+    co.add_argument("--preset", default="non-cad-fast")
+    co.add_argument("--results", type=Path, default=RESULTS)
+    co.add_argument("--threads", type=int, default=1)
+    co.add_argument("--out", type=Path, default=OUT)
     col = sub.add_parser("collect", help="the table and the plots from the fits")
     col.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
-    if args.command == "small":
+    if args.command in ("small", "long"):
         from ddmp.runtime import set_threads
         set_threads(args.threads)
         for variant in args.only or VARIANTS:
-            r = fit_variant(args.mesh, variant, args.preset, args.budget, args.out, args.results)
+            r = fit_variant(args.mesh, variant, args.preset, args.budget, args.out, args.results, args.command)
             best = min(r["samples"], key=lambda s: s["aad_deg"])
             print(f"{args.mesh} {variant}: {r['iterations']} iterations, best {best['aad_deg']:.2f} at "
                   f"{best['wall_s']:.0f} s, last {r['samples'][-1]['aad_deg']:.2f}", flush=True)
@@ -235,6 +255,17 @@ def main(argv=None) -> int:
         write_text_atomic(args.out / "ring.md", f"{head}{what}\n\n{ring()}")
         print(args.out / "ring.md")
         return 0
+    if args.command == "coarse":
+        from ddmp.runtime import set_threads
+
+        from .coarse import fit_coarse_to_fine
+        set_threads(args.threads)
+        r = fit_coarse_to_fine(args.mesh, args.coarse_faces, args.coarse_iters, args.fine_iters, args.carry, args.out,
+                               args.preset, args.results)
+        print(f"{r['mesh']} {r['name']}: last {r['samples'][-1]['aad_deg']:.2f} at {r['samples'][-1]['wall_s']:.0f} s")
+        return 0
+    from . import coarse
+    write_text_atomic(args.out / "coarse.md", coarse.collect(args.out))
     write_text_atomic(args.out / "small.md", collect(args.out))
     print(args.out / "small.md")
     return 0

@@ -31,3 +31,34 @@ def test_the_ring_sets_each_choice_of_rows_beside_the_full_fit(monkeypatch):
     table = subgraph.ring(iterations=2)
     assert "| full fit, 40 iterations |" in table and "| 2 random halves of the nodes |" in table
     assert len([line for line in table.splitlines() if line.startswith("| ")]) == 1 + 4
+
+
+def test_the_barycentric_map_takes_coarse_values_to_each_vertex_closest_point():
+    import igl
+    import numpy as np
+
+    from ddmp import shapes
+    from studies.subgraph.coarse import _rms, _torch_csr, barycentric_map
+    V, F = shapes.flanged_ring(12)
+    Vc, Fc, _, _ = igl.decimate(V, F.astype(np.int32), F.shape[0] // 4)
+    W = barycentric_map(V, Vc, Fc)
+    assert np.allclose(np.asarray(W.sum(axis=1)).ravel(), 1) and W.shape == (len(V), len(Vc))
+    _, _, closest = igl.point_mesh_squared_distance(V, Vc, Fc)
+    assert np.allclose(W @ Vc, closest, atol=1e-9)
+    # the coarse mesh's own vertices map to themselves alone, and keep their code's variance
+    own = barycentric_map(Vc, Vc, Fc)
+    assert np.allclose(own.toarray(), np.eye(len(Vc)))
+    assert np.allclose(_rms(_torch_csr(own)), 1)
+    assert (_rms(_torch_csr(W)) >= 1 / np.sqrt(3) - 1e-6).all()
+
+
+def test_coarse_to_fine_fits_both_phases_and_collect_tabulates_them(results, out, data):
+    for carry in ("transfer", "base"):
+        assert subgraph.main(["coarse", "--mesh", "twelve", "--preset", "cad", "--coarse-faces", "48",
+                              "--coarse-iters", "5", "--fine-iters", "5", "--carry", carry, "--out", str(out),
+                              "--results", str(results)]) == 0
+        r = json.loads((out / "coarse" / "twelve" / f"{carry}-c48-5+5.json").read_text())
+        assert [s["phase"] for s in r["samples"]] == ["coarse", "coarse", "switch", "fine"]
+        assert r["coarse_faces"] <= 48 < r["faces"] and r["samples"][-1]["iteration"] == 10
+    assert subgraph.main(["collect", "--out", str(out)]) == 0
+    assert "| twelve | base | " in (out / "coarse.md").read_text()
