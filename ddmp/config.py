@@ -54,7 +54,7 @@ SavedPrecision = Literal["fp32", "fp16", "bf16"]
 BnfSource = Literal["normnet", "posnet"]
 PartLoss = Literal["own", "part"]
 PartStep = Literal["each", "sum"]
-StopRule = Literal["off", "loss", "movement", "whiteness"]
+StopRule = Literal["off", "loss", "movement", "whiteness", "validation"]
 
 #: the weight fields (``k_<name>``) of error terms registered from outside the paper's five, with
 #: their defaults: :func:`ddmp.method.objective.register_term` adds to it, so that the term's weight
@@ -138,6 +138,12 @@ class Config:
     stop_rule: StopRule = "off"
     stop_window: Annotated[int, Bounds(STOP_SAMPLE)] = 200
     stop_tol: Annotated[float, Bounds(-1, high=1)] = 0.02   # a correlation for whiteness; >= 0 for the others
+    # a validation set inside the mesh (ddmp.method.holdout): this fraction of the vertices, spread over
+    # the surface (discs of holdout_rings rings), left out of every term that reads the noisy input;
+    # every stop sample records the error there (holdout_error). 0: none. stop_rule: validation stops
+    # once that error's minimum is stop_window iterations old, and returns the output of the minimum
+    holdout: Annotated[float, Bounds(0, high=0.5)] = 0.0
+    holdout_rings: Count = 0
     # the subgraph mode (ddmp.method.parts): each iteration a round of steps, one per part of about
     # part_faces faces with a halo of part_halo rings. 0, or at least the mesh's faces: the whole mesh
     part_faces: Count = 0
@@ -169,7 +175,12 @@ class Config:
         if self.stop_tol < 0 and self.stop_rule in ("loss", "movement"):
             raise InputError(f"config: stop_tol must not be negative for stop_rule: {self.stop_rule} (only "
                              f"whiteness reads a correlation, which may be), got {self.stop_tol}")
-        if self.stop_rule in ("movement", "whiteness") and self.networks == "normnet":
+        if self.stop_rule == "validation" and not self.holdout:
+            raise InputError("config: stop_rule: validation needs a hold-out (holdout: a fraction of the vertices, "
+                             "e.g. 0.05)")
+        if self.holdout and self.part_faces:
+            raise InputError("config: holdout and part_faces do not go together yet")
+        if self.stop_rule in ("movement", "whiteness", "validation") and self.networks == "normnet":
             raise InputError(f"config: stop_rule: {self.stop_rule} needs PosNet (networks: both or posnet): it "
                              "watches PosNet's positions")
         if not self.widths:
@@ -248,7 +259,7 @@ GROUPS = {
               "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
     "method": ("architecture", "bnf_target_grad", "bnf_source"),
     "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol",
-                 "part_faces", "part_halo", "part_loss", "part_spread", "part_step"),
+                 "holdout", "holdout_rings", "part_faces", "part_halo", "part_loss", "part_spread", "part_step"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
 }

@@ -75,10 +75,11 @@ def terms() -> tuple:
 
 
 # the five terms of the paper (Eq. 10), their weights k1..k5 the Config fields k_pos..k_con
-# (each over the problem's own vertices and faces: all of them, or a part's own in the subgraph mode)
-register_term("pos", lambda x, n, p, c: position_loss(p.at_own_vertices(x), p.at_own_vertices(p.x_in)), POSNET)
+# (each over the problem's own vertices and faces: all of them, or a part's own in the subgraph mode;
+# E_pos and E_nrm, which read the noisy input, less a hold-out's, ddmp.method.holdout)
+register_term("pos", lambda x, n, p, c: position_loss(p.at_data_vertices(x), p.at_data_vertices(p.x_in)), POSNET)
 register_term("lap", lambda x, n, p, c: laplacian_loss(x, p.vertex_graph.mean_t, p.vertex_rows), POSNET)
-register_term("nrm", lambda x, n, p, c: normal_loss(p.at_own_faces(n), p.at_own_faces(p.n_in)), NORMNET)
+register_term("nrm", lambda x, n, p, c: normal_loss(p.at_data_faces(n), p.at_data_faces(p.n_in)), NORMNET)
 register_term("bnf", lambda x, n, p, c: bilateral_loss(n, x, p.faces, p.face_graph.edge_index, sigma_s=c.bnf_sigma_s,
                                                        iterations=c.bnf_iterations, target_grad=c.bnf_target_grad,
                                                        source=c.bnf_source, rows=p.face_rows),

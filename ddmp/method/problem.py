@@ -27,6 +27,11 @@ class Problem:
     # the nodes whose error counts in the loss: a part's own (ddmp.method.parts); None: all of them
     vertex_rows: Optional[torch.Tensor] = None
     face_rows: Optional[torch.Tensor] = None
+    # a validation set (ddmp.method.holdout): the scored held-out vertices, and the vertices and
+    # faces whose noisy data E_pos and E_nrm read; None: no hold-out, all of them
+    holdout: Optional[torch.Tensor] = None
+    vertex_data_rows: Optional[torch.Tensor] = None
+    face_data_rows: Optional[torch.Tensor] = None
 
     def at_own_vertices(self, t: torch.Tensor) -> torch.Tensor:
         """``t [N_v, ...]`` on the vertices whose error counts (all of them outside the subgraph mode)."""
@@ -35,6 +40,15 @@ class Problem:
     def at_own_faces(self, t: torch.Tensor) -> torch.Tensor:
         """``t [N_f, ...]`` on the faces whose error counts."""
         return t if self.face_rows is None else t[self.face_rows]
+
+    def at_data_vertices(self, t: torch.Tensor) -> torch.Tensor:
+        """``t [N_v, ...]`` on the vertices whose noisy positions the loss reads: the own ones, less
+        a hold-out's."""
+        return self.at_own_vertices(t) if self.vertex_data_rows is None else t[self.vertex_data_rows]
+
+    def at_data_faces(self, t: torch.Tensor) -> torch.Tensor:
+        """``t [N_f, ...]`` on the faces whose noisy normals the loss reads."""
+        return self.at_own_faces(t) if self.face_data_rows is None else t[self.face_data_rows]
 
 
 def build_problem(V: np.ndarray, F: np.ndarray, config, device: torch.device) -> Problem:

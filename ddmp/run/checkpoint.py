@@ -43,7 +43,8 @@ def load_state_dict(state, d: dict, source: str = "checkpoint") -> None:
     for sched, sd in zip(m.schedulers, d["schedulers"]):
         sched.load_state_dict(sd)
     progress = type(state.progress)
-    tensors = {k: None if d[k] is None else d[k].to(device) for k in progress.TENSORS}
+    # a checkpoint from before a tensor of the progress existed has none of it
+    tensors = {k: None if d.get(k) is None else d[k].to(device) for k in progress.TENSORS}
     state.progress = progress(**tensors, iteration=d["iteration"], history=list(d["history"]))
     state.provenance = type(state.provenance).resumed(d, device)
     state.forget()

@@ -26,6 +26,7 @@ from ..config import STOP_SAMPLE, Config
 from ..errors import FitError
 from ..method import objective
 from ..method.filters import vertex_update
+from ..method.holdout import hold_out
 from ..method.networks import builder
 from ..method.parts import make_parts, n_parts_for
 from ..method.problem import Problem
@@ -56,10 +57,12 @@ class Progress:
     n_out: Optional[torch.Tensor] = None              # [N_f, 3] NormNet's normals (detached)
     x_avg: Optional[torch.Tensor] = None              # [N_v, 3] their moving average (config.output_ema)
     x_sampled: Optional[torch.Tensor] = None          # [N_v, 3] the output positions at the last stop sample
+    x_best: Optional[torch.Tensor] = None             # [N_v, 3] ... at the sample of least held-out error
     iteration: int = 0                                # steps taken
     history: list = field(default_factory=list)       # their records
+    ended: bool = False                               # fit() returned (not checkpointed: a resumed fit sets it)
 
-    TENSORS = ("x_out", "n_out", "x_avg", "x_sampled")
+    TENSORS = ("x_out", "n_out", "x_avg", "x_sampled", "x_best")
 
 
 @dataclass
@@ -101,6 +104,8 @@ class FitState:
         if "x" not in self._cache:
             pr = self.progress
             x = pr.x_avg if pr.x_avg is not None else pr.x_out
+            if pr.ended and self.config.stop_rule == "validation" and pr.x_best is not None:
+                x = pr.x_best                         # the validation stop returns its best sample
             if self.config.output == "posnet":
                 self._cache["x"] = x
             else:
@@ -125,11 +130,14 @@ class FitState:
 
 def build_state(p: Problem, cfg: Config, frame, engine: Optional[Engine] = None) -> FitState:
     """Both networks (or the one a variant fits), the code ``z ~ N(0, 1)`` and one Adam each, run
-    by ``engine`` (by default ``Engine.for_fit(cfg, device)``).
+    by ``engine`` (by default ``Engine.for_fit(cfg, device)``); with ``cfg.holdout``, on ``p`` with
+    its validation set held out (:func:`ddmp.method.holdout.hold_out`).
 
     ``torch.manual_seed(cfg.seed)`` must have been called before this for a run to be
     reproducible: the networks' initial weights come from the global generator.
     """
+    if cfg.holdout:
+        p = hold_out(p, cfg.holdout, cfg.seed, cfg.holdout_rings)
     device, build = p.x_in.device, builder(cfg.architecture)
     posnet = build("posnet", cfg.code_dim, cfg).to(device) if cfg.networks != "normnet" else None
     normnet = build("normnet", p.features.shape[1], cfg).to(device) if cfg.networks != "posnet" else None
@@ -275,6 +283,8 @@ def fit(state: FitState, hooks: Sequence = ()) -> list:
                 hook(it + 1, record, state)
             if stopping.should_stop(pr.history, cfg.stop_window, cfg.stop_tol, cfg.bnf_warmup, cfg.stop_rule):
                 break
+        pr.ended = True
+        state.forget()
     except BaseException as exc:
         error = exc
         raise

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import torch
 
 from ..runtime import machine
-from .stopping import LABELS
+from .stopping import LABELS, best_sample
 
 
 @dataclass
@@ -30,6 +30,19 @@ class Provenance:
                    machines=[*d["machines"], machine(device)], threads=[*d["threads"], torch.get_num_threads()])
 
 
+def _holdout(state) -> dict:
+    """The hold-out's size and, where the validation stop returns it, its best sample."""
+    p = state.problem
+    if p.holdout is None:
+        return {}
+    out = {"holdout_scored": int(p.holdout.numel()),
+           "holdout_unread_faces": int(p.faces.shape[0] - p.face_data_rows.numel())}
+    best = best_sample(state.progress.history)
+    if best is not None and state.config.stop_rule == "validation":
+        out.update(returned_iteration=best["iteration"], returned_holdout_error=best["holdout_error"])
+    return out
+
+
 def fit_metrics(state, run: dict) -> dict:
     """The summary of a finished fit (before its scores): config, times, machine, what the engine
     ran (:meth:`ddmp.accel.engine.Engine.describe`: the precision it became, with the one asked
@@ -47,6 +60,7 @@ def fit_metrics(state, run: dict) -> dict:
                if pr.iteration < cfg.iterations and cfg.stop_rule in LABELS else {}),
             **({"parts": len(state.parts), "part_faces_max": max(len(p.faces) for p in state.parts)}
                if state.parts else {}),
+            **_holdout(state),
             **({"resumed_at": prov.resumed_at, "machines": prov.machines, "threads_per_part": prov.threads}
                if prov.resumed_at else {}),
             "device": str(device), "machine": prov.machines[-1], "threads": prov.threads[-1],

@@ -1,5 +1,5 @@
 """What ends a fit before its last iteration: an early stop without ground truth (``stop_rule``: one
-of the three rules below, or ``off``), or a failure (:func:`nonfinite_message`, :func:`out_of_memory_message`).
+of the four rules below, or ``off``), or a failure (:func:`nonfinite_message`, :func:`out_of_memory_message`).
 
 Every ``STOP_SAMPLE`` iterations (the iterations a saved curve keeps, so that a finished fit's
 ``curve.jsonl`` tells where a stop would have come) the fit records its loss ``E`` of Eq. (10)
@@ -19,7 +19,10 @@ and, where PosNet is fitted, how far its output moved since the last sample (``"
   over the last window, ``mean(rho_{j-w+1..j}) <= stop_tol``. Noise that is independent from
   vertex to vertex leaves a white residual where the output is the clean surface: before that the
   residual still holds the shape (``rho > 0``), after it the networks fit the noise and take its
-  low frequencies out of the residual (``rho < 0``).
+  low frequencies out of the residual (``rho < 0``);
+
+* ``validation`` (with ``holdout``, :mod:`ddmp.method.holdout`): stop once the sample of least
+  held-out error is ``stop_window`` iterations old; the fit returns that sample's output.
 
 Only windows after E_bnf's warm-up count (the term's arrival moves the loss and the output). A
 stop only cuts the run short: the schedule is still that of ``iterations``, so a stopped fit is
@@ -34,11 +37,13 @@ import torch
 
 from ..config import STOP_SAMPLE
 from ..mesh import area_vertex_normals
+from ..method.holdout import holdout_error
 
 #: the record field each rule reads
-KEYS = {"loss": "loss", "movement": "move", "whiteness": "residual_corr"}
+KEYS = {"loss": "loss", "movement": "move", "whiteness": "residual_corr", "validation": "holdout_error"}
 #: what each rule's stop says in the end line and ``metrics.json`` (``stopped_by``)
-LABELS = {"loss": "loss plateau", "movement": "output settled", "whiteness": "residual white"}
+LABELS = {"loss": "loss plateau", "movement": "output settled", "whiteness": "residual white",
+          "validation": "held-out error past its minimum"}
 
 
 def plateau(losses: Sequence[float], window: int, tol: float) -> bool:
@@ -76,6 +81,8 @@ def should_stop(history: Sequence[dict], stop_window: int, stop_tol: float, warm
     1-based ``{"iteration", "loss", "move", ...}``, one per step, as :func:`ddmp.run.loop.fit` keeps them)."""
     if rule == "off" or not history or history[-1]["iteration"] % STOP_SAMPLE:
         return False
+    if rule == "validation":
+        return past_minimum(history, stop_window, warmup)
     key, span = KEYS[rule], 2 * stop_window if rule == "loss" else stop_window
     last = history[-1]["iteration"]
     if last - span < warmup:
@@ -88,6 +95,19 @@ def should_stop(history: Sequence[dict], stop_window: int, stop_tol: float, warm
     if rule == "loss":
         return plateau(values, w, stop_tol)
     return settled(values, w, stop_tol, strict=rule == "movement")
+
+
+def best_sample(history: Sequence[dict]):
+    """The record of least ``holdout_error`` (the first of equals), or ``None`` before the first sample."""
+    sampled = [r for r in history if "holdout_error" in r]
+    return min(sampled, key=lambda r: r["holdout_error"]) if sampled else None
+
+
+def past_minimum(history: Sequence[dict], stop_window: int, warmup: int) -> bool:
+    """``validation``: the held-out error's least sample is at least ``stop_window`` iterations
+    old, and the fit is ``stop_window`` past E_bnf's warm-up (whose arrival moves the output)."""
+    best, last = best_sample(history), history[-1]["iteration"]
+    return best is not None and last - stop_window >= warmup and last - best["iteration"] >= stop_window
 
 
 def residual_correlation(x: torch.Tensor, x_in: torch.Tensor, faces: torch.Tensor,
@@ -114,13 +134,21 @@ def sample_statistics(state, record: dict) -> None:
     * ``move``: how far the output (PosNet's positions, their average where ``output_ema`` is on)
       moved per iteration since the last sample, in mean edge lengths (:func:`movement`);
     * ``residual_corr``: the neighbour correlation of the output's residual against the noisy input
-      (:func:`residual_correlation`).
+      (:func:`residual_correlation`);
+    * ``holdout_error``, with a hold-out: the output's error on it
+      (:func:`ddmp.method.holdout.holdout_error`); the output of its least sample is kept
+      (``progress.x_best``), which the validation stop returns.
 
     A study that needs more adds it with a hook (``studies/stop_rules/statistics.py``).
     """
     pr, faces = state.progress, state.problem.faces
     x = pr.x_avg if pr.x_avg is not None else pr.x_out
     record["residual_corr"] = residual_correlation(x, state.problem.x_in, faces, state.problem.vertex_graph.edge_index)
+    if state.problem.holdout is not None:
+        record["holdout_error"] = holdout_error(x, state.problem)
+        best = best_sample(pr.history)
+        if best is None or record["holdout_error"] < best["holdout_error"]:
+            pr.x_best = x.clone()
     if pr.x_sampled is not None:
         record["move"] = movement(x, pr.x_sampled, state.mean_edge(), STOP_SAMPLE)
     pr.x_sampled = x.clone()

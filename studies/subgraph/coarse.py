@@ -68,7 +68,7 @@ def fit_coarse_to_fine(mesh: str, coarse_faces: int, coarse_iters: int, fine_ite
     from experiments import rows
     from experiments.common import RESULTS
 
-    from .study import row
+    from .common import row
     noisy, gt = rows.inputs(row(mesh), RESULTS if results is None else results)
     cfg = load_config(preset, precision="fp32", seed=0, stop_rule="off")
     full = build_fit(Mesh(noisy.V, noisy.F, mesh), cfg, torch.device("cpu"))
@@ -139,7 +139,7 @@ def _rms(W) -> np.ndarray:
 def collect(out: Path) -> str:
     """The table of ``results/coarse/`` (each fit beside the full fit of ``results/small/`` at its
     last wall time), and ``coarse_<mesh>.png``."""
-    from .study import at
+    from .common import at
     records = [json.loads(p.read_text()) for p in sorted((out / "coarse").glob("*/*.json"))]
     full = {p.parent.name: json.loads(p.read_text()) for p in (out / "small").glob("*/full.json")}
     head = ["mesh", "fit", "coarse faces", "coarse + fine iterations", "AAD at the switch (mapped; after)",

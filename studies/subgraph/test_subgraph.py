@@ -62,3 +62,16 @@ def test_coarse_to_fine_fits_both_phases_and_collect_tabulates_them(results, out
         assert r["coarse_faces"] <= 48 < r["faces"] and r["samples"][-1]["iteration"] == 10
     assert subgraph.main(["collect", "--out", str(out)]) == 0
     assert "| twelve | base | " in (out / "coarse.md").read_text()
+
+
+def test_the_cost_model_reads_the_slope_of_each_fit_and_the_halos_of_a_mesh():
+    from ddmp import shapes
+    from ddmp.mesh import Transform
+    from studies.subgraph.cost import halo_ratio, parameters, seconds_per_round
+    samples = [{"iteration": 1, "wall_s": 9.0}] + [{"iteration": i, "wall_s": 2.0 + 1.5 * i} for i in (5, 10, 15)]
+    assert abs(seconds_per_round(samples) - 1.5) < 1e-9        # the first sample (set-up) left out
+    V, F = shapes.flanged_ring(24)
+    V = Transform.fit(V, F).apply(V)
+    r2, r4 = halo_ratio(V, F, 2, halo=2), halo_ratio(V, F, 4, halo=2)
+    assert 1 < r2 < r4 and halo_ratio(V, F, 4, halo=0) == 1.0
+    assert parameters() > 1_000_000

@@ -1,0 +1,105 @@
+"""The cost of a step on a part, from the fits of ``results/small/``, and what a data-parallel
+step (one part per worker, gradients all-reduced) would take: ``python -m studies.subgraph cost``.
+
+* **Time.** Each time-boxed fit gives its seconds per round (the slope of wall time against
+  rounds, the first sample left out). A round touches ``sum_k |part_k with halo|`` faces in its
+  steps, and, in the part mode, the whole mesh once more in its output pass without a graph. The
+  least-squares fit ``t = a * faces stepped + b * faces of the output pass`` over the part fits and
+  the full fit (whose round is one step on the whole mesh, no output pass) gives ``a`` and ``b``.
+* **Halos.** The faces a part carries with its halo, against its own, on the meshes named
+  (:func:`halo_ratio`), at several part counts: the overhead a worker's step pays.
+* **Bytes.** A data-parallel step all-reduces the gradient of both networks, 4 bytes a parameter
+  in fp32; a ring all-reduce sends and receives ``2 (K - 1) / K`` times that per worker.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ddmp.io.files import markdown_table
+
+
+def seconds_per_round(samples: list) -> float:
+    """The least-squares slope of wall time against rounds, the first sample (set-up effects) left out."""
+    it = np.array([s["iteration"] for s in samples[1:]], dtype=float)
+    wall = np.array([s["wall_s"] for s in samples[1:]], dtype=float)
+    return float(np.polyfit(it, wall, 1)[0])
+
+
+def touched(mesh: str, settings: dict) -> tuple:
+    """``(faces stepped per round, faces of the output pass)`` of a variant of :mod:`.study` on ``mesh``."""
+    import torch
+
+    from ddmp.config import load_config
+    from ddmp.mesh import Mesh
+    from ddmp.run.entry import build_fit
+    from experiments import rows
+    from experiments.common import RESULTS
+
+    from .common import row
+    noisy, _ = rows.inputs(row(mesh), RESULTS)
+    settings = dict(settings)
+    parts = settings.pop("parts", 0)
+    if parts:
+        settings["part_faces"] = -(-noisy.n_faces // parts)
+    state = build_fit(Mesh(noisy.V, noisy.F, mesh), load_config("non-cad-fast", **settings), torch.device("cpu"))
+    if not state.parts:
+        return noisy.n_faces, 0
+    return sum(len(p.faces) for p in state.parts), noisy.n_faces
+
+
+def halo_ratio(V: np.ndarray, F: np.ndarray, n_parts: int, halo: int = 12) -> float:
+    """The mean over parts of (faces with the halo) / (own faces)."""
+    import torch
+
+    from ddmp.config import load_config
+    from ddmp.method.parts import make_parts
+    from ddmp.method.problem import build_problem
+    p = build_problem(V, F, load_config("non-cad"), torch.device("cpu"))
+    parts = make_parts(p, n_parts, halo)
+    return float(np.mean([len(q.faces) / len(q.own_faces) for q in parts]))
+
+
+def parameters() -> int:
+    from ddmp.config import load_config
+    from ddmp.method.networks import builder
+    cfg = load_config("non-cad")
+    build = builder(cfg.architecture)
+    return sum(x.numel() for name, d in (("posnet", cfg.code_dim), ("normnet", 7))
+               for x in build(name, d, cfg).parameters())
+
+
+def cost(out: Path, halo_meshes=("grayloc", "carter"), part_counts=(2, 4, 8, 16)) -> str:
+    records = [json.loads(p.read_text()) for p in sorted((out / "small").glob("*/*.json"))]
+    records = [r for r in records if "widths" not in r["settings"]]       # another network, another cost
+    lines, X, y = [], [], []
+    for r in records:
+        stepped, output = touched(r["mesh"], r["settings"])
+        t = seconds_per_round(r["samples"])
+        X.append([stepped, output])
+        y.append(t)
+        lines.append([r["mesh"], r["variant"], f"{stepped:,}", f"{output:,}", f"{t:.2f}"])
+    (a, b), *_ = np.linalg.lstsq(np.array(X, dtype=float), np.array(y), rcond=None)
+    for line, x in zip(lines, X):
+        line.append(f"{a * x[0] + b * x[1]:.2f}")
+    text = ("## Time per round\n\n" + markdown_table(
+        ["mesh", "variant", "faces stepped per round", "faces of the output pass", "s per round", "model"], lines)
+        + f"\nModel: {a * 1e6:.1f} us per face stepped (forward, loss, backward, Adam) and {b * 1e6:.1f} us per "
+        "face of the output pass; one thread.\n")
+    from ddmp.io.data import find_mesh
+    from ddmp.io.meshfile import load
+    halo_lines = []
+    for name in halo_meshes:
+        m = load(find_mesh(name, "noise"))
+        from ddmp.mesh import Transform
+        V = Transform.fit(m.V, m.F).apply(m.V)
+        halo_lines.append([f"{name} ({m.n_faces:,})", *[f"{halo_ratio(V, m.F, k):.2f}" for k in part_counts]])
+    text += ("\n## Faces a part carries with its 12-ring halo, over its own\n\n"
+             + markdown_table(["mesh (faces)", *[f"{k} parts" for k in part_counts]], halo_lines))
+    n = parameters()
+    text += (f"\n## Bytes a data-parallel step exchanges\n\nBoth networks: {n:,} parameters, so {4 * n / 1e6:.1f} MB "
+             f"of fp32 gradient per step; a ring all-reduce over K workers sends and receives "
+             f"2 (K - 1) / K of it per worker (K = 8: {2 * 7 / 8 * 4 * n / 1e6:.1f} MB).\n")
+    return text, {"a_s_per_face": a, "b_s_per_face": b, "parameters": n}

@@ -1,0 +1,120 @@
+"""The validation set inside the mesh (ddmp.method.holdout) and the validation stop."""
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+import ddmp
+from ddmp import shapes
+from ddmp.config import load_config
+from ddmp.errors import InputError
+from ddmp.mesh import face_areas, face_centroids, face_normals
+from ddmp.method.holdout import hold_out, holdout_error, own_share, spread_centres
+from ddmp.method.problem import build_problem
+from ddmp.noise import gaussian_noise
+from ddmp.run import loop
+
+
+@pytest.fixture(scope="module")
+def ring():
+    V, F = shapes.flanged_ring(16)
+    return gaussian_noise(V, F, 0.3, seed=0), F, V
+
+
+def problem(noisy, F, cfg):
+    from ddmp.mesh import Transform
+    return build_problem(Transform.fit(noisy, F).apply(noisy), F, cfg, torch.device("cpu"))
+
+
+@pytest.mark.parametrize("rings", [0, 1])
+def test_held_out_discs_are_spread_apart_and_cover_about_the_fraction(ring, rings):
+    noisy, F, _ = ring
+    p = problem(noisy, F, load_config("cad"))
+    n = p.x_in.shape[0]
+    centres = spread_centres(p.vertex_graph.edge_index, n, 0.1, seed=3, rings=rings)
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import shortest_path
+    i, j = p.vertex_graph.edge_index.numpy()
+    # hops from every centre to every vertex
+    dist = shortest_path(sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), unweighted=True, indices=centres)
+    others = dist[:, centres] + np.diag(np.full(len(centres), np.inf))
+    assert len(centres) > 0 and others.min() >= 2 * rings + 2      # discs neither overlap nor touch
+    covered = (dist <= rings).any(axis=0).mean()
+    assert 0.05 <= covered <= 0.2, covered
+    assert np.array_equal(centres, spread_centres(p.vertex_graph.edge_index, n, 0.1, seed=3, rings=rings))
+
+
+def test_the_held_out_error_is_the_mean_squared_distance_on_the_scored_vertices(ring):
+    noisy, F, _ = ring
+    p = hold_out(problem(noisy, F, load_config("cad")), 0.1, seed=0)
+    x = p.x_in + 0.01 * torch.randn(p.x_in.shape, generator=torch.Generator().manual_seed(1))
+    slow = np.mean([sum((float(x[i, k]) - float(p.x_in[i, k])) ** 2 for k in range(3)) for i in p.holdout.tolist()])
+    assert holdout_error(x, p) == pytest.approx(slow, rel=1e-9)
+    assert holdout_error(x, dataclasses.replace(p, holdout=None)) is None
+    # the vertices whose noisy positions the loss reads are the others; the faces, those that use none
+    held = set(p.holdout.tolist())
+    assert set(p.vertex_data_rows.tolist()) == set(range(len(x))) - held
+    uses = [bool(held & set(f)) for f in p.faces.tolist()]
+    assert p.face_data_rows.tolist() == [k for k, u in enumerate(uses) if not u]
+
+
+@pytest.mark.parametrize("fraction", [0.1, 0.0])
+def test_a_held_out_vertex_is_unseen_perturb_it_and_the_first_steps_are_unchanged(ring, fraction):
+    """With the base S(x_in) held fixed, no term and no network input reads the held-out noisy
+    positions: moving them leaves the first steps bit for bit as they were. Without a hold-out the
+    same move changes the first loss (so the test can fail)."""
+    noisy, F, _ = ring
+    cfg = load_config("cad", iterations=5, seed=0, holdout=0.1)
+    base = problem(noisy, F, cfg)
+    held = hold_out(base, 0.1, cfg.seed).holdout
+    x2 = base.x_in.clone()
+    x2[held] += 0.05 * torch.randn(len(held), 3, generator=torch.Generator().manual_seed(2))
+    moved = dataclasses.replace(base, x_in=x2, n_in=face_normals(x2, base.faces),
+                                features=torch.cat([face_centroids(x2, base.faces), face_normals(x2, base.faces),
+                                                    face_areas(x2, base.faces)[:, None]], dim=1))
+    run = cfg.replace(holdout=fraction)
+    losses = []
+    for p in (base, moved):
+        torch.manual_seed(cfg.seed)
+        state = loop.build_state(p, run, frame=None)
+        losses.append([loop.step(state, it)[0].item() for it in range(3)])
+        losses[-1].append([t.detach().clone() for t in state.model.posnet.parameters()][-1])
+    if fraction:
+        assert losses[0][:3] == losses[1][:3] and torch.equal(losses[0][3], losses[1][3])
+    else:
+        assert losses[0][0] != losses[1][0]
+
+
+def test_the_validation_stop_returns_the_sample_of_least_held_out_error(ring):
+    noisy, F, V = ring
+    kw = dict(preset="cad", iterations=200, seed=0, holdout=0.1, stop_window=30, eval_every=10)
+    r = ddmp.denoise((noisy, F), gt=(V, F), stop_rule="validation", **kw)
+    sampled = [h for h in r.history if "holdout_error" in h]
+    best = min(sampled, key=lambda h: h["holdout_error"])
+    m = r.metrics
+    assert m["returned_iteration"] == best["iteration"] and m["stopped_by"] == "held-out error past its minimum"
+    # stopped at the first sample 30 past both the minimum and E_bnf's warm-up (100)
+    assert m["iterations_run"] == max(best["iteration"], 100) + 30
+    # the mesh returned is the one of that sample, scored as it was then
+    assert m["output_aad_deg"] == pytest.approx(best["aad_deg"], abs=1e-9)
+    assert m["holdout_scored"] > 0 and 0 < m["holdout_unread_faces"] < F.shape[0]
+    # a fixed-length fit with the same hold-out is the same fit up to the stop
+    fixed = ddmp.denoise((noisy, F), gt=(V, F), stop_rule="off", **{**kw, "iterations": m["iterations_run"]})
+    assert [h["loss"] for h in fixed.history] == [h["loss"] for h in r.history]
+
+
+def test_the_validation_stop_needs_a_hold_out_and_the_part_mode_none():
+    with pytest.raises(InputError, match="needs a hold-out"):
+        load_config("cad", stop_rule="validation")
+    with pytest.raises(InputError, match="do not go together"):
+        load_config("cad", holdout=0.05, part_faces=100)
+
+
+def test_the_base_keeps_a_measured_share_of_each_held_out_value(ring):
+    from ddmp.method.smoothing import smooth
+    noisy, F, _ = ring
+    cfg = load_config("cad")
+    p = hold_out(problem(noisy, F, cfg), 0.1, seed=0)
+    share = own_share(p, p.holdout, lambda x: torch.as_tensor(smooth(x.numpy(), F, "uniform", 30)))
+    assert 0 < share < 0.2, share
