@@ -70,7 +70,7 @@ RENAMED = {"checkpoint": "recompute", "low_memory": "recompute", "network": "arc
 #: ``ddmp denoise --low-memory``, the bundle for large meshes (measured in bench/results/scale.md):
 #: activations recomputed, one network's at a time, the saved ones in bf16, bf16 compute where the
 #: chip has it, and batch norm + LeakyReLU fused (1.3x per iteration and 15 % less peak memory at
-#: 250k and 1M faces; bench/NOTES.md, "Fused batch norm")
+#: 250k and 1M faces; bench/NOTES.md, "Fusing batch norm and LeakyReLU")
 LOW_MEMORY = {"recompute": True, "saved_precision": "bf16", "precision": "auto", "fused_norm": True}
 # ``ddmp denoise --early-stop`` for a preset without a stop of its own: the loss plateau chosen on
 # the finished Table 1 fits (studies/early_stop/)

@@ -2,8 +2,8 @@
 //
 // The low-memory mode makes glibc unmap every freed block of 1 MiB or more at once (so its peak is
 // what is live), and each new activation then faults all of its pages in again: at 250k-1M faces a
-// third of the fit's CPU time was the kernel's (bench/NOTES.md, "glibc's settings, then a caching
-// allocator"). A fit allocates the same sizes in every iteration, so a block kept at its free is reused at the next allocation of its
+// third of the fit's CPU time was the kernel's (bench/NOTES.md, "Memory"). A fit allocates the same
+// sizes in every iteration, so a block kept at its free is reused at the next allocation of its
 // size, already resident. The rule that keeps the peak where it was:
 //
 //   allocate(s), s rounded up to 2 MiB: a kept block of exactly that size is reused (resident memory

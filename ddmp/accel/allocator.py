@@ -3,10 +3,10 @@
 The low-memory mode returns every freed block of 1 MiB or more to the OS at once
 (:func:`ddmp.accel.process.release_freed_memory_promptly`), which keeps its peak at what is live but makes
 every new activation fault its pages in afresh: at 250k faces 66 of 193 CPU seconds were the
-kernel's (bench/NOTES.md, "glibc's settings, then a caching allocator"). The default mode meets the
+kernel's (bench/NOTES.md, "Memory"). The default mode meets the
 same from about 16k faces on, where the 512-wide layers' activations pass glibc's highest mmap
-threshold (32 MiB) and each is mapped afresh (bench/NOTES.md, "The caching allocator in the default
-mode"). A fit allocates the same sizes in every iteration, so ``allocator.cpp`` keeps a freed block
+threshold (32 MiB) and each is mapped afresh (bench/NOTES.md,
+"Memory"). A fit allocates the same sizes in every iteration, so ``allocator.cpp`` keeps a freed block
 (up to ``cap`` bytes in all) for the next allocation of its size. Before it takes a new block, it
 frees kept ones as far as live + kept + new would pass the most bytes live so far, a mark that rises
 only where nothing is kept any more, to what is live: so the resident memory never exceeds the

@@ -13,7 +13,7 @@ It is **opt-in**: the column sums are taken in a fixed order of row blocks (floa
 double across), not in torch's order, so the fit's bits differ from the default path (same math; tested against torch's
 operators to rounding, the gradients included). Off the CPU, without a compiler, or with
 ``DDMP_KERNELS=0``, :func:`batch_norm_leaky_relu` is torch's two operators. The measured effect is in
-bench/NOTES.md ("Batch norm + LeakyReLU fused").
+bench/NOTES.md ("Fusing batch norm and LeakyReLU").
 """
 from __future__ import annotations
 

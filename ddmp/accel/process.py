@@ -38,8 +38,7 @@ def huge_pages_env(environ: dict, thp_mode: Optional[str] = None) -> Optional[di
     """The environment to run the process again in, with glibc's large blocks on transparent huge
     pages; ``None`` where that is set already, opted out (``DDMP_HUGE_PAGES=0``) or the kernel's
     THP mode is ``never``. Against the low-memory mode's page faults: each activation is a fresh
-    mapping, and with 4 KB pages every one of its pages faults in (bench/NOTES.md, "Huge pages for
-    the low-memory mode")."""
+    mapping, and with 4 KB pages every one of its pages faults in (bench/NOTES.md, "Memory")."""
     tunables = environ.get("GLIBC_TUNABLES", "")
     if environ.get("DDMP_HUGE_PAGES") == "0" or "glibc.malloc.hugetlb" in tunables:
         return None

@@ -13,7 +13,7 @@ Two implementations of the same arithmetic:
 width, gives the same bits as torch's product on a probe (:func:`_probe`, once per process and
 width), so switching it on changes no result.
 Otherwise, or with ``DDMP_KERNELS=0``, or off the CPU, it is torch's product. The measured gain is
-in bench/NOTES.md ("Propagation in the activations' own dtype").
+in bench/NOTES.md ("Graph propagation").
 """
 from __future__ import annotations
 

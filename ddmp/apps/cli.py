@@ -55,7 +55,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 def entry() -> None:
     """The console script (``ddmp``, ``python -m ddmp``). A fit asked for with ``--low-memory`` is
     run again once in the environment of :func:`ddmp.accel.process.huge_pages_env` (glibc reads
-    its tunables at start-up only; bench/NOTES.md, "Huge pages for the low-memory mode");
+    its tunables at start-up only; bench/NOTES.md, "Memory");
     ``DDMP_HUGE_PAGES=0`` keeps the process as it is."""
     argv = sys.argv[1:]
     known, _ = parser().parse_known_args(argv)      # a usage error ends here, as it would in main
