@@ -224,3 +224,15 @@ def test_the_hook_adds_the_study_statistics_and_changes_nothing_of_the_fit():
     extra = {"face_turn", "normal_turn", "wmv"}
     assert [{k: v for k, v in r.items() if k not in extra} for r in studied.history] == plain.history
     assert (studied.mesh.V == plain.mesh.V).all()
+
+
+def test_the_validation_rule_replayed_stops_a_window_past_its_least_sample_and_returns_it():
+    from studies.stop_rules.validation import replay
+    errors = [9, 8, 7, 6, 5, 4, 4.5, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]
+    records = [{"iteration": 10 * (k + 1), "holdout_error": e, "aad_deg": e} for k, e in enumerate(errors)]
+    stop, best = replay(records, 50, warmup=0)
+    assert best["iteration"] == 60 and stop == 110
+    stop, best = replay(records, 50, warmup=100)          # not before the warm-up's window
+    assert best["iteration"] == 60 and stop == 150
+    stop, best = replay(records, 500, warmup=0)           # never stops: the last sample, the least one
+    assert stop == 200 and best["iteration"] == 60

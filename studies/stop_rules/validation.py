@@ -1,0 +1,86 @@
+"""The validation stop (``stop_rule: validation``, :mod:`ddmp.method.holdout`) on the held-out
+meshes: each fitted twice with the quality preset for its full length, without a hold-out and with
+``holdout`` (seed 0, fp32, the same chip), into ``results/validation/<name>-h<fraction>/``.
+
+The rule is replayed over the hold-out fit's curve for each window of :data:`WINDOWS`: it stops at
+the first sample where the least held-out error so far is ``window`` iterations old (and the fit
+``window`` past E_bnf's warm-up), and returns the output of that least sample. What it returns is
+read from the same curve (the AAD is recorded every 10 iterations, as the held-out error is), and
+set beside the curve's best, the fixed length, and the fit without the hold-out at the same
+iteration: the hold-out's own cost.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ddmp.apps.cli import main as ddmp
+from ddmp.config import load_config
+from ddmp.io.files import markdown_table, write_text_atomic
+from ddmp.run.folder import finished, finished_curve
+
+from . import heldout
+from .rules import PRESET
+
+#: the windows (iterations) the rule is replayed with
+WINDOWS = (50, 100, 200)
+
+
+def folder_of(out: Path, name: str, fraction: float) -> Path:
+    return out / "validation" / f"{name}-h{fraction:g}"
+
+
+def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False) -> int:
+    """One fit of held-out mesh ``name`` with a hold-out of ``fraction`` (0: none), resumed from its
+    checkpoint where one is there, reused where finished; the exit status."""
+    folder = folder_of(out, name, fraction)
+    if finished(folder) is not None:
+        return 0
+    noisy, gt = heldout.make_input(name, out)
+    config = out / "validation" / "configs" / f"h{fraction:g}.yaml"
+    write_text_atomic(config, f"base: {PRESET}\nholdout: {fraction:g}\nprecision: fp32\n")
+    args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(heldout.SEED),
+            "--no-early-stop", "--checkpoint-every", "25", "-o", str(folder)]
+    return ddmp(args + ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet)
+
+
+def replay(records: list, window: int, warmup: int):
+    """``(stop iteration, returned record)`` of the validation rule over ``records`` (1-based, every
+    10th iteration, as ``curve.jsonl`` keeps them); the last sample's where it never stops."""
+    best = None
+    for r in records:
+        if "holdout_error" not in r:
+            continue
+        if best is None or r["holdout_error"] < best["holdout_error"]:
+            best = r
+        if r["iteration"] - window >= warmup and r["iteration"] - best["iteration"] >= window:
+            return r["iteration"], best
+    return records[-1]["iteration"], best
+
+
+def table(out: Path) -> str:
+    warmup = load_config(PRESET).bnf_warmup
+    lines = []
+    for folder in sorted((out / "validation").glob("*-h*")):
+        name, fraction = folder.name.rsplit("-h", 1)
+        records = finished_curve(folder)
+        if records is None or float(fraction) == 0:
+            continue
+        metrics = finished(folder)
+        scored = [r for r in records if "aad_deg" in r]
+        best, last = min(scored, key=lambda r: r["aad_deg"]), scored[-1]
+        plain = finished_curve(folder_of(out, name, 0))
+        at = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
+        cost = (f"{last['aad_deg'] - at[last['iteration']]:+.2f} at {last['iteration']}; "
+                f"{best['aad_deg'] - at[best['iteration']]:+.2f} at {best['iteration']}") if at else "not run"
+        line = [name, fraction, metrics.get("holdout_scored", ""), f"{best['aad_deg']:.2f} at {best['iteration']}",
+                f"{last['aad_deg']:.2f}", cost]
+        for window in WINDOWS:
+            stop, returned = replay(records, window, warmup)
+            line += [f"{returned['aad_deg']:.2f} at {returned['iteration']} (stop {stop})",
+                     f"{returned['aad_deg'] - best['aad_deg']:+.2f}", f"{1 - stop / last['iteration']:.0%}"]
+        lines.append(line)
+    head = ["fit", "hold-out", "scored vertices", "curve's best", "fixed length",
+            "hold-out's cost (AAD with - without)"]
+    for window in WINDOWS:
+        head += [f"validation, window {window}", "- best", "saved"]
+    return markdown_table(head, lines) if lines else "No hold-out fit has finished.\n"
