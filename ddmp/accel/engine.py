@@ -27,7 +27,7 @@ and the engine says so once. ``deferred`` networks run in two passes
 
 Besides the networks, :meth:`Engine.for_fit` resolves the precision once, and the fit reaches the
 rest of the machinery through the engine: the memory check (:meth:`Engine.check_memory`), the
-process settings and the caching allocator for the time of the fit (:meth:`Engine.session`), what
+process settings and the caching allocator for the time of the fit (:meth:`Engine.fitting`), what
 ran (:meth:`Engine.describe`) and what to say when memory runs out.
 """
 from __future__ import annotations
@@ -221,7 +221,7 @@ class Engine:
             footprint.check_memory(name, n_faces, self.recompute is not None, self.saved_precision)
 
     @contextlib.contextmanager
-    def session(self):
+    def fitting(self):
         """For the time of a fit: under ``recompute``, freed blocks go back to the OS at once (so the
         peak is what is live; process-wide and not undone); on the CPU, large freed blocks are
         reused (:func:`ddmp.accel.allocator.keeping`). Yields the allocator's counts (a dict)."""

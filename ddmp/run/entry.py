@@ -83,7 +83,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     # last, after the hooks that add to a record
     last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
     start = time.perf_counter()
-    with engine.session() as kept:
+    with engine.fitting() as kept:
         history = fit(state, [*own, *hooks, *last])
     wall = state.provenance.elapsed_s + time.perf_counter() - start
     run = {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3), "alloc_cache": kept or "off"}
