@@ -75,3 +75,17 @@ def test_the_cost_model_reads_the_slope_of_each_fit_and_the_halos_of_a_mesh():
     r2, r4 = halo_ratio(V, F, 2, halo=2), halo_ratio(V, F, 4, halo=2)
     assert 1 < r2 < r4 and halo_ratio(V, F, 4, halo=0) == 1.0
     assert parameters() > 1_000_000
+
+
+def test_a_clock_without_a_budget_never_stops_the_fit(monkeypatch):
+    import time as time_module
+    clock = subgraph.Clock(gt=None, budget=0)
+    monkeypatch.setattr(time_module, "perf_counter", lambda: clock.start + 1e6)
+    clock(2, {"loss": 1.0}, state=None)          # not a sample iteration: no score, and no TimeUp
+    timed = subgraph.Clock(gt=None, budget=10)
+    monkeypatch.setattr(time_module, "perf_counter", lambda: timed.start + 11)
+    try:
+        timed(2, {"loss": 1.0}, state=None)
+    except subgraph.TimeUp:
+        return
+    raise AssertionError("a budgeted clock did not stop the fit")
