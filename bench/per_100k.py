@@ -25,12 +25,12 @@ HERE = Path(__file__).resolve().parent
 KINDS = {
     "organic": ("carter", "non-cad-fast", []),
     "cad": ("procedural:358", "cad-fast", []),
-    "scan": ("rabbit", "real-scan", ["--low-memory"]),
+    "scan": ("real/rabbit", "real-scan", ["--low-memory"]),
 }
 
 
 def mesh_file(spec: str, folder: Path) -> Path:
-    """A data mesh's noisy file (``carter``, ``rabbit``), or a procedural CAD-like part
+    """A data mesh's noisy file (``carter``, ``real/rabbit``), or a procedural CAD-like part
     (``procedural:SEGMENTS``, :func:`ddmp.shapes.flanged_ring` with 0.3 mean edge lengths of noise)."""
     if spec.startswith("procedural:"):
         from ddmp import shapes
@@ -61,7 +61,8 @@ def run(kind: str, threads: int, iters: int, folder: Path) -> dict:
             "s_per_iteration_per_100k": round(s * 1e5 / m["n_faces"], 3), "setup_s": m.get("setup_time_s"),
             "precision": m.get("precision"), "machine": m.get("machine"), "peak_rss_mb": round(usage.ru_maxrss / 1024),
             "load_before": round(load, 2), "load_after": round(os.getloadavg()[0], 2),
-            "command": " ".join(["ddmp denoise", path.name, *cmd[5:-2], *extra])}
+            "command": " ".join(["ddmp denoise", path.name, "--preset", preset, "--iters", str(iters),
+                                 "--no-early-stop", "--quiet", "--threads", str(threads), *extra])}
 
 
 def table(rows: list) -> str:
@@ -89,6 +90,11 @@ def main(argv=None) -> int:
             for threads in args.threads:
                 rows.append(run(kind, threads, args.iters, Path(tmp)))
                 print(json.dumps(rows[-1]), flush=True)
+    # merged by kind and threads into what an earlier run wrote, so that a part can be rerun alone
+    new = {(r["kind"], r["threads"]) for r in rows}
+    if args.out.is_file():
+        rows = [r for r in json.loads(args.out.read_text()) if (r["kind"], r["threads"]) not in new] + rows
+    rows.sort(key=lambda r: (list(KINDS).index(r["kind"]), r["threads"]))
     write_text_atomic(args.out, json.dumps(rows, indent=1) + "\n")
     write_text_atomic(args.out.with_suffix(".md"), table(rows) + "\n")
     print(args.out.with_suffix(".md"))

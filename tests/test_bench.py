@@ -119,3 +119,7 @@ def test_per_100k_times_a_user_run_and_scales_it_to_100k_faces(tmp_path, monkeyp
     assert row["peak_rss_mb"] > 50 and row["machine"]
     assert "ddmp denoise part_noise.obj --preset cad --iters 2" in row["command"]
     assert "| cad |" in out.with_suffix(".md").read_text()
+    # a rerun of one part merges into what is there, by kind and threads
+    monkeypatch.setitem(per_100k.KINDS, "organic", ("procedural:6", "non-cad", []))
+    assert per_100k.main(["--iters", "1", "--threads", "1", "--only", "organic", "--out", str(out)]) == 0
+    assert [(r["kind"], r["iterations"]) for r in json.loads(out.read_text())] == [("organic", 1), ("cad", 2)]
