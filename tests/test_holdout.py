@@ -88,14 +88,14 @@ def test_a_held_out_vertex_is_unseen_perturb_it_and_the_first_steps_are_unchange
 
 def test_the_validation_stop_returns_the_sample_of_least_held_out_error(ring):
     noisy, F, V = ring
-    kw = dict(preset="cad", iterations=200, seed=0, holdout=0.1, stop_window=30, eval_every=10)
+    kw = dict(preset="cad", iterations=120, seed=0, holdout=0.1, stop_window=30, eval_every=10, bnf_warmup=20)
     r = ddmp.denoise((noisy, F), gt=(V, F), stop_rule="validation", **kw)
     sampled = [h for h in r.history if "holdout_error" in h]
     best = min(sampled, key=lambda h: h["holdout_error"])
     m = r.metrics
     assert m["returned_iteration"] == best["iteration"] and m["stopped_by"] == "held-out error past its minimum"
-    # stopped at the first sample 30 past both the minimum and E_bnf's warm-up (100)
-    assert m["iterations_run"] == max(best["iteration"], 100) + 30
+    # stopped at the first sample 30 past both the minimum and E_bnf's warm-up (20)
+    assert m["iterations_run"] == max(best["iteration"], 20) + 30 < 120
     # the mesh returned is the one of that sample, scored as it was then
     assert m["output_aad_deg"] == pytest.approx(best["aad_deg"], abs=1e-9)
     assert m["holdout_scored"] > 0 and 0 < m["holdout_unread_faces"] < F.shape[0]
