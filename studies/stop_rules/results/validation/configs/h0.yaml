@@ -1,0 +1,3 @@
+base: non-cad-hq
+holdout: 0
+precision: fp32
