@@ -9,8 +9,9 @@ import ddmp
 from ddmp import shapes
 from ddmp.config import load_config
 from ddmp.method import objective
+from ddmp.method.graphs import rings
 from ddmp.method.networks import NormNet, PosNet
-from ddmp.method.parts import bisection, make_parts, n_parts_for, rings, seam_faces
+from ddmp.method.parts import bisection, make_parts, n_parts_for, seam_faces
 from ddmp.method.problem import build_problem
 from ddmp.metrics import face_angle_errors
 from ddmp.noise import gaussian_noise

@@ -15,12 +15,28 @@ import warnings
 
 import igl
 import numpy as np
+import scipy.sparse as sp
 import torch
 from torch_geometric.data import Data
 
 # torch warns that sparse CSR is "beta" on first use; the operations used here are stable.
 warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
 warnings.filterwarnings("ignore", message="Sparse invariant checks are implicitly disabled")
+
+
+def pattern(edge_index: torch.Tensor, n: int) -> sp.csr_matrix:
+    """The 0/1 pattern of a graph's ``edge_index [2, E]`` over ``n`` nodes, as a scipy CSR matrix."""
+    i, j = edge_index.cpu().numpy()
+    return sp.csr_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(n, n))
+
+
+def rings(adjacency: sp.csr_matrix, seed: np.ndarray, depth: int) -> np.ndarray:
+    """The nodes within ``depth`` hops of the boolean mask ``seed`` (itself included), as a mask."""
+    mask = seed.copy()
+    for _ in range(depth):
+        # counted in int64: a count of marked neighbours in the pattern's own (small) dtype could wrap
+        mask = mask | (adjacency @ mask.astype(np.int64) > 0)
+    return mask
 
 
 def _sparse_csr(row: torch.Tensor, col: torch.Tensor, val: torch.Tensor, n: int) -> torch.Tensor:

@@ -35,20 +35,8 @@ import scipy.sparse as sp
 import torch
 
 from ..mesh import face_areas, face_centroids, face_normals
+from . import graphs
 from .problem import Problem
-
-
-def _pattern(edge_index: torch.Tensor, n: int) -> sp.csr_matrix:
-    i, j = edge_index.cpu().numpy()
-    return sp.csr_matrix((np.ones(len(i), dtype=np.int64), (i, j)), shape=(n, n))
-
-
-def _within(adjacency: sp.csr_matrix, seed: np.ndarray, depth: int) -> np.ndarray:
-    """The nodes within ``depth`` hops of the mask ``seed``, as a mask."""
-    mask = seed.copy()
-    for _ in range(depth):
-        mask = mask | (adjacency @ mask.astype(np.int64) > 0)
-    return mask
 
 
 def spread_centres(edge_index: torch.Tensor, n: int, fraction: float, seed: int, rings: int = 0) -> np.ndarray:
@@ -58,7 +46,7 @@ def spread_centres(edge_index: torch.Tensor, n: int, fraction: float, seed: int,
     One round of Luby's rule: candidates drawn at random, each kept where no candidate within the
     exclusion distance has a lower random priority; the candidate rate is raised until the discs
     cover about ``fraction`` of the vertices."""
-    A = _pattern(edge_index, n)
+    A = graphs.pattern(edge_index, n)
     gen = np.random.default_rng(seed)
     priority, draw = gen.permutation(n), gen.random(n)
     reach = (A + sp.identity(n, dtype=np.int64, format="csr")).astype(bool).astype(np.int64)
@@ -73,7 +61,7 @@ def spread_centres(edge_index: torch.Tensor, n: int, fraction: float, seed: int,
         keep = np.ones(len(cand), dtype=bool)
         keep[clash] = False
         centres = cand[keep]
-        covered = _within(A, np.isin(np.arange(n), centres), rings).sum()
+        covered = graphs.rings(A, np.isin(np.arange(n), centres), rings).sum()
         if covered >= 0.9 * fraction * n or rate >= 1:
             break
         rate = min(1.0, rate * fraction * n / max(covered, 1))
@@ -107,10 +95,10 @@ def hold_out(p: Problem, fraction: float, seed: int, rings: int = 0) -> Problem:
     reads) and NormNet's ``features`` from the filled positions."""
     n_v, device = p.x_in.shape[0], p.x_in.device
     centres = spread_centres(p.vertex_graph.edge_index, n_v, fraction, seed, rings)
-    A = _pattern(p.vertex_graph.edge_index, n_v)
+    A = graphs.pattern(p.vertex_graph.edge_index, n_v)
     at_centres = np.isin(np.arange(n_v), centres)
-    held_np = _within(A, at_centres, rings)
-    scored = np.flatnonzero(_within(A, at_centres, rings // 2))
+    held_np = graphs.rings(A, at_centres, rings)
+    scored = np.flatnonzero(graphs.rings(A, at_centres, rings // 2))
     held = torch.from_numpy(held_np).to(device)
     F = p.faces
     touched = held[F].any(dim=1)

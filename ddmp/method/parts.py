@@ -24,10 +24,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 import torch
 from torch_geometric.data import Data
 
+from .graphs import pattern, rings
 from .problem import Problem
 
 
@@ -48,15 +48,6 @@ def bisection(points: np.ndarray, n_parts: int) -> np.ndarray:
         order = np.argsort(p[:, axis], kind="stable")
         todo += [(members[order[:cut]], left, first), (members[order[cut:]], k - left, first + left)]
     return labels
-
-
-def rings(adjacency: sp.csr_matrix, seed: np.ndarray, depth: int) -> np.ndarray:
-    """The nodes within ``depth`` hops of the boolean mask ``seed`` (itself included), as a mask."""
-    mask = seed.copy()
-    for _ in range(depth):
-        # counted in int64: a count of marked neighbours in the pattern's own (small) dtype could wrap
-        mask = mask | (adjacency @ mask.astype(np.int64) > 0)
-    return mask
 
 
 def _local(n: int, nodes: torch.Tensor) -> torch.Tensor:
@@ -116,8 +107,8 @@ def make_parts(p: Problem, n_parts: int, halo: int, own_loss: bool = True, sprea
     first_face = np.full(N, M, dtype=np.int64)
     np.minimum.at(first_face, F.ravel(), np.repeat(np.arange(M), 3))
     vertex_labels = labels[first_face]
-    adj_v = _pattern(p.vertex_graph.edge_index, N)
-    adj_f = _pattern(p.face_graph.edge_index, M)
+    adj_v = pattern(p.vertex_graph.edge_index, N)
+    adj_f = pattern(p.face_graph.edge_index, M)
     parts = []
     for k in range(n_parts):                        # one pass per part; each is vectorized
         faces = np.flatnonzero(rings(adj_f, labels == k, halo))
@@ -138,12 +129,7 @@ def seam_faces(parts: list, p: Problem, depth: int = 3) -> np.ndarray:
     i, j = p.face_graph.edge_index.cpu().numpy()
     boundary = np.zeros(len(owner), dtype=bool)
     boundary[j[owner[i] != owner[j]]] = True
-    return rings(_pattern(p.face_graph.edge_index, len(owner)), boundary, depth)
-
-
-def _pattern(edge_index: torch.Tensor, n: int) -> sp.csr_matrix:
-    i, j = edge_index.cpu().numpy()
-    return sp.csr_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(n, n))
+    return rings(pattern(p.face_graph.edge_index, len(owner)), boundary, depth)
 
 
 def _part(p: Problem, vertices: torch.Tensor, faces: torch.Tensor, own_v: np.ndarray, own_f: np.ndarray,
