@@ -203,9 +203,9 @@ def test_a_summed_round_is_the_mean_of_its_parts_gradients(ring):
     cfg = load_config("cad", iterations=3, seed=0)
     states = [ddmp.run.entry.build_fit(ddmp.Mesh(noisy, F), cfg, torch.device("cpu")) for _ in range(2)]
     for it in range(2):
-        a = descend(states[0], states[0].problem, states[0].model.z, it)[0]
+        a = descend(states[0], [(states[0].problem, states[0].model.z)], it)[0]
         p, z = states[1].problem, states[1].model.z
-        b = descend(states[1], [(p, z), (p, z)], None, it)[0]
+        b = descend(states[1], [(p, z), (p, z)], it)[0]
         assert torch.equal(a, b)
     for net in ("posnet", "normnet"):
         for x, y in zip(getattr(states[0].model, net).parameters(), getattr(states[1].model, net).parameters()):

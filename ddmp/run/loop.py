@@ -186,16 +186,16 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     cfg, m = state.config, state.model
     state._cache.pop("x", None), state._cache.pop("V", None)
     if not state.parts:
-        values, x_out, n_out = descend(state, state.problem, m.z, iteration)
+        values, x_out, n_out = descend(state, [(state.problem, m.z)], iteration)
     else:
         # the order depends on the seed and the round alone, so a resumed fit takes the same
         shuffle = torch.Generator().manual_seed(cfg.seed * 100_003 + iteration)
         order = torch.randperm(len(state.parts), generator=shuffle)
         parts = [(part.problem, m.z[part.vertices]) for part in (state.parts[k] for k in order.tolist())]
         if cfg.part_step == "each":
-            values = torch.stack([descend(state, p, z, iteration)[0] for p, z in parts]).mean(dim=0)
+            values = torch.stack([descend(state, [part], iteration)[0] for part in parts]).mean(dim=0)
         else:
-            values = descend(state, parts, None, iteration)[0]
+            values = descend(state, parts, iteration)[0]
         x_out, n_out = output_pass(state)
     for sched in m.schedulers:
         sched.step()
@@ -203,19 +203,17 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     return values
 
 
-def descend(state: FitState, p, z: Optional[torch.Tensor], iteration: int) -> tuple:
-    """One descent step on the problem ``p`` (the whole mesh's, or a part's) with PosNet's code
-    ``z``: forward both networks, the loss of Eq. (10), backward, gradient clipping (NormNet), one
-    Adam step each. Returns the detached values ``(E, E_1, ..., E_T)`` and both networks' outputs.
-
-    ``p`` may also be a list of ``(problem, code)`` pairs, the parts of a round under ``part_step:
-    sum``: the gradient is then that of the mean of their losses, one part's graph alive at a time,
-    the single-machine form of one data-parallel step with a part per worker; the outputs returned
-    are the last part's."""
+def descend(state: FitState, pairs: list, iteration: int) -> tuple:
+    """One descent step on ``pairs``, a list of ``(problem, code)``: the whole mesh's problem with
+    PosNet's code ``z``, or a part's with its rows of ``z``. For each, forward both networks and the
+    loss of Eq. (10), and backward; then gradient clipping (NormNet) and one Adam step each. With
+    several pairs (the parts of a round under ``part_step: sum``) the gradient is that of the mean
+    of their losses, one part's graph alive at a time: the single-machine form of one data-parallel
+    step with a part per worker. Returns the detached mean values ``(E, E_1, ..., E_T)`` and both
+    networks' outputs on the last pair."""
     cfg, m, run = state.config, state.model, state.engine
     for opt in m.optimizers:
         opt.zero_grad(set_to_none=True)
-    pairs = p if isinstance(p, list) else [(p, z)]
     values = []
     for prob, code in pairs:
         with run.autocast():                        # Eq. (2), PosNet's output added to the base
@@ -223,13 +221,13 @@ def descend(state: FitState, p, z: Optional[torch.Tensor], iteration: int) -> tu
             n_out = None if m.normnet is None else run(m.normnet, prob.features, prob.face_graph.adj_t)
         terms = objective.loss_terms(x_out, n_out, prob, cfg)
         loss = objective.total(terms, objective.weights(cfg, iteration))
-        run.backward(loss if len(pairs) == 1 else loss / len(pairs))
+        run.backward(loss / len(pairs))
         values.append(torch.stack([loss.detach(), *(v.detach() for v in terms.values())]))
     if m.normnet is not None:
         torch.nn.utils.clip_grad_norm_(m.normnet.parameters(), cfg.grad_clip_nrm)
     for opt in m.optimizers:
         opt.step()
-    return values[0] if len(values) == 1 else torch.stack(values).mean(dim=0), x_out, n_out
+    return torch.stack(values).mean(dim=0), x_out, n_out
 
 
 def output_pass(state: FitState) -> tuple:

@@ -110,7 +110,7 @@ def fit_coarse_to_fine(mesh: str, coarse_faces: int, coarse_iters: int, fine_ite
     score("switch", coarse_iters, loop.output_pass(full)[0])
     for it in range(fine_iters):
         # the loss weights read the fit's own iteration (E_bnf's warm-up is over), the schedule its phase's
-        _, x_out, _ = loop.descend(full, P, z, coarse_iters + it)
+        _, x_out, _ = loop.descend(full, [(P, z)], coarse_iters + it)
         for sched in full.model.schedulers:
             sched.step()
         full.progress.x_out = x_out.detach()
