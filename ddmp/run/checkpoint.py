@@ -66,20 +66,14 @@ def fingerprint(state) -> dict:
             "config": config, "base": [d.mean().item(), d.square().mean().sqrt().item()]}
 
 
-def _defaults() -> dict:
-    """Each config field's default, in the form of :meth:`Config.to_dict` (the fields a checkpoint
-    written before they existed ran at)."""
-    return Config().to_dict()
-
-
 def check_fingerprint(mine: dict, theirs: dict, source: str) -> None:
     """:class:`InputError` naming what differs where a checkpoint's fingerprint is not this fit's."""
     if theirs.get("input") != mine["input"]:
         raise InputError(f"{source} was written for another mesh ({theirs.get('input')}, this one is "
                          f"{mine['input']}); delete it to start afresh")
-    # read as a config file is (a renamed field by its new name, a field it predates at its default),
-    # so that only a real change counts
-    ours, old = mine["config"], {**_defaults(), **upgraded(theirs.get("config", {}))}
+    # read as a config file is (a renamed field by its new name, a field it predates at its default,
+    # which is what it ran at), so that only a real change counts
+    ours, old = mine["config"], {**Config().to_dict(), **upgraded(theirs.get("config", {}))}
     changed = sorted(k for k in set(ours) | set(old) if ours.get(k) != old.get(k))
     if changed:
         diffs = ", ".join(f"{k}: {old.get(k)!r} -> {ours.get(k)!r}" for k in changed)

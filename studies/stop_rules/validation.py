@@ -17,6 +17,7 @@ from ddmp.apps.cli import main as ddmp
 from ddmp.config import load_config
 from ddmp.io.files import markdown_table, write_text_atomic
 from ddmp.run.folder import finished, finished_curve
+from ddmp.run.stopping import best_sample, past_minimum
 
 from . import heldout
 from .rules import PRESET
@@ -44,17 +45,13 @@ def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False
 
 
 def replay(records: list, window: int, warmup: int):
-    """``(stop iteration, returned record)`` of the validation rule over ``records`` (1-based, every
-    10th iteration, as ``curve.jsonl`` keeps them); the last sample's where it never stops."""
-    best = None
-    for r in records:
-        if "holdout_error" not in r:
-            continue
-        if best is None or r["holdout_error"] < best["holdout_error"]:
-            best = r
-        if r["iteration"] - window >= warmup and r["iteration"] - best["iteration"] >= window:
-            return r["iteration"], best
-    return records[-1]["iteration"], best
+    """``(stop iteration, returned record)`` of the shipped validation rule
+    (:func:`ddmp.run.stopping.past_minimum`) over ``records`` (1-based, every 10th iteration, as
+    ``curve.jsonl`` keeps them); the last sample's where it never stops."""
+    for k in range(1, len(records) + 1):
+        if past_minimum(records[:k], window, warmup):
+            return records[k - 1]["iteration"], best_sample(records[:k])
+    return records[-1]["iteration"], best_sample(records)
 
 
 def table(out: Path) -> str:
