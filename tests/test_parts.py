@@ -210,3 +210,25 @@ def test_a_summed_round_is_the_mean_of_its_parts_gradients(ring):
     for net in ("posnet", "normnet"):
         for x, y in zip(getattr(states[0].model, net).parameters(), getattr(states[1].model, net).parameters()):
             assert torch.equal(x, y), net
+
+
+def test_a_rounds_output_pass_runs_only_where_it_is_read_and_changes_nothing(ring, monkeypatch):
+    """Without an output average the whole-mesh output pass of a round waits for its first read: a
+    fit read every round and one read only at its end take the same steps and return the same
+    mesh, to the bit, and the second runs the pass on the stop samples and at the end only."""
+    from ddmp.config import STOP_SAMPLE
+    from ddmp.run import loop
+    noisy, F, _ = ring
+    calls = []
+    eager = loop.output_pass
+    monkeypatch.setattr(loop, "output_pass", lambda state: calls.append(1) or eager(state))
+    kw = dict(preset="cad", iterations=2 * STOP_SAMPLE, seed=0, memory_check=False, part_faces=-(-F.shape[0] // 3),
+              part_halo=4)
+    assert load_config("cad").output_ema == 0
+    read = ddmp.denoise((noisy, F), hooks=[lambda it, record, state: state.progress.x_out], **kw)
+    assert len(calls) == kw["iterations"]
+    calls.clear()
+    unread = ddmp.denoise((noisy, F), **kw)
+    assert len(calls) == 2                      # the two stop samples; the end reads the last one's
+    assert [h["loss"] for h in unread.history] == [h["loss"] for h in read.history]
+    assert np.array_equal(unread.mesh.V, read.mesh.V) and np.array_equal(unread.normals, read.normals)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import torch
 
@@ -61,8 +61,36 @@ class Progress:
     iteration: int = 0                                # steps taken
     history: list = field(default_factory=list)       # their records
     ended: bool = False                               # fit() returned (not checkpointed: a resumed fit sets it)
+    pending: Optional[Callable] = field(default=None, repr=False)  # computes (x_out, n_out) on first read
 
     TENSORS = ("x_out", "n_out", "x_avg", "x_sampled", "x_best")
+
+    def defer(self, compute: Callable) -> None:
+        """Leave ``x_out`` and ``n_out`` to ``compute() -> (x_out, n_out)``, run on their first read (if
+        any) before the next step: the subgraph mode's whole-mesh output pass costs about 40 % of a
+        step, and most rounds' outputs are never read."""
+        self.pending = compute
+
+    def settle(self) -> None:
+        compute, self.pending = self.pending, None
+        x_out, n_out = compute()
+        self.x_out, self.n_out = x_out.detach(), None if n_out is None else n_out.detach()
+
+
+def _deferred(name: str) -> property:
+    """A :class:`Progress` output that a deferred output pass (:meth:`Progress.defer`) fills on first read."""
+    def get(self):
+        if self.__dict__.get("pending") is not None:
+            self.settle()
+        return self.__dict__[name]
+
+    def put(self, value):
+        self.__dict__[name] = value
+    return property(get, put)
+
+
+# set after the dataclass is made, so that its __init__ and the checkpoint keep the plain names
+Progress.x_out, Progress.n_out = _deferred("x_out"), _deferred("n_out")
 
 
 @dataclass
@@ -176,15 +204,18 @@ def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
 def step(state: FitState, iteration: int) -> torch.Tensor:
     """One iteration (0-based ``iteration``): :func:`descend` on the whole mesh, then the
     learning-rate schedule. In the subgraph mode (``config.part_faces``) one iteration is a round:
-    :func:`descend` on each part in a shuffled order, the schedule, then the output of a forward
-    pass over the whole mesh without a graph (:func:`output_pass`).
+    :func:`descend` on each part in a shuffled order, the schedule; the round's output is a forward
+    pass over the whole mesh without a graph (:func:`output_pass`), run when it is first read
+    (:meth:`Progress.defer`), or at once where the output average (``output_ema``) needs every round's.
 
     Returns the detached ``[1 + T]`` tensor ``(E, E_1, ..., E_T)`` on the device, in the order of
     :func:`ddmp.method.objective.active_terms` (a round's: the mean over its parts); reading it is
     the step's only host synchronization.
     """
     cfg, m = state.config, state.model
+    ema = cfg.output_ema if m.posnet is not None else 0.0
     state._cache.pop("x", None), state._cache.pop("V", None)
+    deferred = False
     if not state.parts:
         values, x_out, n_out = descend(state, [(state.problem, m.z)], iteration)
     else:
@@ -196,10 +227,14 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
             values = torch.stack([descend(state, [part], iteration)[0] for part in parts]).mean(dim=0)
         else:
             values = descend(state, parts, iteration)[0]
-        x_out, n_out = output_pass(state)
+        deferred = not ema
+        x_out, n_out = (None, None) if deferred else output_pass(state)
     for sched in m.schedulers:
         sched.step()
-    _track(state.progress, x_out, n_out, cfg.output_ema if m.posnet is not None else 0.0)
+    if deferred:
+        state.progress.defer(lambda: output_pass(state))
+    else:
+        _track(state.progress, x_out, n_out, ema)
     return values
 
 
