@@ -1,11 +1,13 @@
-"""Synthetic noise, as used to make the paper's inputs: displacements along vertex normals."""
+"""Synthetic noise, as used to make the paper's inputs: displacements along vertex normals; and a
+scanner-like kind whose displacements are correlated between neighbouring vertices."""
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from .mesh import mean_edge_length, vertex_normals
 
-KINDS = ("gaussian", "impulsive")
+KINDS = ("gaussian", "impulsive", "correlated")
 
 
 def gaussian_noise(V: np.ndarray, F: np.ndarray, level: float, seed: int = 0) -> np.ndarray:
@@ -28,8 +30,29 @@ def impulsive_noise(V: np.ndarray, F: np.ndarray, level: float, fraction: float 
     return out
 
 
+def correlated_noise(V: np.ndarray, F: np.ndarray, level: float, rings: int = 2, seed: int = 0) -> np.ndarray:
+    """Noise correlated from vertex to vertex, as a scanner's is: i.i.d. ``N(0, 1)`` values smoothed
+    by ``rings`` sweeps of the mean over each vertex and its neighbours, scaled to a standard
+    deviation of ``level * l_e``, along the normals. ``rings = 0`` is :func:`gaussian_noise`'s kind;
+    each sweep widens the correlation by a ring (neighbour correlation about 0.6 at one, 0.8 at two)."""
+    if rings < 0:
+        raise ValueError(f"rings must be >= 0, got {rings}")
+    rng = np.random.default_rng(seed)
+    n, F = V.shape[0], np.asarray(F, dtype=np.int64)
+    i, j = F[:, [0, 1, 2, 1, 2, 0]].ravel(), F[:, [1, 2, 0, 0, 1, 2]].ravel()
+    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    A.data[:] = 1.0                                       # an edge of two faces counts once
+    A = A + sp.identity(n, format="csr")
+    mean = sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A
+    e = rng.normal(size=n)
+    for _ in range(rings):
+        e = mean @ e
+    e *= level * mean_edge_length(V, F) / max(float(e.std()), 1e-300)
+    return V + vertex_normals(V, F) * e[:, None]
+
+
 def add_noise(V: np.ndarray, F: np.ndarray, level: float, kind: str = "gaussian", seed: int = 0,
-              fraction: float = 0.1) -> np.ndarray:
+              fraction: float = 0.1, rings: int = 2) -> np.ndarray:
     """Dispatch on ``kind`` in :data:`KINDS`."""
     if level < 0:
         raise ValueError(f"noise level must be >= 0, got {level}")
@@ -37,4 +60,6 @@ def add_noise(V: np.ndarray, F: np.ndarray, level: float, kind: str = "gaussian"
         return gaussian_noise(V, F, level, seed)
     if kind == "impulsive":
         return impulsive_noise(V, F, level, fraction, seed)
+    if kind == "correlated":
+        return correlated_noise(V, F, level, rings, seed)
     raise ValueError(f"unknown noise kind '{kind}' (choose from {', '.join(KINDS)})")

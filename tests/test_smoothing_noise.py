@@ -6,7 +6,7 @@ from ddmp.checks import edge_face_counts
 from ddmp.mesh import mean_edge_length, vertex_normals
 from ddmp.method.smoothing import cotangent_smooth, laplacian_smooth, smooth
 from ddmp.metrics import aad
-from ddmp.noise import add_noise, gaussian_noise, impulsive_noise
+from ddmp.noise import add_noise, correlated_noise, gaussian_noise, impulsive_noise
 
 
 @pytest.mark.parametrize("method,iters", [("uniform", 30), ("cotangent", 3)])
@@ -111,6 +111,25 @@ def test_gaussian_noise_level(ring):
     along = np.einsum("ij,ij->i", d, vertex_normals(V, F))
     np.testing.assert_allclose(np.linalg.norm(d, axis=1), np.abs(along), atol=1e-12)   # along normals only
     assert along.std() / mean_edge_length(V, F) == pytest.approx(0.3, abs=0.02)
+
+
+def test_correlated_noise_has_its_level_and_a_neighbour_correlation_that_grows_with_its_rings():
+    """The scanner-like kind: along the normals, at its level, seeded; uncorrelated from vertex to
+    vertex at 0 rings and more correlated with each ring (measured against a slow per-edge sum)."""
+    V, F = shapes.flanged_ring(64)
+    edges = {tuple(sorted(e)) for f in F.tolist() for e in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0]))}
+    i, j = np.array(sorted(edges)).T
+    rho = []
+    for rings in range(4):
+        noisy = correlated_noise(V, F, 0.3, rings, seed=1)
+        along = np.einsum("ij,ij->i", noisy - V, vertex_normals(V, F))
+        np.testing.assert_allclose(np.linalg.norm(noisy - V, axis=1), np.abs(along), atol=1e-12)
+        assert along.std() / mean_edge_length(V, F) == pytest.approx(0.3, rel=1e-9)
+        rho.append((along[i] * along[j]).mean() / (along ** 2).mean())
+    assert abs(rho[0]) < 0.05 and 0.4 < rho[1] < rho[2] < rho[3] < 1, rho
+    assert np.array_equal(add_noise(V, F, 0.3, "correlated", 4, rings=2), correlated_noise(V, F, 0.3, 2, seed=4))
+    with pytest.raises(ValueError, match="rings"):
+        correlated_noise(V, F, 0.3, -1)
 
 
 def test_noise_is_seeded(ring):

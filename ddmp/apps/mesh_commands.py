@@ -13,8 +13,10 @@ def register(sub) -> None:
     n = sub.add_parser("noise", help="add synthetic noise along vertex normals")
     n.add_argument("clean")
     n.add_argument("--level", type=float, required=True, help="standard deviation in mean edge lengths")
-    n.add_argument("--kind", choices=["gaussian", "impulsive"], default="gaussian")
+    n.add_argument("--kind", choices=["gaussian", "impulsive", "correlated"], default="gaussian",
+                   help="correlated: scanner-like, smoothed over --rings rings")
     n.add_argument("--fraction", type=float, default=0.1, help="impulsive: fraction of vertices displaced")
+    n.add_argument("--rings", type=int, default=2, help="correlated: rings the noise is smoothed over")
     n.add_argument("--seed", type=int, default=0)
     n.add_argument("-o", "--out", required=True, metavar="NOISY", help="output mesh file")
     n.set_defaults(run=noise_command)
@@ -60,7 +62,7 @@ def noise_command(args) -> int:
     from ..noise import add_noise
     mesh = load(args.clean)
     try:
-        V = add_noise(mesh.V, mesh.F, args.level, args.kind, args.seed, args.fraction)
+        V = add_noise(mesh.V, mesh.F, args.level, args.kind, args.seed, args.fraction, args.rings)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     print(f"wrote {save(args.out, V, mesh.F)}")

@@ -312,6 +312,8 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", choices=PRESETS, default=PRESET, help=f"which preset's fits (fit; default {PRESET})")
     ap.add_argument("--holdout", type=float, nargs="+", default=[0.0, 0.05],
                     help="validation: the hold-out fractions to fit each held-out mesh with (0: none)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[heldout.SEED],
+                    help="validation: the seeds (networks and hold-out draw) to fit each with")
     args = apply_run_args(add_run_args(shared.add_out_arg(ap, OUT)).parse_args(argv))
     args.out = Path(args.out).resolve()
     if args.stage == "fit":
@@ -331,10 +333,11 @@ def main(argv=None) -> int:
                 return code
     if args.stage == "validation":
         for name in [n for n in heldout.HELDOUT if args.only is None or n in args.only]:
-            for fraction in args.holdout:
-                code = validation.fit(name, args.out, fraction, args.threads, args.quiet)
-                if code:
-                    return code
+            for seed in args.seeds:
+                for fraction in args.holdout:
+                    code = validation.fit(name, args.out, fraction, args.threads, args.quiet, seed)
+                    if code:
+                        return code
     if args.stage == "scan":
         for name in args.mesh or real_scans.SCANS:
             try:

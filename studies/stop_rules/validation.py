@@ -1,6 +1,8 @@
 """The validation stop (``stop_rule: validation``, :mod:`ddmp.method.holdout`) on the held-out
 meshes: each fitted twice with the quality preset for its full length, without a hold-out and with
-``holdout`` (seed 0, fp32, the same chip), into ``results/validation/<name>-h<fraction>/``.
+``holdout`` (fp32, the same chip, seed 0 or ``--seeds``: the networks' and the hold-out's draw), into
+``results/validation/<name>-h<fraction>[-s<seed>]/``. A fit with and one without the hold-out differ
+by the hold-out and by where their trajectories part; the fits of other seeds measure the second.
 
 The rule is replayed over the hold-out fit's curve for each window of :data:`WINDOWS`: it stops at
 the first sample where the least held-out error so far is ``window`` iterations old (and the fit
@@ -11,6 +13,7 @@ iteration: the hold-out's own cost.
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from ddmp.apps.cli import main as ddmp
@@ -26,20 +29,20 @@ from .rules import PRESET
 WINDOWS = (50, 100, 200)
 
 
-def folder_of(out: Path, name: str, fraction: float) -> Path:
-    return out / "validation" / f"{name}-h{fraction:g}"
+def folder_of(out: Path, name: str, fraction: float, seed: int = heldout.SEED) -> Path:
+    return out / "validation" / (f"{name}-h{fraction:g}" + (f"-s{seed}" if seed != heldout.SEED else ""))
 
 
-def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False) -> int:
-    """One fit of held-out mesh ``name`` with a hold-out of ``fraction`` (0: none), resumed from its
-    checkpoint where one is there, reused where finished; the exit status."""
-    folder = folder_of(out, name, fraction)
+def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False, seed: int = heldout.SEED) -> int:
+    """One fit of held-out mesh ``name`` with a hold-out of ``fraction`` (0: none) and ``seed``,
+    resumed from its checkpoint where one is there, reused where finished; the exit status."""
+    folder = folder_of(out, name, fraction, seed)
     if finished(folder) is not None:
         return 0
     noisy, gt = heldout.make_input(name, out)
     config = out / "validation" / "configs" / f"h{fraction:g}.yaml"
     write_text_atomic(config, f"base: {PRESET}\nholdout: {fraction:g}\nprecision: fp32\n")
-    args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(heldout.SEED),
+    args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(seed),
             "--no-early-stop", "--checkpoint-every", "25", "-o", str(folder)]
     return ddmp(args + ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet)
 
@@ -54,30 +57,45 @@ def replay(records: list, window: int, warmup: int):
     return records[-1]["iteration"], best_sample(records)
 
 
+def parse(folder: Path) -> tuple:
+    """``(name, fraction, seed)`` of a fit's folder (:func:`folder_of`)."""
+    m = re.fullmatch(r"(.+)-h([0-9.e-]+?)(?:-s(\d+))?", folder.name)
+    return m[1], float(m[2]), int(m[3] or heldout.SEED)
+
+
 def table(out: Path) -> str:
     warmup = load_config(PRESET).bnf_warmup
-    lines = []
-    for folder in sorted((out / "validation").glob("*-h*")):
-        name, fraction = folder.name.rsplit("-h", 1)
+    lines, plain_lines = [], []
+    for folder in sorted((out / "validation").glob("*-h*"), key=lambda f: parse(f)[::-1]):
+        name, fraction, seed = parse(folder)
         records = finished_curve(folder)
-        if records is None or float(fraction) == 0:
+        if records is None:
             continue
         metrics = finished(folder)
         scored = [r for r in records if "aad_deg" in r]
         best, last = min(scored, key=lambda r: r["aad_deg"]), scored[-1]
-        plain = finished_curve(folder_of(out, name, 0))
+        if fraction == 0:
+            plain_lines.append([name, seed, f"{best['aad_deg']:.2f} at {best['iteration']}", f"{last['aad_deg']:.2f}"])
+            continue
+        plain = finished_curve(folder_of(out, name, 0, seed))
         at = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
         cost = (f"{last['aad_deg'] - at[last['iteration']]:+.2f} at {last['iteration']}; "
                 f"{best['aad_deg'] - at[best['iteration']]:+.2f} at {best['iteration']}") if at else "not run"
-        line = [name, fraction, metrics.get("holdout_scored", ""), f"{best['aad_deg']:.2f} at {best['iteration']}",
+        line = [name, seed, f"{fraction:g}", metrics.get("holdout_scored", ""),
+                f"{best['aad_deg']:.2f} at {best['iteration']}",
                 f"{last['aad_deg']:.2f}", cost]
         for window in WINDOWS:
             stop, returned = replay(records, window, warmup)
             line += [f"{returned['aad_deg']:.2f} at {returned['iteration']} (stop {stop})",
                      f"{returned['aad_deg'] - best['aad_deg']:+.2f}", f"{1 - stop / last['iteration']:.0%}"]
         lines.append(line)
-    head = ["fit", "hold-out", "scored vertices", "curve's best", "fixed length",
-            "hold-out's cost (AAD with - without)"]
+    head = ["fit", "seed", "hold-out", "scored vertices", "curve's best", "fixed length",
+            "hold-out's cost (AAD with - without, same seed)"]
     for window in WINDOWS:
         head += [f"validation, window {window}", "- best", "saved"]
-    return markdown_table(head, lines) if lines else "No hold-out fit has finished.\n"
+    text = markdown_table(head, lines) if lines else "No hold-out fit has finished.\n"
+    if plain_lines:
+        text += ("\nThe fits without a hold-out, by seed (the spread that the cost column's one seed "
+                 "cannot tell from the hold-out's own cost):\n\n"
+                 + markdown_table(["fit", "seed", "curve's best", "fixed length"], plain_lines))
+    return text
