@@ -236,3 +236,38 @@ def test_the_validation_rule_replayed_stops_a_window_past_its_least_sample_and_r
     assert best["iteration"] == 60 and stop == 150
     stop, best = replay(records, 500, warmup=0)           # never stops: the last sample, the least one
     assert stop == 200 and best["iteration"] == 60
+
+
+def test_validation_folders_name_their_fraction_and_seed():
+    from pathlib import Path
+
+    from studies.stop_rules.validation import folder_of, parse
+    for fraction, seed in ((0, 0), (0.05, 0), (0.025, 3), (0, 12)):
+        assert parse(folder_of(Path("/r"), "nicolo-15k", fraction, seed)) == ("nicolo-15k", fraction, seed)
+
+
+def test_correlated_noise_fits_calibrate_and_hold_out_discs(results, out, data, monkeypatch):
+    """The scanner-like stage: its input is the held-out mesh's ground truth with correlated noise,
+    a fit records the residual's correlation, a hold-out fit of discs records its held-out error,
+    and the table sets both beside each other."""
+    from ddmp.io.meshfile import load
+    from studies.stop_rules import correlated, heldout
+    monkeypatch.setattr(heldout, "HELDOUT", {"twelve-60": ("twelve", 0.2)})
+    monkeypatch.setattr(heldout, "FACES", 60)
+    monkeypatch.setattr(correlated, "CORRELATED", {"twelve-60-c1": ("twelve-60", 0.3, 1)})
+    monkeypatch.setattr(correlated, "READ_AT", (10, 20))
+    args = ["--iters", "20", "--out", str(out), "--quiet", "--threads", "1"]
+    assert stop_rules.main(["correlated", "--holdout", "0", "0.2", "--holdout-rings", "1", *args]) == 0
+    noisy, gt = (load(out / "heldout" / "inputs" / f"twelve-60{k}.obj") for k in ("-c1_noise", "_gt"))
+    assert (noisy.F == gt.F).all() and not (noisy.V == gt.V).all()
+    plain, held = ([json.loads(x) for x in (out / "correlated" / f / "curve.jsonl").read_text().splitlines()]
+                   for f in ("twelve-60-c1", "twelve-60-c1-h0.2-r1"))
+    sampled = [r for r in plain if r["iteration"] % 10 == 0]
+    assert len(sampled) == 2 and all("residual_corr" in r for r in sampled)
+    assert not any("holdout_error" in r for r in plain)
+    assert [r["iteration"] for r in held if "holdout_error" in r] == [10, 20]
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[1:-1]]
+            for line in correlated.table(out).splitlines()[2:]}
+    rho = {r["iteration"]: r["residual_corr"] for r in sampled}
+    assert rows["twelve-60-c1"][1] == "0.3, 1" and rows["twelve-60-c1"][2:4] == [f"{rho[10]:+.3f}", f"{rho[20]:+.3f}"]
+    assert rows["twelve-60-c1"][-1] == "" and "(stop " in rows["twelve-60-c1-h0.2-r1"][-1]

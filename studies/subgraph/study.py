@@ -52,6 +52,8 @@ VARIANTS = {
 #: the wall times (s) the tables read the curves at: the small meshes', the large ones'
 AT = (60, 120, 240, 480, 600, 900)
 AT_LARGE = (600, 1200, 1800, 2400, 3000, 3600)
+#: the part size whose seams a full fit is scored on (the same faces as ``parts50k-own``'s)
+SEAM_PARTS = 50_000
 
 
 class TimeUp(Exception):
@@ -102,16 +104,32 @@ def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, 
         fit(state, [clock])
     except TimeUp:
         pass
+    seams = seam_scores(state, gt)
     record = {"mesh": mesh, "variant": variant, "preset": preset, "settings": settings, "faces": noisy.n_faces,
               "parts": len(state.parts or ()) or 1,
               "part_faces_max": max((len(p.faces) for p in state.parts or ()), default=noisy.n_faces),
               "setup_s": round(setup_s, 2), "budget_s": budget, "iterations": state.progress.iteration,
               "machine": cpu_model(), "threads": torch.get_num_threads(), "load_before": load,
-              "load_after": os.getloadavg(), "peak_rss_gb": round(peak_rss_gb(), 2), "samples": clock.samples}
+              "load_after": os.getloadavg(), "peak_rss_gb": round(peak_rss_gb(), 2), **seams,
+              "samples": clock.samples}
     path = out / kind / mesh / f"{variant}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(record, indent=1) + "\n")
     return record
+
+
+def seam_scores(state, gt) -> dict:
+    """The final output's AAD on the faces within 3 rings of a part boundary and on the rest: of the
+    fit's own parts, or for the full fit of the parts that :data:`SEAM_PARTS` faces would make (its
+    baseline for the same faces)."""
+    from ddmp.method.parts import make_parts, n_parts_for, seam_faces
+    from ddmp.metrics import face_angle_errors
+    p = state.problem
+    parts = state.parts or make_parts(p, max(n_parts_for(p.faces.shape[0], SEAM_PARTS), 2), 0)
+    seam = seam_faces(parts, p, 3)
+    err = face_angle_errors(state.output_in_input_frame(), gt.V, gt.F).numpy()
+    return {"seam_faces": int(seam.sum()), "seam_aad_deg": round(float(err[seam].mean()), 4),
+            "interior_aad_deg": round(float(err[~seam].mean()), 4)}
 
 
 def peak_rss_gb() -> float:
