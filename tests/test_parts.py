@@ -212,6 +212,19 @@ def test_a_summed_round_is_the_mean_of_its_parts_gradients(ring):
             assert torch.equal(x, y), net
 
 
+def test_the_viewers_hook_gets_each_rounds_output_in_the_input_frame(ring):
+    """What the viewer and ``on_mesh`` read in the subgraph mode: the output of the round they are
+    called after (its deferred pass run for them), the last one the returned mesh."""
+    from ddmp.run.hooks import OnMesh
+    noisy, F, _ = ring
+    seen = []
+    fit = ddmp.denoise((noisy * 3.0 + 1.0, F), preset="cad", iterations=12, seed=0, memory_check=False,
+                       part_faces=-(-F.shape[0] // 2), part_halo=4,
+                       hooks=[OnMesh(lambda it, V, rec: seen.append((it, V.copy())))])
+    assert [it for it, _ in seen] == [10, 12] and np.array_equal(seen[-1][1], fit.mesh.V)
+    assert not np.array_equal(seen[0][1], seen[1][1])
+
+
 def test_a_rounds_output_pass_runs_only_where_it_is_read_and_changes_nothing(ring, monkeypatch):
     """Without an output average the whole-mesh output pass of a round waits for its first read: a
     fit read every round and one read only at its end take the same steps and return the same
@@ -232,3 +245,19 @@ def test_a_rounds_output_pass_runs_only_where_it_is_read_and_changes_nothing(rin
     assert len(calls) == 2                      # the two stop samples; the end reads the last one's
     assert [h["loss"] for h in unread.history] == [h["loss"] for h in read.history]
     assert np.array_equal(unread.mesh.V, read.mesh.V) and np.array_equal(unread.normals, read.normals)
+
+
+@pytest.mark.parametrize("part_step", ["each", "sum"])
+def test_a_fit_on_parts_recomputes_its_activations_to_the_bit(ring, part_step):
+    """The large-mesh mode's recomputation (``recompute``, ``--low-memory``) works on parts: with the
+    saved block inputs in fp32 it is the fit that keeps them, to the bit, and with bf16 ones it
+    still learns."""
+    noisy, F, _ = ring
+    kw = dict(preset="cad", iterations=6, seed=0, memory_check=False, part_faces=-(-F.shape[0] // 3), part_halo=4,
+              part_step=part_step)
+    kept = ddmp.denoise((noisy, F), **kw)
+    again = ddmp.denoise((noisy, F), recompute=True, **kw)
+    assert [h["loss"] for h in again.history] == [h["loss"] for h in kept.history]
+    assert np.array_equal(again.mesh.V, kept.mesh.V)
+    rounded = ddmp.denoise((noisy, F), recompute=True, saved_precision="bf16", **kw)
+    assert rounded.history[-1]["loss"] < rounded.history[0]["loss"] and not np.array_equal(rounded.mesh.V, kept.mesh.V)

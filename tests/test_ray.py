@@ -1,5 +1,6 @@
 """`ddmp batch`, `ddmp tune` and the table runner on a local Ray instance (tiny meshes, few iterations)."""
 import csv
+import json
 import os
 
 import pytest
@@ -68,6 +69,18 @@ def test_batch_longer_than_its_presets_measured_stop_says_so(tmp_path, cli):
                             "--cpus-per-run", 1, "--quiet")
     assert code == 0 and "1 of 1 meshes done" in stdout
     assert "note: non-cad-hq's stop (whiteness, stop_tol -0.065) was measured at its own 1 iterations; at 2" in err
+
+
+def test_batch_runs_the_subgraph_mode_from_a_config(tmp_path, cli):
+    src, out = tmp_path / "meshes", tmp_path / "out"
+    src.mkdir()
+    _pair(src, "a", segments=16)
+    (tmp_path / "parts.yaml").write_text("base: cad\npart_faces: 130\npart_halo: 4\n")
+    code, stdout, _ = cli("batch", src, "-o", out, "--config", tmp_path / "parts.yaml", "--iters", 3,
+                          "--cpus-per-run", 1, "--quiet")
+    assert code == 0 and "1 of 1 meshes done" in stdout
+    metrics = json.loads((out / "a" / "metrics.json").read_text())
+    assert metrics["parts"] == 2 and metrics["iterations_run"] == 3
 
 
 def test_batch_of_an_empty_folder_is_a_clear_error(tmp_path, cli):
