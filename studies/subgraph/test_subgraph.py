@@ -21,6 +21,25 @@ def test_small_fits_each_variant_time_boxed_and_collect_tabulates_and_plots_them
     assert (out / "small_twelve.png").stat().st_size > 1000
 
 
+def test_a_mesh_made_large_is_subdivided_fitted_and_tabulated_with_seams_and_memory(results, out, data, monkeypatch):
+    from ddmp.io.data import find_mesh
+    from ddmp.io.meshfile import load
+    from studies.subgraph import common
+    monkeypatch.setattr(common, "MADE", {"twelve-x4": ("twelve", 0.2)})
+    monkeypatch.setattr(subgraph, "SEAM_PARTS", 200)
+    assert subgraph.main(["large", "--mesh", "twelve-x4", "--preset", "cad", "--budget", "3", "--only", "full",
+                          "parts2-own", "--out", str(out), "--results", str(results)]) == 0
+    base, gt = load(find_mesh("twelve", "gt")), load(out / "large" / "inputs" / "twelve-x4_gt.obj")
+    assert len(gt.F) == 4 * len(base.F) and len(gt.V) == len(base.V) + len(base.F) * 3 // 2     # Loop, once
+    for variant in ("full", "parts2-own"):
+        r = json.loads((out / "large" / "twelve-x4" / f"{variant}.json").read_text())
+        assert r["faces"] == len(gt.F) and r["peak_rss_gb"] > 0.1 and 0 < r["seam_faces"] < len(gt.F)
+        assert r["seam_aad_deg"] > 0 and r["interior_aad_deg"] > 0
+    assert subgraph.main(["collect", "--out", str(out)]) == 0
+    table = (out / "large.md").read_text()
+    assert "| twelve-x4 | full | 1 |" in table and "| twelve-x4 | parts2-own | 2 |" in table and "peak memory" in table
+
+
 def test_the_aad_at_a_wall_time_is_the_last_sample_before_it():
     samples = [{"wall_s": 10, "aad_deg": 5.0}, {"wall_s": 20, "aad_deg": 4.0}]
     assert subgraph.at(samples, 5) is None and subgraph.at(samples, 15) == 5.0 and subgraph.at(samples, 20) == 4.0
