@@ -62,18 +62,35 @@ class TimeUp(Exception):
 
 class Clock:
     """A hook: the wall time since the fit began in every record, the AAD every ``SAMPLE``
-    iterations, and :class:`TimeUp` after ``budget`` seconds (0: none, the fit runs to its end)."""
+    iterations, and :class:`TimeUp` after ``budget`` seconds (0: none, the fit runs to its end).
 
-    def __init__(self, gt, budget: float):
+    With a ``path``, each sample also writes the fit's state there with the samples so far
+    (atomically), so that a fit longer than a session continues where it was killed
+    (:meth:`resume`): its wall time goes on from the checkpoint's, and each process that ran it
+    is a segment (its chip, threads, load and first iteration), since segments may run on
+    different machines."""
+
+    def __init__(self, gt, budget: float, path: Path = None):
         self.gt, self.budget, self.start, self.samples = gt, budget, time.perf_counter(), []
+        self.path, self.offset, self.segments = path, 0.0, []
+
+    def resume(self, saved: dict) -> None:
+        self.samples, self.offset, self.segments = saved["samples"], saved["wall_s"], saved["segments"]
 
     def __call__(self, iteration, record, state):
         from ddmp.metrics import aad
-        wall = time.perf_counter() - self.start
+        wall = self.offset + time.perf_counter() - self.start
         if iteration % SAMPLE == 0 or iteration == 1:
             score = aad(state.output_in_input_frame(), self.gt.V, self.gt.F)
             self.samples.append({"iteration": iteration, "wall_s": round(wall, 2), "aad_deg": round(score, 4),
                                  "loss": round(record["loss"], 5)})
+            if self.path is not None:
+                import torch
+
+                from ddmp.io.files import atomic_path
+                with atomic_path(self.path) as tmp:
+                    torch.save({"state": state.state_dict(), "samples": self.samples, "wall_s": wall,
+                                "segments": self.segments}, tmp)
         if self.budget and wall > self.budget:
             raise TimeUp
 
@@ -81,7 +98,8 @@ class Clock:
 def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, results: Path = RESULTS,
                 kind: str = "small") -> dict:
     """One fit of ``variant`` on ``mesh``'s row, time-boxed to ``budget`` s (0: to the preset's
-    end); writes ``out/<kind>/<mesh>/<variant>.json`` and returns its record."""
+    end); writes ``out/<kind>/<mesh>/<variant>.json`` and returns its record. A fit that was killed
+    continues from ``<variant>.resume.pt`` beside it (written at every sample, removed at the end)."""
     import torch
 
     from ddmp.config import load_config
@@ -99,7 +117,17 @@ def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, 
     start = time.perf_counter()
     state = build_fit(Mesh(noisy.V, noisy.F, mesh), cfg, torch.device("cpu"))
     setup_s = time.perf_counter() - start
-    clock = Clock(gt, budget)
+    path = out / kind / mesh / f"{variant}.json"
+    resume = path.with_suffix(".resume.pt")
+    clock = Clock(gt, budget, resume)
+    if resume.is_file():
+        saved = torch.load(resume, weights_only=True)
+        state.load_state_dict(saved["state"], source=str(resume))
+        clock.resume(saved)
+    else:
+        resume.parent.mkdir(parents=True, exist_ok=True)
+    clock.segments.append({"from_iteration": state.progress.iteration, "machine": cpu_model(),
+                           "threads": torch.get_num_threads(), "load_before": load})
     try:
         fit(state, [clock])
     except TimeUp:
@@ -111,10 +139,9 @@ def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, 
               "setup_s": round(setup_s, 2), "budget_s": budget, "iterations": state.progress.iteration,
               "machine": cpu_model(), "threads": torch.get_num_threads(), "load_before": load,
               "load_after": os.getloadavg(), "peak_rss_gb": round(peak_rss_gb(), 2), **seams,
-              "samples": clock.samples}
-    path = out / kind / mesh / f"{variant}.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
+              "samples": clock.samples, **({"segments": clock.segments} if len(clock.segments) > 1 else {})}
     write_text_atomic(path, json.dumps(record, indent=1) + "\n")
+    resume.unlink(missing_ok=True)
     return record
 
 

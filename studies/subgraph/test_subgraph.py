@@ -108,3 +108,33 @@ def test_a_clock_without_a_budget_never_stops_the_fit(monkeypatch):
     except subgraph.TimeUp:
         return
     raise AssertionError("a budgeted clock did not stop the fit")
+
+
+def test_a_study_fit_killed_part_way_continues_from_its_last_sample_to_the_same_curve(results, out, data,
+                                                                                      monkeypatch):
+    import pytest
+
+    import ddmp.run.loop as loop
+    for name in ("full", "parts2-own"):
+        monkeypatch.setitem(subgraph.VARIANTS, f"{name}-12", {**subgraph.VARIANTS[name], "iterations": 12})
+    real = loop.fit
+
+    def killed_at_7(state, hooks=()):
+        def kill(iteration, record, st):
+            if iteration == 7:
+                raise KeyboardInterrupt
+        return real(state, [*hooks, kill])
+    for variant in ("full-12", "parts2-own-12"):
+        whole = subgraph.fit_variant("twelve", variant, "cad", 0, out / "whole", results)
+        monkeypatch.setattr(loop, "fit", killed_at_7)
+        with pytest.raises(KeyboardInterrupt):
+            subgraph.fit_variant("twelve", variant, "cad", 0, out / "cut", results)
+        resume = out / "cut" / "small" / "twelve" / f"{variant}.resume.pt"
+        assert resume.is_file() and not resume.with_name(f"{variant}.json").exists()
+        monkeypatch.setattr(loop, "fit", real)
+        again = subgraph.fit_variant("twelve", variant, "cad", 0, out / "cut", results)
+        assert not resume.exists() and [s["from_iteration"] for s in again["segments"]] == [0, 5]
+        assert again["iterations"] == whole["iterations"] == 12
+        # the same fit, bit for bit: every sample's AAD and loss, before the kill and after it
+        assert [(s["iteration"], s["aad_deg"], s["loss"]) for s in again["samples"]] == \
+               [(s["iteration"], s["aad_deg"], s["loss"]) for s in whole["samples"]]
