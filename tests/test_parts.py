@@ -261,3 +261,23 @@ def test_a_fit_on_parts_recomputes_its_activations_to_the_bit(ring, part_step):
     assert np.array_equal(again.mesh.V, kept.mesh.V)
     rounded = ddmp.denoise((noisy, F), recompute=True, saved_precision="bf16", **kw)
     assert rounded.history[-1]["loss"] < rounded.history[0]["loss"] and not np.array_equal(rounded.mesh.V, kept.mesh.V)
+
+
+def test_the_memory_check_of_a_fit_on_parts_counts_its_largest_part_and_the_whole_mesh(ring, monkeypatch):
+    import ddmp.accel.footprint as footprint
+    from ddmp.errors import InputError
+    noisy, F, _ = ring
+    kw = dict(preset="cad", iterations=1, seed=0, part_faces=F.shape[0] // 2, part_halo=1)
+    sizes = []
+    real = footprint.check_memory
+    monkeypatch.setattr(footprint, "check_memory", lambda *a: sizes.append(a) or real(*a))
+    monkeypatch.setattr(footprint, "available_memory_bytes", lambda: 1e15)
+    ddmp.denoise((noisy, F), **kw)
+    (_, largest, _, _, whole), = sizes                     # one check, after the parts are cut
+    assert F.shape[0] // 2 < largest < F.shape[0] and whole == F.shape[0]
+    part_only, per_face = footprint.estimated_peak_bytes(largest), footprint.WHOLE_MESH_PER_FACE
+    assert per_face > 0 and footprint.estimated_peak_bytes(largest, whole_faces=whole) == part_only + per_face * whole
+    # memory for the largest part's step but not for the whole mesh's share: refused, in one line
+    monkeypatch.setattr(footprint, "available_memory_bytes", lambda: part_only + per_face * whole / 2)
+    with pytest.raises(InputError, match=rf"{F.shape[0]:,} faces in parts of up to {largest:,} need about"):
+        ddmp.denoise((noisy, F), **kw)

@@ -214,11 +214,12 @@ class Engine:
         return out
 
     # ---- the rest of the machinery, for the fit
-    def check_memory(self, name: str, n_faces: int) -> None:
+    def check_memory(self, name: str, n_faces: int, whole_faces: int = 0) -> None:
         """On the CPU, refuse a fit whose expected peak (:func:`ddmp.accel.footprint.estimated_peak_bytes`)
-        passes what is available, with the low-memory mode's estimate (:class:`ddmp.errors.InputError`)."""
+        passes what is available, with the low-memory mode's estimate (:class:`ddmp.errors.InputError`).
+        In the subgraph mode ``n_faces`` is the largest part's with its halo, ``whole_faces`` the mesh's."""
         if self.device.type == "cpu":
-            footprint.check_memory(name, n_faces, self.recompute is not None, self.saved_precision)
+            footprint.check_memory(name, n_faces, self.recompute is not None, self.saved_precision, whole_faces)
 
     @contextlib.contextmanager
     def fitting(self):
