@@ -281,3 +281,7 @@ def test_the_memory_check_of_a_fit_on_parts_counts_its_largest_part_and_the_whol
     monkeypatch.setattr(footprint, "available_memory_bytes", lambda: part_only + per_face * whole / 2)
     with pytest.raises(InputError, match=rf"{F.shape[0]:,} faces in parts of up to {largest:,} need about"):
         ddmp.denoise((noisy, F), **kw)
+    # parts of the whole mesh's size are the full fit, and are checked as it is
+    monkeypatch.setattr(footprint, "available_memory_bytes", lambda: footprint.estimated_peak_bytes(F.shape[0]) - 1)
+    with pytest.raises(InputError, match=rf"{F.shape[0]:,} faces need about"):
+        ddmp.denoise((noisy, F), **{**kw, "part_faces": F.shape[0]})

@@ -18,6 +18,7 @@ from ..config import Config, load_config, with_early_stop
 from ..io.cleanup import clean_input
 from ..io.frame import InputFrame
 from ..mesh import Mesh, Transform
+from ..method.parts import n_parts_for
 from ..method.problem import build_problem
 from ..runtime import resolve_device, versions
 from .checkpoint import read_checkpoint
@@ -68,7 +69,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     device = resolve_device(device)
     cfg = _resolve_config(preset, config, overrides, early_stop)
     engine = Engine.for_fit(cfg, device)          # the precision resolved, once
-    if memory_check and not cfg.part_faces:
+    if memory_check and n_parts_for(mesh.n_faces, cfg.part_faces) == 1:      # the full fit, parts or not
         engine.check_memory(mesh.name, mesh.n_faces)
 
     setup_start = time.perf_counter()
