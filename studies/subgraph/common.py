@@ -43,6 +43,12 @@ def inputs(mesh: str, results: Path, made: Path) -> tuple:
     return Mesh(noisy.V, noisy.F, str(noisy_path)), gt
 
 
+def peak_rss_bytes() -> float:
+    """This process's peak resident memory so far, in bytes: a fit's, where the process runs one."""
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0     # KiB on Linux
+
+
 def at(samples: list, wall: float):
     """The AAD of the last sample at or before ``wall`` seconds (``None`` before the first)."""
     seen = [s for s in samples if s["wall_s"] <= wall]

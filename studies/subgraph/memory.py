@@ -23,8 +23,6 @@ CASES = (("grayloc", 25_000, "default"), ("grayloc-x4", 50_000, "default"), ("gr
 
 def measure(mesh: str, part_faces: int, mode: str, rounds: int, out: Path) -> dict:
     """One case, in this process: its peak RSS after ``rounds`` rounds with each round's output read."""
-    import resource
-
     import torch
 
     from ddmp.accel import footprint
@@ -35,7 +33,7 @@ def measure(mesh: str, part_faces: int, mode: str, rounds: int, out: Path) -> di
     from ddmp.runtime import cpu_model
     from experiments.common import RESULTS
 
-    from .common import inputs
+    from .common import inputs, peak_rss_bytes
     noisy, _ = inputs(mesh, RESULTS, out / "large" / "inputs")
     # --low-memory's own settings (its precision is the chip's); else fp32
     low = dict(LOW_MEMORY) if mode == "low_memory_16bit" else {}
@@ -46,7 +44,7 @@ def measure(mesh: str, part_faces: int, mode: str, rounds: int, out: Path) -> di
     def read(iteration, record, st):
         st.progress.x_out                     # the deferred whole-mesh pass runs here
     fit(state, [read])
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0
+    peak = peak_rss_bytes()
     part_estimate = footprint.estimated_peak_bytes(largest, bool(low), low.get("saved_precision", "fp32"))
     return {"mesh": mesh, "faces": noisy.n_faces, "part_faces": part_faces, "mode": mode,
             "parts": len(state.parts), "largest_part": largest, "rounds": rounds, "peak_gb": round(peak / 1e9, 3),

@@ -24,7 +24,7 @@ from ddmp.config import WIDTHS
 from ddmp.io.files import markdown_table, write_text_atomic
 from experiments.common import RESULTS
 
-from .common import at, inputs
+from .common import at, inputs, peak_rss_bytes
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
@@ -138,7 +138,7 @@ def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, 
               "part_faces_max": max((len(p.faces) for p in state.parts or ()), default=noisy.n_faces),
               "setup_s": round(setup_s, 2), "budget_s": budget, "iterations": state.progress.iteration,
               "machine": cpu_model(), "threads": torch.get_num_threads(), "load_before": load,
-              "load_after": os.getloadavg(), "peak_rss_gb": round(peak_rss_gb(), 2), **seams,
+              "load_after": os.getloadavg(), "peak_rss_gb": round(peak_rss_bytes() / 1e9, 2), **seams,
               "samples": clock.samples, **({"segments": clock.segments} if len(clock.segments) > 1 else {})}
     write_text_atomic(path, json.dumps(record, indent=1) + "\n")
     resume.unlink(missing_ok=True)
@@ -160,12 +160,6 @@ def seam_scores(state, gt) -> dict:
                for key, m in (("seam_aad_deg", seam), ("interior_aad_deg", ~seam))}}
 
 
-def peak_rss_gb() -> float:
-    """This process's peak resident memory so far (GB): a fit's, where the process runs one."""
-    import resource
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20     # KiB on Linux
-
-
 def _records(out: Path, kind: str) -> list:
     """The fits of ``results/<kind>/``, by mesh and in the order of :data:`VARIANTS`."""
     records = [json.loads(p.read_text()) for p in sorted((out / kind).glob("*/*.json"))]
@@ -174,7 +168,8 @@ def _records(out: Path, kind: str) -> list:
 
 def collect(out: Path, kind: str = "small") -> str:
     """The table of the time-boxed fits of ``results/<kind>/`` (``small``: Table meshes; ``large``:
-    the made meshes, with peak memory and seams) and the plots ``<kind>_<mesh>.png``."""
+    the choice meshes, a Table mesh or a made one, with peak memory and seams) and the plots
+    ``<kind>_<mesh>.png``."""
     records, large = _records(out, kind), kind == "large"
     if not records:
         return f"No {kind} fit has finished.\n"
