@@ -215,7 +215,6 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     cfg, m = state.config, state.model
     ema = cfg.output_ema if m.posnet is not None else 0.0
     state._cache.pop("x", None), state._cache.pop("V", None)
-    deferred = False
     if not state.parts:
         values, x_out, n_out = descend(state, [(state.problem, m.z)], iteration)
     else:
@@ -227,11 +226,10 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
             values = torch.stack([descend(state, [part], iteration)[0] for part in parts]).mean(dim=0)
         else:
             values = descend(state, parts, iteration)[0]
-        deferred = not ema
-        x_out, n_out = (None, None) if deferred else output_pass(state)
+        x_out, n_out = output_pass(state) if ema else (None, None)     # None: the pass waits for a read
     for sched in m.schedulers:
         sched.step()
-    if deferred:
+    if x_out is None:
         state.progress.defer(lambda: output_pass(state))
     else:
         _track(state.progress, x_out, n_out, ema)
