@@ -54,6 +54,7 @@ SavedPrecision = Literal["fp32", "fp16", "bf16"]
 BnfSource = Literal["normnet", "posnet"]
 PartLoss = Literal["own", "part"]
 PartStep = Literal["each", "sum"]
+PartOutput = Literal["whole", "parts"]
 StopRule = Literal["off", "loss", "movement", "whiteness", "validation"]
 
 #: the weight fields (``k_<name>``) of error terms registered from outside the paper's five, with
@@ -151,6 +152,9 @@ class Config:
     part_loss: PartLoss = "own"      # own: Eq. (10) on a part's own nodes; part: on all of them, the halo's too
     part_spread: Annotated[int, Bounds(1)] = 1   # clusters per part, spread over the surface (1: one compact part)
     part_step: PartStep = "each"     # each: one Adam step per part; sum: the parts' gradients summed, one step a round
+    # a round's output: a pass over the whole mesh with its batch statistics; parts: each part's own
+    # nodes from a pass over the part and its halo with the part's statistics (the memory of one part)
+    part_output: PartOutput = "whole"
 
     # ---- the engine: speed and memory (ddmp.accel)
     recompute: bool = False          # activations recomputed in the backward pass, one network's at a time
@@ -259,7 +263,8 @@ GROUPS = {
               "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
     "method": ("architecture", "bnf_target_grad", "bnf_source"),
     "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol",
-                 "holdout", "holdout_rings", "part_faces", "part_halo", "part_loss", "part_spread", "part_step"),
+                 "holdout", "holdout_rings", "part_faces", "part_halo", "part_loss", "part_spread", "part_step",
+                 "part_output"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
 }

@@ -24,6 +24,13 @@ def ring():
 
 
 @pytest.fixture(scope="module")
+def strip():
+    """A noisy 48 x 12 grid: long enough that a third of it with a 12-ring halo is not all of it."""
+    V, F = shapes.grid(48, 12)
+    return gaussian_noise(V, F, 0.3, seed=0), F
+
+
+@pytest.fixture(scope="module")
 def problem(ring):
     noisy, F, _ = ring
     return build_problem(noisy, F, load_config("cad"), torch.device("cpu"))
@@ -96,9 +103,10 @@ def test_every_vertex_and_face_is_owned_by_exactly_one_part(problem, spread):
 
 
 @pytest.mark.parametrize("net_class,graph", [(PosNet, "vertex"), (NormNet, "face")])
-def test_with_fixed_batch_statistics_a_part_over_its_halo_is_the_whole_graph_on_its_own_nodes(problem, net_class,
+def test_with_fixed_batch_statistics_a_part_over_its_halo_is_the_whole_graph_on_its_own_nodes(strip, net_class,
                                                                                               graph):
     """A halo of as many rings as the network has layers (12) makes each own node's output exact."""
+    problem = build_problem(*strip, load_config("cad"), torch.device("cpu"))
     torch.manual_seed(0)
     net = net_class()
     for norm in net.norms:                      # fixed statistics, far from the defaults
@@ -111,6 +119,7 @@ def test_with_fixed_batch_statistics_a_part_over_its_halo_is_the_whole_graph_on_
         whole = net(x, adj)
         for part in make_parts(problem, 3, len(net.convs)):
             sub = part.problem
+            assert len(part.faces) < len(problem.faces)     # the halo does not reach all of the mesh
             if graph == "vertex":
                 out = net(z[part.vertices], sub.vertex_graph.adj_t)[sub.vertex_rows]
                 want = whole[part.own_vertices]
@@ -164,21 +173,22 @@ def test_one_part_is_the_full_fit_bit_for_bit(ring):
     assert np.array_equal(one.mesh.V, full.mesh.V)
 
 
-@pytest.mark.parametrize("part_loss, part_step", [("own", "each"), ("part", "each"), ("own", "sum")])
+@pytest.mark.parametrize("part_loss, part_step, part_output", [("own", "each", "whole"), ("part", "each", "whole"),
+                                                              ("own", "sum", "whole"), ("own", "each", "parts")])
 def test_a_fit_on_parts_learns_resumes_bit_for_bit_and_its_seams_are_not_worse(ring, tmp_path, part_loss,
-                                                                               part_step):
+                                                                               part_step, part_output):
     """The machinery, not the method's quality (that is the study's, studies/subgraph): a fit of
     rounds over three parts lowers its loss and its error, records its parts, and a fit stopped
     and resumed is the fit never stopped."""
     noisy, F, V = ring
     kw = dict(preset="cad", iterations=40, seed=0, memory_check=False, part_faces=-(-F.shape[0] // 3), part_halo=4,
-              part_loss=part_loss, part_step=part_step)
+              part_loss=part_loss, part_step=part_step, part_output=part_output)
     fit = ddmp.denoise((noisy, F), gt=(V, F), eval_every=5, **kw)
     assert all(np.isfinite(h["loss"]) for h in fit.history) and fit.history[-1]["loss"] < fit.history[0]["loss"]
     aad = [h["aad_deg"] for h in fit.history if "aad_deg" in h]
     assert aad[-1] < aad[0] and fit.metrics["parts"] == 3
     # the seams: faces within 3 rings of a part boundary, against the rest
-    cfg = load_config("cad", **{k: kw[k] for k in ("part_faces", "part_halo", "part_loss", "part_step")})
+    cfg = load_config("cad", **{k: kw[k] for k in ("part_faces", "part_halo", "part_loss", "part_step", "part_output")})
     state = ddmp.run.entry.build_fit(ddmp.Mesh(noisy, F), cfg, torch.device("cpu"))
     assert len(state.parts) == 3
     seam = seam_faces(state.parts, state.problem, 3)
@@ -192,6 +202,28 @@ def test_a_fit_on_parts_learns_resumes_bit_for_bit_and_its_seams_are_not_worse(r
         ddmp.denoise((noisy, F), checkpoint=ckpt, checkpoint_every=5, hooks=[StopAt(12)], **kw)
     resumed = ddmp.denoise((noisy, F), gt=(V, F), checkpoint=ckpt, **kw)
     assert resumed.metrics["resumed_at"] == [10] and np.array_equal(resumed.mesh.V, fit.mesh.V)
+
+
+@pytest.mark.parametrize("halo, exact", [(12, True), (2, False)])
+def test_with_fixed_batch_statistics_the_output_by_parts_is_the_whole_meshs(strip, halo, exact):
+    """``part_output: parts`` reads each node from its own part's pass: with fixed batch statistics
+    and a halo of the networks' depth that is the whole mesh's pass, on every vertex and face; with
+    a halo too thin it is not (the check can fail)."""
+    from ddmp.run.loop import output_by_parts, output_pass
+    noisy, F = strip
+    cfg = load_config("cad", seed=0, part_faces=-(-F.shape[0] // 3), part_halo=halo)
+    state = ddmp.run.entry.build_fit(ddmp.Mesh(noisy, F), cfg, torch.device("cpu"))
+    torch.manual_seed(1)
+    for net in state.model.nets().values():
+        for norm in net.norms:
+            norm.running_mean.normal_(0, 0.1)
+            norm.running_var.uniform_(0.5, 2.0)
+        net.eval()
+    (x_whole, n_whole), (x_parts, n_parts) = output_pass(state), output_by_parts(state)
+    assert len(state.parts) == 3 and all(len(part.faces) < len(F) for part in state.parts)
+    assert x_parts.shape == x_whole.shape and n_parts.shape == n_whole.shape
+    same = [torch.allclose(a, b, rtol=1e-5, atol=1e-6) for a, b in ((x_parts, x_whole), (n_parts, n_whole))]
+    assert same == [exact, exact]
 
 
 def test_a_summed_round_is_the_mean_of_its_parts_gradients(ring):

@@ -87,6 +87,8 @@ class Part:
     faces: torch.Tensor         # [n_f] the whole mesh's face of each of the part's
     own_vertices: torch.Tensor  # the whole mesh's ids of the vertices it owns
     own_faces: torch.Tensor     # ... and of its own faces
+    own_vertex_rows: torch.Tensor  # where they are among the part's (local ids), whatever rows its loss reads
+    own_face_rows: torch.Tensor
 
 
 def n_parts_for(n_faces: int, part_faces: int) -> int:
@@ -143,4 +145,4 @@ def _part(p: Problem, vertices: torch.Tensor, faces: torch.Tensor, own_v: np.nda
     sub = Problem(p.x_in[v], p.x_smooth[v], where[p.faces.cpu()[faces]].to(device), p.n_in[f], p.features[f],
                   _subgraph(p.vertex_graph.cpu(), vertices).to(device), _subgraph(p.face_graph.cpu(), faces).to(device),
                   vertex_rows=rows_v if own_loss else None, face_rows=rows_f if own_loss else None)
-    return Part(sub, v, f, v[rows_v], f[rows_f])
+    return Part(sub, v, f, v[rows_v], f[rows_f], rows_v, rows_f)

@@ -205,7 +205,7 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
     """One iteration (0-based ``iteration``): :func:`descend` on the whole mesh, then the
     learning-rate schedule. In the subgraph mode (``config.part_faces``) one iteration is a round:
     :func:`descend` on each part in a shuffled order, the schedule; the round's output is a forward
-    pass over the whole mesh without a graph (:func:`output_pass`), run when it is first read
+    pass without a graph (:func:`output_pass`: over the whole mesh, or part by part), run when it is first read
     (:meth:`Progress.defer`), or at once where the output average (``output_ema``) needs every round's.
 
     Returns the detached ``[1 + T]`` tensor ``(E, E_1, ..., E_T)`` on the device, in the order of
@@ -265,13 +265,36 @@ def descend(state: FitState, pairs: list, iteration: int) -> tuple:
 
 def output_pass(state: FitState) -> tuple:
     """Both networks' outputs on the whole mesh, without a graph, with the whole mesh's batch
-    statistics (as a full fit's forward pass has them); the running statistics are left as they are."""
+    statistics (as a full fit's forward pass has them); the running statistics are left as they are.
+    With ``part_output: parts`` (:func:`output_by_parts`), each part's own nodes from a pass over it."""
     p, m, run = state.problem, state.model, state.engine
+    if state.parts and state.config.part_output == "parts":
+        return output_by_parts(state)
     with torch.no_grad(), run.autocast():
         x_out = p.x_in if m.posnet is None else p.x_smooth + run.forward(m.posnet, m.z, p.vertex_graph.adj_t,
                                                                          update_stats=False).float()
         n_out = None if m.normnet is None else run.forward(m.normnet, p.features, p.face_graph.adj_t,
                                                            update_stats=False).float()
+    return x_out, n_out
+
+
+def output_by_parts(state: FitState) -> tuple:
+    """Both networks' outputs on the whole mesh, part by part: each part's own vertices and faces from a
+    pass over the part and its halo without a graph, with the part's own batch statistics (as its
+    step has them), so that no pass holds more than the largest part. Where two parts meet, their
+    statistics differ; the seams are the study's to score (``studies/subgraph``)."""
+    p, m, run = state.problem, state.model, state.engine
+    x_out = p.x_in if m.posnet is None else torch.empty_like(p.x_smooth)
+    n_out = None if m.normnet is None else torch.empty_like(p.n_in)
+    with torch.no_grad(), run.autocast():
+        for part in state.parts:
+            sub = part.problem
+            if m.posnet is not None:
+                d = run.forward(m.posnet, m.z[part.vertices], sub.vertex_graph.adj_t, update_stats=False)
+                x_out[part.own_vertices] = (sub.x_smooth + d.float())[part.own_vertex_rows]
+            if m.normnet is not None:
+                n = run.forward(m.normnet, sub.features, sub.face_graph.adj_t, update_stats=False)
+                n_out[part.own_faces] = n.float()[part.own_face_rows]
     return x_out, n_out
 
 

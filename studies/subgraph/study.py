@@ -322,11 +322,21 @@ def main(argv=None) -> int:
     co.add_argument("--out", type=Path, default=OUT)
     cs = sub.add_parser("cost", help="the cost model: time per round against faces, halos, bytes per step")
     cs.add_argument("--out", type=Path, default=OUT)
-    me = sub.add_parser("memory", help="the mode's peak memory with the whole-mesh output pass (results/memory.md)")
-    me.add_argument("--one", nargs=3, metavar=("MESH", "PART_FACES", "MODE"), help="one case, in this process")
+    me = sub.add_parser("memory", help="the mode's peak memory with either output pass (results/memory.md)")
+    me.add_argument("--one", nargs=4, metavar=("MESH", "PART_FACES", "MODE", "OUTPUT"),
+                    help="one case, in this process")
+    me.add_argument("--again", action="store_true", help="measure every case, not only those not yet in memory.json")
     me.add_argument("--rounds", type=int, default=2)
     me.add_argument("--threads", type=int, default=1)
     me.add_argument("--out", type=Path, default=OUT)
+    ou = sub.add_parser("output", help="a saved fit's output read whole and by parts (results/output.md)")
+    ou.add_argument("--mesh", default="grayloc-x4")
+    ou.add_argument("--variant", default="parts50k-own", choices=[v for v in VARIANTS if v != "full"])
+    ou.add_argument("--state", type=Path, nargs="+", required=True, help="saved fits (<variant>.resume.pt)")
+    ou.add_argument("--preset", default="non-cad-fast")
+    ou.add_argument("--results", type=Path, default=RESULTS)
+    ou.add_argument("--threads", type=int, default=1)
+    ou.add_argument("--out", type=Path, default=OUT)
     col = sub.add_parser("collect", help="the table and the plots from the fits")
     col.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
@@ -363,11 +373,18 @@ def main(argv=None) -> int:
         from . import memory
         set_threads(args.threads)
         if args.one:
-            mesh, part_faces, mode = args.one
-            print(json.dumps(memory.measure(mesh, int(part_faces), mode, args.rounds, args.out)))
+            mesh, part_faces, mode, output = args.one
+            print(json.dumps(memory.measure(mesh, int(part_faces), mode, output, args.rounds, args.out)))
             return 0
-        write_text_atomic(args.out / "memory.md", memory.run_all(args.rounds, args.out, args.threads))
+        write_text_atomic(args.out / "memory.md", memory.run_all(args.rounds, args.out, args.threads, args.again))
         print(args.out / "memory.md")
+        return 0
+    if args.command == "output":
+        from ddmp.runtime import set_threads
+
+        from . import output
+        set_threads(args.threads)
+        print(output.run(args.mesh, args.variant, args.state, args.out, args.preset, args.results))
         return 0
     if args.command == "coarse":
         from ddmp.runtime import set_threads

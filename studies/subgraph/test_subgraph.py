@@ -138,3 +138,35 @@ def test_a_study_fit_killed_part_way_continues_from_its_last_sample_to_the_same_
         # the same fit, bit for bit: every sample's AAD and loss, before the kill and after it
         assert [(s["iteration"], s["aad_deg"], s["loss"]) for s in again["samples"]] == \
                [(s["iteration"], s["aad_deg"], s["loss"]) for s in whole["samples"]]
+
+
+def test_a_saved_fit_on_parts_is_read_whole_and_by_parts(results, out, data, monkeypatch):
+    import pytest
+
+    import ddmp.run.loop as loop
+    # a thin halo, so that a part of twelve is not all of it
+    monkeypatch.setitem(subgraph.VARIANTS, "parts2-own-12", {**subgraph.VARIANTS["parts2-own"], "part_halo": 2,
+                                                             "iterations": 12})
+    real = loop.fit
+
+    def killed_at_7(state, hooks=()):
+        def kill(iteration, record, st):
+            if iteration == 7:
+                raise KeyboardInterrupt
+        return real(state, [*hooks, kill])
+    monkeypatch.setattr(loop, "fit", killed_at_7)
+    with pytest.raises(KeyboardInterrupt):
+        subgraph.fit_variant("twelve", "parts2-own-12", "cad", 0, out, results)
+    monkeypatch.setattr(loop, "fit", real)
+    saved = out / "small" / "twelve" / "parts2-own-12.resume.pt"
+    assert subgraph.main(["output", "--mesh", "twelve", "--variant", "parts2-own-12", "--state", str(saved),
+                          "--preset", "cad", "--out", str(out), "--results", str(results)]) == 0
+    (r,) = json.loads((out / "output.json").read_text())
+    assert r["round"] == 5 and r["parts"] == 2 and r["seam_faces"] > 0
+    # the same weights read two ways: each part's own batch statistics are not the whole mesh's
+    assert r["whole_aad_deg"] > 0 and r["parts_aad_deg"] > 0 and r["whole_aad_deg"] != r["parts_aad_deg"]
+    assert "| twelve | parts2-own-12 | 5 | 2 |" in (out / "output.md").read_text()
+    # a full fit has no parts to read
+    with pytest.raises(SystemExit, match="full fit"):
+        subgraph.main(["output", "--mesh", "twelve", "--variant", "half-width", "--state", str(saved),
+                       "--preset", "cad", "--out", str(out), "--results", str(results)])
