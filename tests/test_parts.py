@@ -197,6 +197,9 @@ def test_a_fit_on_parts_learns_resumes_bit_for_bit_and_its_seams_are_not_worse(r
     assert err[seam].mean() < 1.5 * err[~seam].mean(), (err[seam].mean(), err[~seam].mean())
     if part_loss == "part":             # the loss on all of a part's nodes: its rows are all of them
         assert all(part.problem.vertex_rows is None for part in state.parts)
+    # read by parts, no pass runs on the whole graphs: only their edges are kept
+    kept = {"adj_t", "mean_t"} & set(state.problem.vertex_graph.keys() + state.problem.face_graph.keys())
+    assert kept == (set() if part_output == "parts" else {"adj_t", "mean_t"})
     ckpt = tmp_path / "c.pt"
     with pytest.raises(KeyboardInterrupt):
         ddmp.denoise((noisy, F), checkpoint=ckpt, checkpoint_every=5, hooks=[StopAt(12)], **kw)
@@ -295,20 +298,25 @@ def test_a_fit_on_parts_recomputes_its_activations_to_the_bit(ring, part_step):
     assert rounded.history[-1]["loss"] < rounded.history[0]["loss"] and not np.array_equal(rounded.mesh.V, kept.mesh.V)
 
 
-def test_the_memory_check_of_a_fit_on_parts_counts_its_largest_part_and_the_whole_mesh(ring, monkeypatch):
+@pytest.mark.parametrize("part_output", ["whole", "parts"])
+def test_the_memory_check_of_a_fit_on_parts_counts_its_largest_part_and_the_whole_mesh(ring, monkeypatch,
+                                                                                       part_output):
     import ddmp.accel.footprint as footprint
     from ddmp.errors import InputError
     noisy, F, _ = ring
-    kw = dict(preset="cad", iterations=1, seed=0, part_faces=F.shape[0] // 2, part_halo=1)
+    kw = dict(preset="cad", iterations=1, seed=0, part_faces=F.shape[0] // 2, part_halo=1, part_output=part_output)
     sizes = []
     real = footprint.check_memory
     monkeypatch.setattr(footprint, "check_memory", lambda *a: sizes.append(a) or real(*a))
     monkeypatch.setattr(footprint, "available_memory_bytes", lambda: 1e15)
     ddmp.denoise((noisy, F), **kw)
-    (_, largest, _, _, whole), = sizes                     # one check, after the parts are cut
-    assert F.shape[0] // 2 < largest < F.shape[0] and whole == F.shape[0]
-    part_only, per_face = footprint.estimated_peak_bytes(largest), footprint.WHOLE_MESH_PER_FACE
-    assert per_face > 0 and footprint.estimated_peak_bytes(largest, whole_faces=whole) == part_only + per_face * whole
+    (_, largest, _, _, whole, output), = sizes            # one check, after the parts are cut
+    assert F.shape[0] // 2 < largest < F.shape[0] and whole == F.shape[0] and output == part_output
+    part_only, per_face = footprint.estimated_peak_bytes(largest), footprint.WHOLE_MESH_PER_FACE[part_output]
+    assert per_face > 0 and footprint.estimated_peak_bytes(largest, whole_faces=whole, part_output=part_output) \
+        == part_only + per_face * whole
+    # the pass by parts holds less of the whole mesh than the pass over it
+    assert footprint.WHOLE_MESH_PER_FACE["parts"] < footprint.WHOLE_MESH_PER_FACE["whole"]
     # memory for the largest part's step but not for the whole mesh's share: refused, in one line
     monkeypatch.setattr(footprint, "available_memory_bytes", lambda: part_only + per_face * whole / 2)
     with pytest.raises(InputError, match=rf"{F.shape[0]:,} faces in parts of up to {largest:,} need about"):

@@ -214,12 +214,14 @@ class Engine:
         return out
 
     # ---- the rest of the machinery, for the fit
-    def check_memory(self, name: str, n_faces: int, whole_faces: int = 0) -> None:
+    def check_memory(self, name: str, n_faces: int, whole_faces: int = 0, part_output: str = "whole") -> None:
         """On the CPU, refuse a fit whose expected peak (:func:`ddmp.accel.footprint.estimated_peak_bytes`)
         passes what is available, with the low-memory mode's estimate (:class:`ddmp.errors.InputError`).
-        In the subgraph mode ``n_faces`` is the largest part's with its halo, ``whole_faces`` the mesh's."""
+        In the subgraph mode ``n_faces`` is the largest part's with its halo, ``whole_faces`` the mesh's,
+        ``part_output`` how a round's output is read (``config.part_output``)."""
         if self.device.type == "cpu":
-            footprint.check_memory(name, n_faces, self.recompute is not None, self.saved_precision, whole_faces)
+            footprint.check_memory(name, n_faces, self.recompute is not None, self.saved_precision, whole_faces,
+                                   part_output)
 
     @contextlib.contextmanager
     def fitting(self):

@@ -15,11 +15,13 @@ from ..errors import InputError
 MEMORY_BASE = 0.6e9
 MEMORY_PER_FACE = {"default": 45e3, "low_memory": 18e3, "low_memory_16bit": 11.5e3}
 #: In the subgraph mode (``part_faces``) a step holds the largest part with its halo (the model
-#: above); the whole mesh's inputs, its set-up and each round's output pass (a forward pass over the
-#: whole mesh without a graph) add about this much per face of the whole mesh: 2.5-6.7 KB over the
-#: default mode's estimate, 9.6 KB over the low-memory mode's, at 68k-274k faces
-#: (studies/subgraph/results/memory.md), the largest rounded up.
-WHOLE_MESH_PER_FACE = 10e3
+#: above); the whole mesh's inputs, its set-up and each round's output pass add about this much per
+#: face of the whole mesh, by ``part_output`` (studies/subgraph/results/memory.md, the largest
+#: rounded up). whole: the pass over the whole mesh, 2.5-6.7 KB over the default mode's estimate and
+#: 9.6 KB over the low-memory mode's at 68k-274k faces; parts: one pass per part, the whole mesh's
+#: inputs and parts alone, -0.2 KB over the default mode's estimate at 274k faces and 1.8-3.2 KB
+#: over the low-memory mode's at 274k-1.1M.
+WHOLE_MESH_PER_FACE = {"whole": 10e3, "parts": 3.5e3}
 
 
 def memory_mode(recompute: bool, saved_precision: str) -> str:
@@ -29,12 +31,12 @@ def memory_mode(recompute: bool, saved_precision: str) -> str:
 
 
 def estimated_peak_bytes(n_faces: int, recompute: bool = False, saved_precision: str = "fp32",
-                         whole_faces: int = 0) -> float:
+                         whole_faces: int = 0, part_output: str = "whole") -> float:
     """What a CPU fit of ``n_faces`` faces is expected to hold at its peak (see ``MEMORY_PER_FACE``);
-    in the subgraph mode ``n_faces`` is the largest part's with its halo and ``whole_faces`` the
-    mesh's (see ``WHOLE_MESH_PER_FACE``)."""
+    in the subgraph mode ``n_faces`` is the largest part's with its halo, ``whole_faces`` the
+    mesh's and ``part_output`` the config's (see ``WHOLE_MESH_PER_FACE``)."""
     return (MEMORY_BASE + MEMORY_PER_FACE[memory_mode(recompute, saved_precision)] * n_faces
-            + WHOLE_MESH_PER_FACE * whole_faces)
+            + WHOLE_MESH_PER_FACE[part_output] * whole_faces)
 
 
 def available_memory_bytes(meminfo: str = "/proc/meminfo", cgroup: str = "/sys/fs/cgroup") -> Optional[float]:
@@ -60,17 +62,18 @@ def available_memory_bytes(meminfo: str = "/proc/meminfo", cgroup: str = "/sys/f
     return min(found) if found else None
 
 
-def check_memory(name: str, n_faces: int, recompute: bool, saved_precision: str, whole_faces: int = 0) -> None:
+def check_memory(name: str, n_faces: int, recompute: bool, saved_precision: str, whole_faces: int = 0,
+                 part_output: str = "whole") -> None:
     """Refuse a CPU fit that cannot fit in the memory left, before it is killed for it part-way
     (the kernel's out-of-memory kill ends a process with no message). In the subgraph mode
     ``n_faces`` is the largest part's with its halo and ``whole_faces`` the mesh's."""
     available = available_memory_bytes()
-    need = estimated_peak_bytes(n_faces, recompute, saved_precision, whole_faces)
+    need = estimated_peak_bytes(n_faces, recompute, saved_precision, whole_faces, part_output)
     if available is None or need <= available:
         return
     gb = 1e9
     if not recompute:
-        low = estimated_peak_bytes(n_faces, True, "bf16", whole_faces)
+        low = estimated_peak_bytes(n_faces, True, "bf16", whole_faces, part_output)
         hint = f"--low-memory needs about {low / gb:.1f} GB"
     else:
         hint = "this is the low-memory mode already: the mesh needs a machine with more memory"

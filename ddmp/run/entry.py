@@ -74,8 +74,8 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
 
     setup_start = time.perf_counter()
     state = build_fit(mesh, cfg, device, repair, engine)
-    if memory_check and state.parts:        # a step holds one part and its halo; a round's output, the whole mesh
-        engine.check_memory(mesh.name, max(len(part.faces) for part in state.parts), mesh.n_faces)
+    if memory_check and state.parts:        # a step holds one part and its halo; the output pass, the mesh or a part
+        engine.check_memory(mesh.name, max(len(part.faces) for part in state.parts), mesh.n_faces, cfg.part_output)
     if checkpoint is not None and Path(checkpoint).is_file():
         state.load_state_dict(read_checkpoint(checkpoint, device), source=f"checkpoint {checkpoint}")
     setup_s = time.perf_counter() - setup_start

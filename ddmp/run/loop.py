@@ -16,10 +16,11 @@ Read top to bottom:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Optional, Sequence
 
 import torch
+from torch_geometric.data import Data
 
 from ..accel import Engine
 from ..config import STOP_SAMPLE, Config
@@ -179,7 +180,14 @@ def build_state(p: Problem, cfg: Config, frame, engine: Optional[Engine] = None)
     engine.keep_apart(nets)
     n_parts = n_parts_for(p.faces.shape[0], cfg.part_faces)
     parts = make_parts(p, n_parts, cfg.part_halo, cfg.part_loss == "own", cfg.part_spread) if n_parts > 1 else None
+    if parts and cfg.part_output == "parts":
+        # no pass runs on the whole graphs, so their operators go (0.2 GB at 1M faces); the edges stay
+        p = replace(p, vertex_graph=_edges_only(p.vertex_graph), face_graph=_edges_only(p.face_graph))
     return FitState(cfg, p, frame, model, engine, Progress(x_out=p.x_in), Provenance.here(device), parts)
+
+
+def _edges_only(graph: Data) -> Data:
+    return Data(edge_index=graph.edge_index, num_nodes=graph.num_nodes)
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):

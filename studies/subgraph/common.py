@@ -6,9 +6,10 @@ from pathlib import Path
 
 from experiments import rows
 
-#: the meshes made for the study: name -> (the Table mesh whose ground truth is subdivided once by
-#: Loop's rule, 4 times the faces; Gaussian noise in mean edge lengths of the subdivided mesh)
-MADE = {"grayloc-x4": ("grayloc", 0.2)}
+#: the meshes made for the study: name -> (the Table mesh whose ground truth is subdivided by Loop's
+#: rule, each time 4 times the faces; Gaussian noise in mean edge lengths of the subdivided mesh;
+#: how many times it is subdivided, 1 where not given)
+MADE = {"grayloc-x4": ("grayloc", 0.2), "grayloc-x16": ("grayloc", 0.2, 2)}
 SEED = 0
 
 
@@ -31,11 +32,13 @@ def inputs(mesh: str, results: Path, made: Path) -> tuple:
     from ddmp.io.meshfile import load, save
     from ddmp.mesh import Mesh
     from ddmp.noise import add_noise
-    source, level = MADE[mesh]
+    source, level, times = (*MADE[mesh], 1)[:3]
     gt_path, noisy_path = made / f"{mesh}_gt.obj", made / f"{mesh}_noise.obj"
     if not noisy_path.is_file():
         base = load(find_mesh(source, "gt"))
-        V, F = igl.loop(np.asarray(base.V, dtype=np.float64), np.asarray(base.F, dtype=np.int64))
+        V, F = np.asarray(base.V, dtype=np.float64), np.asarray(base.F, dtype=np.int64)
+        for _ in range(times):
+            V, F = igl.loop(V, F)
         made.mkdir(parents=True, exist_ok=True)
         save(gt_path, V, F)
         save(noisy_path, add_noise(V, F, level, "gaussian", SEED), F)
