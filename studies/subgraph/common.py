@@ -1,9 +1,10 @@
-"""What the study's commands share: the mesh's Table row (or a mesh made larger), a curve read at a
-wall time."""
+"""What the study's commands share: its variants, the mesh's Table row (or a mesh made larger), a
+curve read at a wall time."""
 from __future__ import annotations
 
 from pathlib import Path
 
+from ddmp.config import WIDTHS
 from experiments import rows
 
 #: the meshes made for the study: name -> (the Table mesh whose ground truth is subdivided by Loop's
@@ -11,6 +12,36 @@ from experiments import rows
 #: how many times it is subdivided, 1 where not given)
 MADE = {"grayloc-x4": ("grayloc", 0.2), "grayloc-x16": ("grayloc", 0.2, 2)}
 SEED = 0
+
+#: the variants: config overrides on the preset (part_faces as a fraction of the mesh's faces)
+VARIANTS = {
+    "full": {},
+    "parts2-own": {"parts": 2, "part_loss": "own"},
+    "parts2-part": {"parts": 2, "part_loss": "part"},
+    "parts4-own": {"parts": 4, "part_loss": "own"},
+    "parts4-part": {"parts": 4, "part_loss": "part"},
+    "parts4-own-halo4": {"parts": 4, "part_loss": "own", "part_halo": 4},
+    "parts2-spread8-own-halo4": {"parts": 2, "part_loss": "own", "part_halo": 4, "part_spread": 8},
+    "parts4-spread8-own-halo4": {"parts": 4, "part_loss": "own", "part_halo": 4, "part_spread": 8},
+    "parts4-spread8-part-halo2": {"parts": 4, "part_loss": "part", "part_halo": 2, "part_spread": 8},
+    # one Adam step a round on the mean of the parts' gradients: a data-parallel step, on one machine
+    "parts2-sum": {"parts": 2, "part_loss": "own", "part_step": "sum"},
+    "parts4-sum": {"parts": 4, "part_loss": "own", "part_step": "sum"},
+    # the whole mesh each step, with networks of half the official widths (not a part mode: its cheaper step)
+    "half-width": {"widths": tuple(w // 2 for w in WIDTHS)},
+    # parts of a fixed size, for the large meshes (the halo is 12-14 % of a part from about 30k faces)
+    "parts50k-own": {"part_faces": 50_000, "part_loss": "own"},
+}
+
+
+def settings_for(variant: str, n_faces: int) -> dict:
+    """:data:`VARIANTS`' overrides of ``variant`` for a mesh of ``n_faces``: ``parts: k`` made into
+    the ``part_faces`` that cut it into ``k`` parts."""
+    settings = dict(VARIANTS[variant])
+    parts = settings.pop("parts", 0)
+    if parts:
+        settings["part_faces"] = -(-n_faces // parts)
+    return settings
 
 
 def row(mesh: str) -> dict:

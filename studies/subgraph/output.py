@@ -20,7 +20,7 @@ from pathlib import Path
 from ddmp.io.files import markdown_table, write_text_atomic
 from experiments.common import RESULTS
 
-from .common import inputs
+from .common import inputs, settings_for
 
 
 def compare(mesh: str, variant: str, states: list, out: Path, preset: str = "non-cad-fast",
@@ -36,11 +36,8 @@ def compare(mesh: str, variant: str, states: list, out: Path, preset: str = "non
     from ddmp.run.loop import output_by_parts, output_pass
     from ddmp.runtime import cpu_model
 
-    from .study import VARIANTS
     noisy, gt = inputs(mesh, results, out / "large" / "inputs")
-    settings = dict(VARIANTS[variant])
-    if settings.get("parts"):                             # as the study's fits read it (study.fit_variant)
-        settings["part_faces"] = -(-noisy.n_faces // settings.pop("parts"))
+    settings = settings_for(variant, noisy.n_faces)
     state = build_fit(Mesh(noisy.V, noisy.F, mesh), load_config(preset, precision="fp32", seed=0, **settings),
                       torch.device("cpu"))
     if not state.parts:

@@ -20,35 +20,15 @@ import os
 import time
 from pathlib import Path
 
-from ddmp.config import WIDTHS
 from ddmp.io.files import markdown_table, write_text_atomic
 from experiments.common import RESULTS
 
-from .common import at, inputs, peak_rss_bytes
+from .common import VARIANTS, at, inputs, peak_rss_bytes, settings_for
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
 #: iterations (rounds) between two scores of the output
 SAMPLE = 5
-#: the variants: config overrides on the preset (part_faces as a fraction of the mesh's faces)
-VARIANTS = {
-    "full": {},
-    "parts2-own": {"parts": 2, "part_loss": "own"},
-    "parts2-part": {"parts": 2, "part_loss": "part"},
-    "parts4-own": {"parts": 4, "part_loss": "own"},
-    "parts4-part": {"parts": 4, "part_loss": "part"},
-    "parts4-own-halo4": {"parts": 4, "part_loss": "own", "part_halo": 4},
-    "parts2-spread8-own-halo4": {"parts": 2, "part_loss": "own", "part_halo": 4, "part_spread": 8},
-    "parts4-spread8-own-halo4": {"parts": 4, "part_loss": "own", "part_halo": 4, "part_spread": 8},
-    "parts4-spread8-part-halo2": {"parts": 4, "part_loss": "part", "part_halo": 2, "part_spread": 8},
-    # one Adam step a round on the mean of the parts' gradients: a data-parallel step, on one machine
-    "parts2-sum": {"parts": 2, "part_loss": "own", "part_step": "sum"},
-    "parts4-sum": {"parts": 4, "part_loss": "own", "part_step": "sum"},
-    # the whole mesh each step, with networks of half the official widths (not a part mode: its cheaper step)
-    "half-width": {"widths": tuple(w // 2 for w in WIDTHS)},
-    # parts of a fixed size, for the large meshes (the halo is 12-14 % of a part from about 30k faces)
-    "parts50k-own": {"part_faces": 50_000, "part_loss": "own"},
-}
 #: the wall times (s) the tables read the curves at: the small meshes', the large ones'
 AT = (60, 120, 240, 480, 600, 900)
 AT_LARGE = (600, 1200, 1800, 2400, 3000, 3600)
@@ -108,10 +88,7 @@ def fit_variant(mesh: str, variant: str, preset: str, budget: float, out: Path, 
     from ddmp.run.loop import fit
     from ddmp.runtime import cpu_model
     noisy, gt = inputs(mesh, results, out / "large" / "inputs")
-    settings = dict(VARIANTS[variant])
-    parts = settings.pop("parts", 0)
-    if parts:
-        settings["part_faces"] = -(-noisy.n_faces // parts)
+    settings = settings_for(variant, noisy.n_faces)
     cfg = load_config(preset, precision="fp32", seed=0, **settings)
     load = os.getloadavg()
     start = time.perf_counter()

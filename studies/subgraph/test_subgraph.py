@@ -110,6 +110,16 @@ def test_a_clock_without_a_budget_never_stops_the_fit(monkeypatch):
     raise AssertionError("a budgeted clock did not stop the fit")
 
 
+def _killed_at(iteration: int, fit):
+    """``fit`` (ddmp.run.loop.fit) that is interrupted after ``iteration``, as a killed process is."""
+    def killed(state, hooks=()):
+        def kill(it, record, st):
+            if it == iteration:
+                raise KeyboardInterrupt
+        return fit(state, [*hooks, kill])
+    return killed
+
+
 def test_a_study_fit_killed_part_way_continues_from_its_last_sample_to_the_same_curve(results, out, data,
                                                                                       monkeypatch):
     import pytest
@@ -118,12 +128,7 @@ def test_a_study_fit_killed_part_way_continues_from_its_last_sample_to_the_same_
     for name in ("full", "parts2-own"):
         monkeypatch.setitem(subgraph.VARIANTS, f"{name}-12", {**subgraph.VARIANTS[name], "iterations": 12})
     real = loop.fit
-
-    def killed_at_7(state, hooks=()):
-        def kill(iteration, record, st):
-            if iteration == 7:
-                raise KeyboardInterrupt
-        return real(state, [*hooks, kill])
+    killed_at_7 = _killed_at(7, real)
     for variant in ("full-12", "parts2-own-12"):
         whole = subgraph.fit_variant("twelve", variant, "cad", 0, out / "whole", results)
         monkeypatch.setattr(loop, "fit", killed_at_7)
@@ -148,13 +153,7 @@ def test_a_saved_fit_on_parts_is_read_whole_and_by_parts(results, out, data, mon
     monkeypatch.setitem(subgraph.VARIANTS, "parts2-own-12", {**subgraph.VARIANTS["parts2-own"], "part_halo": 2,
                                                              "iterations": 12})
     real = loop.fit
-
-    def killed_at_7(state, hooks=()):
-        def kill(iteration, record, st):
-            if iteration == 7:
-                raise KeyboardInterrupt
-        return real(state, [*hooks, kill])
-    monkeypatch.setattr(loop, "fit", killed_at_7)
+    monkeypatch.setattr(loop, "fit", _killed_at(7, real))
     with pytest.raises(KeyboardInterrupt):
         subgraph.fit_variant("twelve", "parts2-own-12", "cad", 0, out, results)
     monkeypatch.setattr(loop, "fit", real)
