@@ -55,6 +55,7 @@ BnfSource = Literal["normnet", "posnet"]
 PartLoss = Literal["own", "part"]
 PartStep = Literal["each", "sum"]
 PartOutput = Literal["whole", "parts"]
+HoldoutNormals = Literal["dropped", "filled"]
 StopRule = Literal["off", "loss", "movement", "whiteness", "validation"]
 
 #: the weight fields (``k_<name>``) of error terms registered from outside the paper's five, with
@@ -145,6 +146,9 @@ class Config:
     # once that error's minimum is stop_window iterations old, and returns the output of the minimum
     holdout: Annotated[float, Bounds(0, high=0.5)] = 0.0
     holdout_rings: Count = 0
+    # the faces that use a held-out vertex: out of E_nrm (dropped), or in it with the normal of the
+    # filled positions as their target (filled; it reads no held-out value)
+    holdout_normals: HoldoutNormals = "dropped"
     # the subgraph mode (ddmp.method.parts): each iteration a round of steps, one per part of about
     # part_faces faces with a halo of part_halo rings. 0, or at least the mesh's faces: the whole mesh
     part_faces: Count = 0
@@ -263,8 +267,8 @@ GROUPS = {
               "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
     "method": ("architecture", "bnf_target_grad", "bnf_source"),
     "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol",
-                 "holdout", "holdout_rings", "part_faces", "part_halo", "part_loss", "part_spread", "part_step",
-                 "part_output"),
+                 "holdout", "holdout_rings", "holdout_normals", "part_faces", "part_halo", "part_loss", "part_spread",
+                 "part_step", "part_output"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
 }

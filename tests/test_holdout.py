@@ -59,13 +59,13 @@ def test_the_held_out_error_is_the_mean_squared_distance_on_the_scored_vertices(
     assert p.face_data_rows.tolist() == [k for k, u in enumerate(uses) if not u]
 
 
-@pytest.mark.parametrize("fraction", [0.1, 0.0])
-def test_a_held_out_vertex_is_unseen_perturb_it_and_the_first_steps_are_unchanged(ring, fraction):
+@pytest.mark.parametrize("fraction, normals", [(0.1, "dropped"), (0.1, "filled"), (0.0, "dropped")])
+def test_a_held_out_vertex_is_unseen_perturb_it_and_the_first_steps_are_unchanged(ring, fraction, normals):
     """With the base S(x_in) held fixed, no term and no network input reads the held-out noisy
     positions: moving them leaves the first steps bit for bit as they were. Without a hold-out the
     same move changes the first loss (so the test can fail)."""
     noisy, F, _ = ring
-    cfg = load_config("cad", iterations=5, seed=0, holdout=0.1)
+    cfg = load_config("cad", iterations=5, seed=0, holdout=0.1, holdout_normals=normals)
     base = problem(noisy, F, cfg)
     held = hold_out(base, 0.1, cfg.seed).holdout
     x2 = base.x_in.clone()
@@ -84,6 +84,19 @@ def test_a_held_out_vertex_is_unseen_perturb_it_and_the_first_steps_are_unchange
         assert losses[0][:3] == losses[1][:3] and torch.equal(losses[0][3], losses[1][3])
     else:
         assert losses[0][0] != losses[1][0]
+
+
+def test_filled_normals_keep_every_face_with_the_filled_positions_normal_where_it_uses_a_held_out_vertex(ring):
+    noisy, F, _ = ring
+    base = problem(noisy, F, load_config("cad"))
+    dropped, filled = (hold_out(base, 0.1, seed=0, normals=n) for n in ("dropped", "filled"))
+    assert filled.face_data_rows is None and torch.equal(filled.holdout, dropped.holdout)
+    touched = torch.ones(len(F), dtype=torch.bool)
+    touched[dropped.face_data_rows] = False
+    assert 0 < touched.sum() < len(F)
+    assert torch.equal(filled.n_in[~touched], base.n_in[~touched])          # the noisy normals, where unread
+    assert torch.equal(filled.n_in, filled.features[:, 3:6])                 # NormNet's input normals
+    assert (filled.n_in[touched] - base.n_in[touched]).norm(dim=1).min() > 0
 
 
 def test_the_validation_stop_returns_the_sample_of_least_held_out_error(ring):

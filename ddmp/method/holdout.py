@@ -7,7 +7,8 @@ reads the noisy positions:
 
 * E_pos (Eq. 3) is taken over the other vertices;
 * E_nrm (Eq. 6) over the faces that use none of the held-out vertices (their noisy normals read
-  the held-out positions);
+  the held-out positions), or with ``holdout_normals: filled`` over all faces, those that use one
+  with the normal of the filled positions (below) as their target;
 * NormNet's input (centroid, normal, area) is computed from the positions with each held-out
   vertex replaced by the mean of its neighbours (harmonic for discs, :func:`filled`), so that its
   noise cannot reach PosNet through NormNet and E_con.
@@ -89,10 +90,11 @@ def own_share(problem: Problem, vertices: torch.Tensor, smooth) -> float:
     return float(((smooth(moved) - smooth(x))[vertices, 0] / step).mean())
 
 
-def hold_out(p: Problem, fraction: float, seed: int, rings: int = 0) -> Problem:
+def hold_out(p: Problem, fraction: float, seed: int, rings: int = 0, normals: str = "dropped") -> Problem:
     """``p`` with a held-out set (the module's docstring): its ``holdout`` (the scored vertices),
     ``vertex_data_rows`` / ``face_data_rows`` (the vertices and faces whose noisy data the loss
-    reads) and NormNet's ``features`` from the filled positions."""
+    reads) and NormNet's ``features`` from the filled positions. ``normals="filled"``: every face
+    stays in E_nrm, the faces that use a held-out vertex with ``n_in`` from the filled positions."""
     n_v, device = p.x_in.shape[0], p.x_in.device
     centres = spread_centres(p.vertex_graph.edge_index, n_v, fraction, seed, rings)
     A = graphs.pattern(p.vertex_graph.edge_index, n_v)
@@ -103,10 +105,11 @@ def hold_out(p: Problem, fraction: float, seed: int, rings: int = 0) -> Problem:
     F = p.faces
     touched = held[F].any(dim=1)
     x_fill = filled(p.x_in, held, p.vertex_graph.mean_t, sweeps=1 if rings == 0 else 4 * (rings + 1) ** 2)
-    features = torch.cat([face_centroids(x_fill, F), face_normals(x_fill, F), face_areas(x_fill, F)[:, None]], dim=1)
+    n_fill = face_normals(x_fill, F)              # the untouched faces' are their noisy normals
+    features = torch.cat([face_centroids(x_fill, F), n_fill, face_areas(x_fill, F)[:, None]], dim=1)
+    faces = dict(n_in=n_fill) if normals == "filled" else dict(face_data_rows=torch.nonzero(~touched).squeeze(1))
     return dataclasses.replace(p, features=features, holdout=torch.from_numpy(scored).to(device),
-                               vertex_data_rows=torch.nonzero(~held).squeeze(1),
-                               face_data_rows=torch.nonzero(~touched).squeeze(1))
+                               vertex_data_rows=torch.nonzero(~held).squeeze(1), **faces)
 
 
 def holdout_error(x: torch.Tensor, p: Problem) -> Optional[float]:

@@ -166,7 +166,7 @@ def build_state(p: Problem, cfg: Config, frame, engine: Optional[Engine] = None)
     reproducible: the networks' initial weights come from the global generator.
     """
     if cfg.holdout:
-        p = hold_out(p, cfg.holdout, cfg.seed, cfg.holdout_rings)
+        p = hold_out(p, cfg.holdout, cfg.seed, cfg.holdout_rings, cfg.holdout_normals)
     device, build = p.x_in.device, builder(cfg.architecture)
     posnet = build("posnet", cfg.code_dim, cfg).to(device) if cfg.networks != "normnet" else None
     normnet = build("normnet", p.features.shape[1], cfg).to(device) if cfg.networks != "posnet" else None

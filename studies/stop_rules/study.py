@@ -317,6 +317,8 @@ def main(argv=None) -> int:
     ap.add_argument("--holdout", type=float, nargs="+", default=[0.0, 0.05],
                     help="validation: the hold-out fractions to fit each held-out mesh with (0: none)")
     ap.add_argument("--holdout-rings", type=int, default=0, help="correlated: the hold-out discs' rings")
+    ap.add_argument("--holdout-normals", choices=("dropped", "filled"), default="dropped",
+                    help="validation: holdout_normals, what E_nrm does with the faces that use a held-out vertex")
     ap.add_argument("--seeds", type=int, nargs="+", default=[heldout.SEED],
                     help="validation: the seeds (networks and hold-out draw) to fit each with")
     args = apply_run_args(add_run_args(shared.add_out_arg(ap, OUT)).parse_args(argv))
@@ -340,7 +342,8 @@ def main(argv=None) -> int:
         for name in [n for n in heldout.HELDOUT if args.only is None or n in args.only]:
             for seed in args.seeds:
                 for fraction in args.holdout:
-                    code = validation.fit(name, args.out, fraction, args.threads, args.quiet, seed)
+                    code = validation.fit(name, args.out, fraction, args.threads, args.quiet, seed,
+                                          args.holdout_normals)
                     if code:
                         return code
     if args.stage == "correlated":

@@ -238,12 +238,16 @@ def test_the_validation_rule_replayed_stops_a_window_past_its_least_sample_and_r
     assert stop == 200 and best["iteration"] == 60
 
 
-def test_validation_folders_name_their_fraction_and_seed():
+def test_validation_folders_name_their_fraction_seed_and_normals():
     from pathlib import Path
 
     from studies.stop_rules.validation import folder_of, parse
-    for fraction, seed in ((0, 0), (0.05, 0), (0.025, 3), (0, 12)):
-        assert parse(folder_of(Path("/r"), "nicolo-15k", fraction, seed)) == ("nicolo-15k", fraction, seed)
+    for fraction, seed, normals in ((0, 0, "dropped"), (0.05, 0, "dropped"), (0.025, 3, "dropped"), (0, 12, "dropped"),
+                                    (0.05, 0, "filled"), (0.02, 1, "filled")):
+        folder = folder_of(Path("/r"), "nicolo-15k", fraction, seed, normals)
+        assert parse(folder) == ("nicolo-15k", fraction, seed, normals)
+    # without a hold-out there is nothing to fill: the one fit without one
+    assert folder_of(Path("/r"), "nicolo-15k", 0, 0, "filled") == folder_of(Path("/r"), "nicolo-15k", 0, 0)
 
 
 def test_correlated_noise_fits_calibrate_and_hold_out_discs(results, out, data, monkeypatch):

@@ -29,19 +29,24 @@ from .rules import PRESET
 WINDOWS = (50, 100, 200)
 
 
-def folder_of(out: Path, name: str, fraction: float, seed: int = heldout.SEED) -> Path:
-    return out / "validation" / (f"{name}-h{fraction:g}" + (f"-s{seed}" if seed != heldout.SEED else ""))
+def folder_of(out: Path, name: str, fraction: float, seed: int = heldout.SEED, normals: str = "dropped") -> Path:
+    return out / "validation" / (f"{name}-h{fraction:g}" + ("-filled" if fraction and normals == "filled" else "")
+                                 + (f"-s{seed}" if seed != heldout.SEED else ""))
 
 
-def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False, seed: int = heldout.SEED) -> int:
-    """One fit of held-out mesh ``name`` with a hold-out of ``fraction`` (0: none) and ``seed``,
-    resumed from its checkpoint where one is there, reused where finished; the exit status."""
-    folder = folder_of(out, name, fraction, seed)
+def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False, seed: int = heldout.SEED,
+        normals: str = "dropped") -> int:
+    """One fit of held-out mesh ``name`` with a hold-out of ``fraction`` (0: none), ``seed`` and
+    ``holdout_normals: normals``, resumed from its checkpoint where one is there, reused where
+    finished; the exit status."""
+    folder = folder_of(out, name, fraction, seed, normals)
     if finished(folder) is not None:
         return 0
     noisy, gt = heldout.make_input(name, out)
-    config = out / "validation" / "configs" / f"h{fraction:g}.yaml"
-    write_text_atomic(config, f"base: {PRESET}\nholdout: {fraction:g}\nprecision: fp32\n")
+    filled = fraction and normals == "filled"
+    config = out / "validation" / "configs" / (f"h{fraction:g}" + "-filled" * bool(filled) + ".yaml")
+    write_text_atomic(config, f"base: {PRESET}\nholdout: {fraction:g}\n" + "holdout_normals: filled\n" * bool(filled)
+                      + "precision: fp32\n")
     args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(seed),
             "--no-early-stop", "--checkpoint-every", "25", "-o", str(folder)]
     return ddmp(args + ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet)
@@ -58,16 +63,16 @@ def replay(records: list, window: int, warmup: int):
 
 
 def parse(folder: Path) -> tuple:
-    """``(name, fraction, seed)`` of a fit's folder (:func:`folder_of`)."""
-    m = re.fullmatch(r"(.+)-h([0-9.e-]+?)(?:-s(\d+))?", folder.name)
-    return m[1], float(m[2]), int(m[3] or heldout.SEED)
+    """``(name, fraction, seed, normals)`` of a fit's folder (:func:`folder_of`)."""
+    m = re.fullmatch(r"(.+)-h([0-9.e-]+?)(-filled)?(?:-s(\d+))?", folder.name)
+    return m[1], float(m[2]), int(m[4] or heldout.SEED), "filled" if m[3] else "dropped"
 
 
 def table(out: Path) -> str:
     warmup = load_config(PRESET).bnf_warmup
     lines, plain_lines = [], []
-    for folder in sorted((out / "validation").glob("*-h*"), key=lambda f: parse(f)[::-1]):
-        name, fraction, seed = parse(folder)
+    for folder in sorted((out / "validation").glob("*-h*"), key=lambda f: parse(f)[2::-1] + parse(f)[3:]):
+        name, fraction, seed, normals = parse(folder)
         records = finished_curve(folder)
         if records is None:
             continue
@@ -81,7 +86,8 @@ def table(out: Path) -> str:
         at = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
         cost = (f"{last['aad_deg'] - at[last['iteration']]:+.2f} at {last['iteration']}; "
                 f"{best['aad_deg'] - at[best['iteration']]:+.2f} at {best['iteration']}") if at else "not run"
-        line = [name, seed, f"{fraction:g}", metrics.get("holdout_scored", ""),
+        line = [name, seed, f"{fraction:g}" + ", normals filled" * (normals == "filled"),
+                metrics.get("holdout_scored", ""),
                 f"{best['aad_deg']:.2f} at {best['iteration']}",
                 f"{last['aad_deg']:.2f}", cost]
         for window in WINDOWS:
