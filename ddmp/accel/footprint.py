@@ -19,9 +19,8 @@ MEMORY_PER_FACE = {"default": 45e3, "low_memory": 18e3, "low_memory_16bit": 11.5
 #: face of the whole mesh, by ``part_output`` (studies/subgraph/results/memory.md, the largest
 #: rounded up). whole: the pass over the whole mesh, 2.5-6.7 KB over the default mode's estimate and
 #: 9.6 KB over the low-memory mode's at 68k-274k faces; parts: one pass per part, the whole mesh's
-#: inputs, edges and parts alone, 1.7 KB over the low-memory mode's estimate at 1.1M faces (at 274k,
-#: measured while the whole graphs' operators were still kept, 0.05 GB there: -0.2 KB over the
-#: default mode's, 3.2 over the low-memory mode's).
+#: inputs, edges and parts alone, -0.2 KB over the default mode's estimate at 274k faces and
+#: 1.7-3.3 KB over the low-memory mode's at 274k-1.1M.
 WHOLE_MESH_PER_FACE = {"whole": 10e3, "parts": 3.5e3}
 
 
