@@ -79,16 +79,24 @@ def _subgraph(graph: Data, nodes: torch.Tensor) -> Data:
 @dataclass
 class Part:
     """One part: its :class:`Problem` over the part and its halo (local indices; the rows whose
-    loss counts set), the whole mesh's ids of that problem's vertices and faces, and of the
-    vertices and faces the part owns (every node is owned by one part)."""
+    loss counts set), the whole mesh's ids of that problem's vertices and faces, and where among
+    them are the vertices and faces the part owns (every node is owned by one part)."""
 
     problem: Problem
-    vertices: torch.Tensor      # [n_v] the whole mesh's vertex of each of the part's
-    faces: torch.Tensor         # [n_f] the whole mesh's face of each of the part's
-    own_vertices: torch.Tensor  # the whole mesh's ids of the vertices it owns
-    own_faces: torch.Tensor     # ... and of its own faces
-    own_vertex_rows: torch.Tensor  # where they are among the part's (local ids), whatever rows its loss reads
-    own_face_rows: torch.Tensor
+    vertices: torch.Tensor         # [n_v] the whole mesh's vertex of each of the part's
+    faces: torch.Tensor            # [n_f] the whole mesh's face of each of the part's
+    own_vertex_rows: torch.Tensor  # the local ids of the vertices it owns, whatever rows its loss reads
+    own_face_rows: torch.Tensor    # ... and of its own faces
+
+    @property
+    def own_vertices(self) -> torch.Tensor:
+        """The whole mesh's ids of the vertices it owns."""
+        return self.vertices[self.own_vertex_rows]
+
+    @property
+    def own_faces(self) -> torch.Tensor:
+        """The whole mesh's ids of the faces it owns."""
+        return self.faces[self.own_face_rows]
 
 
 def n_parts_for(n_faces: int, part_faces: int) -> int:
@@ -145,4 +153,4 @@ def _part(p: Problem, vertices: torch.Tensor, faces: torch.Tensor, own_v: np.nda
     sub = Problem(p.x_in[v], p.x_smooth[v], where[p.faces.cpu()[faces]].to(device), p.n_in[f], p.features[f],
                   _subgraph(p.vertex_graph.cpu(), vertices).to(device), _subgraph(p.face_graph.cpu(), faces).to(device),
                   vertex_rows=rows_v if own_loss else None, face_rows=rows_f if own_loss else None)
-    return Part(sub, v, f, v[rows_v], f[rows_f], rows_v, rows_f)
+    return Part(sub, v, f, rows_v, rows_f)

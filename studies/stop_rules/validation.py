@@ -29,8 +29,13 @@ from .rules import PRESET
 WINDOWS = (50, 100, 200)
 
 
+def _hold_out_tag(fraction: float, normals: str) -> str:
+    """``h<fraction>``, and ``-filled`` for filled normals (nothing to fill without a hold-out)."""
+    return f"h{fraction:g}" + ("-filled" if fraction and normals == "filled" else "")
+
+
 def folder_of(out: Path, name: str, fraction: float, seed: int = heldout.SEED, normals: str = "dropped") -> Path:
-    return out / "validation" / (f"{name}-h{fraction:g}" + ("-filled" if fraction and normals == "filled" else "")
+    return out / "validation" / (f"{name}-{_hold_out_tag(fraction, normals)}"
                                  + (f"-s{seed}" if seed != heldout.SEED else ""))
 
 
@@ -43,10 +48,10 @@ def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False
     if finished(folder) is not None:
         return 0
     noisy, gt = heldout.make_input(name, out)
-    filled = fraction and normals == "filled"
-    config = out / "validation" / "configs" / (f"h{fraction:g}" + "-filled" * bool(filled) + ".yaml")
-    write_text_atomic(config, f"base: {PRESET}\nholdout: {fraction:g}\n" + "holdout_normals: filled\n" * bool(filled)
-                      + "precision: fp32\n")
+    tag = _hold_out_tag(fraction, normals)
+    config = out / "validation" / "configs" / f"{tag}.yaml"
+    write_text_atomic(config, f"base: {PRESET}\nholdout: {fraction:g}\n"
+                      + "holdout_normals: filled\n" * tag.endswith("-filled") + "precision: fp32\n")
     args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(seed),
             "--no-early-stop", "--checkpoint-every", "25", "-o", str(folder)]
     return ddmp(args + ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet)

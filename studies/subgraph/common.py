@@ -77,6 +77,13 @@ def inputs(mesh: str, results: Path, made: Path) -> tuple:
     return Mesh(noisy.V, noisy.F, str(noisy_path)), gt
 
 
+def seam_aads(err, seam) -> dict:
+    """The mean of the face errors ``err`` on the ``seam`` faces and on the rest, rounded as the
+    records keep them; ``None`` for a side with no faces (a small mesh may be all seam)."""
+    return {key: round(float(err[m].mean()), 4) if m.any() else None
+            for key, m in (("seam_aad_deg", seam), ("interior_aad_deg", ~seam))}
+
+
 def peak_rss_bytes() -> float:
     """This process's peak resident memory so far, in bytes: a fit's, where the process runs one."""
     import resource

@@ -20,7 +20,7 @@ from pathlib import Path
 from ddmp.io.files import markdown_table, write_text_atomic
 from experiments.common import RESULTS
 
-from .common import inputs, settings_for
+from .common import inputs, seam_aads, settings_for
 
 
 def compare(mesh: str, variant: str, states: list, out: Path, preset: str = "non-cad-fast",
@@ -55,9 +55,8 @@ def compare(mesh: str, variant: str, states: list, out: Path, preset: str = "non
             x_out, _ = run(state)
             record[f"{name}_s"] = round(time.perf_counter() - start, 2)
             err = face_angle_errors(state.frame.to_input(x_out), gt.V, gt.F).numpy()
-            record.update({f"{name}_{key}": round(float(err[m].mean()), 4) if m.any() else None   # a small mesh
-                           for key, m in (("aad_deg", seam | ~seam), ("seam_aad_deg", seam),     # may be all seam
-                                          ("interior_aad_deg", ~seam))})
+            record[f"{name}_aad_deg"] = round(float(err.mean()), 4)
+            record.update({f"{name}_{key}": value for key, value in seam_aads(err, seam).items()})
         records.append(record)
         print(record, flush=True)
     return records

@@ -23,7 +23,7 @@ from pathlib import Path
 from ddmp.io.files import markdown_table, write_text_atomic
 from experiments.common import RESULTS
 
-from .common import VARIANTS, at, inputs, peak_rss_bytes, settings_for
+from .common import VARIANTS, at, inputs, peak_rss_bytes, seam_aads, settings_for
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
@@ -132,9 +132,7 @@ def seam_scores(state, gt) -> dict:
     parts = state.parts or make_parts(p, max(n_parts_for(p.faces.shape[0], SEAM_PARTS), 2), 0)
     seam = seam_faces(parts, p, 3)
     err = face_angle_errors(state.output_in_input_frame(), gt.V, gt.F).numpy()
-    return {"seam_faces": int(seam.sum()),                     # a small mesh may be all seam
-            **{key: round(float(err[m].mean()), 4) if m.any() else None
-               for key, m in (("seam_aad_deg", seam), ("interior_aad_deg", ~seam))}}
+    return {"seam_faces": int(seam.sum()), **seam_aads(err, seam)}
 
 
 def _records(out: Path, kind: str) -> list:
