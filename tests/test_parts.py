@@ -97,9 +97,34 @@ def test_every_vertex_and_face_is_owned_by_exactly_one_part(problem, spread):
     assert torch.equal(owned_v, torch.arange(problem.x_in.shape[0]))
     assert torch.equal(owned_f, torch.arange(problem.faces.shape[0]))
     for part in parts:                  # a part's faces use only its vertices, and match the whole mesh's
-        sub = part.problem
+        sub = part.problem(problem)
         assert torch.equal(part.vertices[sub.faces], problem.faces[part.faces])
         assert torch.equal(sub.n_in, problem.n_in[part.faces]) and torch.equal(sub.x_in, problem.x_in[part.vertices])
+
+
+def _restricted_slowly(op: torch.Tensor, nodes: torch.Tensor) -> torch.Tensor:
+    """The dense ``op`` on the rows and columns of ``nodes``."""
+    return op.to_dense()[nodes][:, nodes]
+
+
+@pytest.mark.parametrize("spread", [1, 3])
+def test_a_parts_graphs_are_the_whole_graphs_on_its_nodes(strip, spread):
+    """Each part's operators against the dense whole ones sliced by hand, to the bit (so a part's
+    rows are the whole mesh's where its neighbours are in it), and its edges those of the whole
+    graph between its nodes, in the whole graph's order (the order its scatters sum in)."""
+    problem = build_problem(*strip, load_config("cad"), torch.device("cpu"))
+    for part in make_parts(problem, 3, 2, spread=spread):
+        sub = part.problem(problem)
+        for name, nodes in (("vertex_graph", part.vertices), ("face_graph", part.faces)):
+            whole, got = getattr(problem, name), getattr(sub, name)
+            for op in ("adj_t", "mean_t") if name == "vertex_graph" else ("adj_t",):
+                assert got[op].layout == torch.sparse_csr
+                assert torch.equal(got[op].to_dense(), _restricted_slowly(whole[op], nodes)), (name, op)
+            where = torch.full((whole.num_nodes,), -1)
+            where[nodes] = torch.arange(len(nodes))
+            e = where[whole.edge_index]
+            assert torch.equal(got.edge_index, e[:, (e >= 0).all(dim=0)]), name
+            assert got.num_nodes == len(nodes)
 
 
 @pytest.mark.parametrize("net_class,graph", [(PosNet, "vertex"), (NormNet, "face")])
@@ -118,7 +143,7 @@ def test_with_fixed_batch_statistics_a_part_over_its_halo_is_the_whole_graph_on_
     with torch.no_grad():
         whole = net(x, adj)
         for part in make_parts(problem, 3, len(net.convs)):
-            sub = part.problem
+            sub = part.problem(problem)
             assert len(part.faces) < len(problem.faces)     # the halo does not reach all of the mesh
             if graph == "vertex":
                 out = net(z[part.vertices], sub.vertex_graph.adj_t)[sub.vertex_rows]
@@ -129,7 +154,7 @@ def test_with_fixed_batch_statistics_a_part_over_its_halo_is_the_whole_graph_on_
             torch.testing.assert_close(out, want, rtol=1e-5, atol=1e-6)
         # and a halo too thin is not exact: the check can fail
         part = make_parts(problem, 3, 2)[0]
-        sub = part.problem
+        sub = part.problem(problem)
         if graph == "vertex":
             thin, want = net(z[part.vertices], sub.vertex_graph.adj_t)[sub.vertex_rows], whole[part.own_vertices]
         else:
@@ -144,7 +169,7 @@ def test_a_parts_loss_is_each_terms_mean_over_its_own_nodes(problem):
     x = problem.x_smooth + 0.01 * torch.randn_like(problem.x_in)
     n = torch.nn.functional.normalize(problem.n_in + 0.1 * torch.randn_like(problem.n_in), dim=1)
     part = make_parts(problem, 4, 12)[1]
-    sub = part.problem
+    sub = part.problem(problem)
     got = objective.loss_terms(x[part.vertices], n[part.faces], sub, cfg)
     ov, of = part.own_vertices, part.own_faces
     mean_t = problem.vertex_graph.mean_t
@@ -196,10 +221,7 @@ def test_a_fit_on_parts_learns_resumes_bit_for_bit_and_its_seams_are_not_worse(r
     err = face_angle_errors(fit.mesh.V, V, F).numpy()
     assert err[seam].mean() < 1.5 * err[~seam].mean(), (err[seam].mean(), err[~seam].mean())
     if part_loss == "part":             # the loss on all of a part's nodes: its rows are all of them
-        assert all(part.problem.vertex_rows is None for part in state.parts)
-    # read by parts, no pass runs on the whole graphs: only their edges are kept
-    kept = {"adj_t", "mean_t"} & set(state.problem.vertex_graph.keys() + state.problem.face_graph.keys())
-    assert kept == (set() if part_output == "parts" else {"adj_t", "mean_t"})
+        assert all(part.problem(state.problem).vertex_rows is None for part in state.parts)
     ckpt = tmp_path / "c.pt"
     with pytest.raises(KeyboardInterrupt):
         ddmp.denoise((noisy, F), checkpoint=ckpt, checkpoint_every=5, hooks=[StopAt(12)], **kw)

@@ -14,6 +14,11 @@ all its neighbours are in the part. Its ``vertex_rows`` and ``face_rows`` are th
 loss of Eq. (10) is taken on them alone, each term normalized as the paper's over the part's own
 vertices (E_pos, E_Lap, E_con) or own faces (E_nrm, E_bnf).
 
+A :class:`Part` keeps only its node ids; its problem is built from the whole one when its step (or
+its output pass) comes (:meth:`Part.problem`), by slicing the whole graphs' row-major operators and
+edges by row, and dropped after it. Stored, the parts' problems held more than the whole mesh's
+(0.53 GB for 22 parts at 1.1M faces, ``studies/subgraph/results/memory.md``).
+
 The parts come from recursive coordinate bisection of the face centroids: each cut halves a set
 of faces (in proportion to the parts it is to hold) across its longest extent, so parts are
 compact and of equal size to one face.
@@ -22,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import torch
@@ -52,41 +58,67 @@ def bisection(points: np.ndarray, n_parts: int) -> np.ndarray:
 
 def _local(n: int, nodes: torch.Tensor) -> torch.Tensor:
     """``[n]``: each of ``n`` nodes' index among ``nodes``, ``-1`` where it is not one of them."""
-    where = torch.full((n,), -1, dtype=torch.long)
-    where[nodes] = torch.arange(len(nodes))
+    where = torch.full((n,), -1, dtype=torch.long, device=nodes.device)
+    where[nodes] = torch.arange(len(nodes), device=nodes.device)
     return where
 
 
-def _restricted(op: torch.Tensor, where: torch.Tensor) -> torch.Tensor:
-    """The sparse CSR ``op [n, n]`` restricted to the rows and columns that ``where`` (:func:`_local`) keeps."""
-    coo = op.to_sparse_coo().coalesce()
-    (r, c), v = coo.indices(), coo.values()
-    keep = (where[r] >= 0) & (where[c] >= 0)
-    n = int((where >= 0).sum())
-    return torch.sparse_coo_tensor(torch.stack([where[r[keep]], where[c[keep]]]), v[keep], (n, n)) \
-        .coalesce().to_sparse_csr()
+def _row_entries(start: torch.Tensor, end: torch.Tensor) -> tuple:
+    """In a row-major structure whose row ``r`` holds the entries ``start[r] <= e < end[r]``: the
+    positions of all of them, row after row, and the row (``0..len(start)-1``) of each."""
+    count = end - start
+    row = torch.repeat_interleave(torch.arange(len(start), device=start.device), count)
+    first = torch.cumsum(count, 0) - count                  # each row's first place in the result
+    return torch.arange(len(row), device=start.device) + (start - first)[row], row
+
+
+def _restricted(op: torch.Tensor, nodes: torch.Tensor, where: torch.Tensor) -> torch.Tensor:
+    """The sparse CSR ``op [n, n]`` restricted to the rows and columns of ``nodes`` (ascending;
+    ``where`` is :func:`_local` of them), its entries in their own order."""
+    crow, col = op.crow_indices(), op.col_indices()
+    pos, row = _row_entries(crow[nodes], crow[nodes + 1])
+    c = where[col[pos]]
+    keep = c >= 0
+    crow_part = torch.zeros(len(nodes) + 1, dtype=crow.dtype, device=crow.device)
+    crow_part[1:] = torch.cumsum(torch.bincount(row[keep], minlength=len(nodes)), 0)
+    return torch.sparse_csr_tensor(crow_part, c[keep], op.values()[pos[keep]], (len(nodes), len(nodes)))
 
 
 def _subgraph(graph: Data, nodes: torch.Tensor) -> Data:
+    """``graph`` on ``nodes`` (ascending). Its edges are sorted by target (``graphs._graph``), so a
+    node's incoming edges are one run of them, found by bisection; they keep their order."""
     where = _local(graph.num_nodes, nodes)
-    e = where[graph.edge_index]
-    out = Data(edge_index=e[:, (e >= 0).all(dim=0)], num_nodes=len(nodes), adj_t=_restricted(graph.adj_t, where))
+    src, dst = graph.edge_index
+    pos, row = _row_entries(torch.searchsorted(dst, nodes), torch.searchsorted(dst, nodes, right=True))
+    s = where[src[pos]]
+    keep = s >= 0
+    out = Data(edge_index=torch.stack([s[keep], row[keep]]), num_nodes=len(nodes),
+               adj_t=_restricted(graph.adj_t, nodes, where))
     if "mean_t" in graph:
-        out.mean_t = _restricted(graph.mean_t, where)
+        out.mean_t = _restricted(graph.mean_t, nodes, where)
     return out
 
 
 @dataclass
 class Part:
-    """One part: its :class:`Problem` over the part and its halo (local indices; the rows whose
-    loss counts set), the whole mesh's ids of that problem's vertices and faces, and where among
-    them are the vertices and faces the part owns (every node is owned by one part)."""
+    """One part: the whole mesh's ids of the vertices and faces it runs on (its own and its halo's,
+    ascending), where among them are the ones it owns (every node is owned by one part), and the
+    rows whose loss counts (``None``: all of them)."""
 
-    problem: Problem
     vertices: torch.Tensor         # [n_v] the whole mesh's vertex of each of the part's
     faces: torch.Tensor            # [n_f] the whole mesh's face of each of the part's
     own_vertex_rows: torch.Tensor  # the local ids of the vertices it owns, whatever rows its loss reads
     own_face_rows: torch.Tensor    # ... and of its own faces
+    vertex_rows: Optional[torch.Tensor] = None   # the local ids whose loss counts (Problem.vertex_rows)
+    face_rows: Optional[torch.Tensor] = None
+
+    def problem(self, p: Problem) -> Problem:
+        """The part's :class:`Problem` (local ids), built anew from the whole mesh's ``p`` at each call."""
+        v, f = self.vertices, self.faces
+        where = _local(p.x_in.shape[0], v)
+        return Problem(p.x_in[v], p.x_smooth[v], where[p.faces[f]], p.n_in[f], p.features[f],
+                       _subgraph(p.vertex_graph, v), _subgraph(p.face_graph, f),
+                       vertex_rows=self.vertex_rows, face_rows=self.face_rows)
 
     @property
     def own_vertices(self) -> torch.Tensor:
@@ -147,10 +179,6 @@ def _part(p: Problem, vertices: torch.Tensor, faces: torch.Tensor, own_v: np.nda
     """The part of ``vertices`` and ``faces`` (whole-mesh ids, ascending) that owns the nodes of the
     masks ``own_v``, ``own_f``; its loss on those alone where ``own_loss``, else on all."""
     device = p.x_in.device
-    where = _local(p.x_in.shape[0], vertices)
-    v, f = vertices.to(device), faces.to(device)
     rows_v, rows_f = (torch.from_numpy(np.flatnonzero(m)).to(device) for m in (own_v, own_f))
-    sub = Problem(p.x_in[v], p.x_smooth[v], where[p.faces.cpu()[faces]].to(device), p.n_in[f], p.features[f],
-                  _subgraph(p.vertex_graph.cpu(), vertices).to(device), _subgraph(p.face_graph.cpu(), faces).to(device),
-                  vertex_rows=rows_v if own_loss else None, face_rows=rows_f if own_loss else None)
-    return Part(sub, v, f, rows_v, rows_f)
+    return Part(vertices.to(device), faces.to(device), rows_v, rows_f, rows_v if own_loss else None,
+                rows_f if own_loss else None)

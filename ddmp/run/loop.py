@@ -16,11 +16,10 @@ Read top to bottom:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
 import torch
-from torch_geometric.data import Data
 
 from ..accel import Engine
 from ..config import STOP_SAMPLE, Config
@@ -180,14 +179,7 @@ def build_state(p: Problem, cfg: Config, frame, engine: Optional[Engine] = None)
     engine.keep_apart(nets)
     n_parts = n_parts_for(p.faces.shape[0], cfg.part_faces)
     parts = make_parts(p, n_parts, cfg.part_halo, cfg.part_loss == "own", cfg.part_spread) if n_parts > 1 else None
-    if parts and cfg.part_output == "parts":
-        # no pass runs on the whole graphs, so their operators go (0.2 GB at 1M faces); the edges stay
-        p = replace(p, vertex_graph=_edges_only(p.vertex_graph), face_graph=_edges_only(p.face_graph))
     return FitState(cfg, p, frame, model, engine, Progress(x_out=p.x_in), Provenance.here(device), parts)
-
-
-def _edges_only(graph: Data) -> Data:
-    return Data(edge_index=graph.edge_index, num_nodes=graph.num_nodes)
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: Config):
@@ -229,7 +221,8 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
         # the order depends on the seed and the round alone, so a resumed fit takes the same
         shuffle = torch.Generator().manual_seed(cfg.seed * 100_003 + iteration)
         order = torch.randperm(len(state.parts), generator=shuffle)
-        parts = [(part.problem, m.z[part.vertices]) for part in (state.parts[k] for k in order.tolist())]
+        # each part's problem is built when its turn comes, so that one is alive at a time
+        parts = [lambda part=state.parts[k]: (part.problem(state.problem), m.z[part.vertices]) for k in order.tolist()]
         if cfg.part_step == "each":
             values = torch.stack([descend(state, [part], iteration)[0] for part in parts]).mean(dim=0)
         else:
@@ -246,7 +239,8 @@ def step(state: FitState, iteration: int) -> torch.Tensor:
 
 def descend(state: FitState, pairs: list, iteration: int) -> tuple:
     """One descent step on ``pairs``, a list of ``(problem, code)``: the whole mesh's problem with
-    PosNet's code ``z``, or a part's with its rows of ``z``. For each, forward both networks and the
+    PosNet's code ``z``, or a part's with its rows of ``z`` (or a function that builds that pair
+    when its turn comes). For each, forward both networks and the
     loss of Eq. (10), and backward; then gradient clipping (NormNet) and one Adam step each. With
     several pairs (the parts of a round under ``part_step: sum``) the gradient is that of the mean
     of their losses, one part's graph alive at a time: the single-machine form of one data-parallel
@@ -256,7 +250,8 @@ def descend(state: FitState, pairs: list, iteration: int) -> tuple:
     for opt in m.optimizers:
         opt.zero_grad(set_to_none=True)
     values = []
-    for prob, code in pairs:
+    for pair in pairs:
+        prob, code = pair() if callable(pair) else pair
         with run.autocast():                        # Eq. (2), PosNet's output added to the base
             x_out = prob.x_in if m.posnet is None else prob.x_smooth + run(m.posnet, code, prob.vertex_graph.adj_t)
             n_out = None if m.normnet is None else run(m.normnet, prob.features, prob.face_graph.adj_t)
@@ -296,7 +291,7 @@ def output_by_parts(state: FitState) -> tuple:
     n_out = None if m.normnet is None else torch.empty_like(p.n_in)
     with torch.no_grad(), run.autocast():
         for part in state.parts:
-            sub = part.problem
+            sub = part.problem(p)
             if m.posnet is not None:
                 d = run.forward(m.posnet, m.z[part.vertices], sub.vertex_graph.adj_t, update_stats=False)
                 x_out[part.own_vertices] = (sub.x_smooth + d.float())[part.own_vertex_rows]

@@ -8,6 +8,9 @@ step (one part per worker, gradients all-reduced) would take: ``python -m studie
   the full fit (whose round is one step on the whole mesh, no output pass) gives ``a`` and ``b``.
 * **Halos.** The faces a part carries with its halo, against its own, on the meshes named
   (:func:`halo_ratio`), at several part counts: the overhead a worker's step pays.
+* **Building a part.** A part's problem is built from the whole mesh's when its step comes
+  (``Part.problem``), not stored: :func:`build_share` times the build against the step it feeds,
+  in one process, interleaved, so that both see the same load.
 * **Bytes.** A data-parallel step all-reduces the gradient of both networks, 4 bytes a parameter
   in fp32; a ring all-reduce sends and receives ``2 (K - 1) / K`` times that per worker.
 """
@@ -62,6 +65,38 @@ def halo_ratio(V: np.ndarray, F: np.ndarray, n_parts: int, halo: int = 12) -> fl
     return float(np.mean([len(q.faces) / len(q.own_faces) for q in parts]))
 
 
+def build_share(mesh: str, n_parts: int, repeats: int = 3) -> list:
+    """For each part of ``mesh`` cut into ``n_parts`` (``non-cad-fast``): its faces with the halo, the
+    median seconds of building its problem and of one step on it (:func:`ddmp.run.loop.descend`)."""
+    import time
+
+    import torch
+
+    from ddmp.config import load_config
+    from ddmp.mesh import Mesh
+    from ddmp.run.entry import build_fit
+    from ddmp.run.loop import descend
+    from experiments import rows
+    from experiments.common import RESULTS
+
+    from .common import row
+    noisy, _ = rows.inputs(row(mesh), RESULTS)
+    cfg = load_config("non-cad-fast", seed=0, part_faces=-(-noisy.n_faces // n_parts))
+    state = build_fit(Mesh(noisy.V, noisy.F, mesh), cfg, torch.device("cpu"))
+    out = []
+    for part in state.parts:
+        build, step = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            sub = part.problem(state.problem)
+            t1 = time.perf_counter()
+            descend(state, [(sub, state.model.z[part.vertices])], 0)
+            build.append(t1 - t0)
+            step.append(time.perf_counter() - t1)
+        out.append((len(part.faces), float(np.median(build)), float(np.median(step))))
+    return out
+
+
 def parameters() -> int:
     from ddmp.config import load_config
     from ddmp.method.networks import builder
@@ -71,7 +106,8 @@ def parameters() -> int:
                for x in build(name, d, cfg).parameters())
 
 
-def cost(out: Path, halo_meshes=("grayloc", "carter"), part_counts=(2, 4, 8, 16)) -> str:
+def cost(out: Path, halo_meshes=("grayloc", "carter"), part_counts=(2, 4, 8, 16),
+         build_meshes=(("grayloc", 2), ("grayloc", 8))) -> str:
     records = [json.loads(p.read_text()) for p in sorted((out / "small").glob("*/*.json"))]
     records = [r for r in records if "widths" not in r["settings"]]       # another network, another cost
     lines, X, y = [], [], []
@@ -98,6 +134,16 @@ def cost(out: Path, halo_meshes=("grayloc", "carter"), part_counts=(2, 4, 8, 16)
         halo_lines.append([f"{name} ({m.n_faces:,})", *[f"{halo_ratio(V, m.F, k):.2f}" for k in part_counts]])
     text += ("\n## Faces a part carries with its 12-ring halo, over its own\n\n"
              + markdown_table(["mesh (faces)", *[f"{k} parts" for k in part_counts]], halo_lines))
+    build_lines = []
+    for mesh, k in build_meshes:
+        faces, build_s, step_s = np.array(build_share(mesh, k)).T
+        build_lines.append([mesh, f"{k}", f"{int(faces.min()):,}-{int(faces.max()):,}", f"{np.median(build_s):.3f}",
+                            f"{np.median(step_s):.2f}", f"{100 * (build_s / step_s).max():.1f}"])
+    text += ("\n## Building a part's problem when its step comes, against the step\n\n"
+             + markdown_table(["mesh", "parts", "faces with halo", "build (s, median part)", "step (s, median part)",
+                               "build / step, the most of any part (%)"], build_lines)
+             + "\nEach part's medians of 3, build and step interleaved in one process, so both see the same "
+             "load; one thread.\n")
     n = parameters()
     text += (f"\n## Bytes a data-parallel step exchanges\n\nBoth networks: {n:,} parameters, so {4 * n / 1e6:.1f} MB "
              f"of fp32 gradient per step; a ring all-reduce over K workers sends and receives "

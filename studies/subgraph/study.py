@@ -254,13 +254,12 @@ def ring(iterations: int = 40) -> str:
             gen = torch.Generator().manual_seed(0)
             shuffled_v, shuffled_f = torch.randperm(len(V), generator=gen), torch.randperm(len(F), generator=gen)
             for k, part in enumerate(state.parts):
-                sub = part.problem
                 if rows_of == "all" or rows_of == "vertices":
-                    sub.face_rows = None
+                    part.face_rows = None
                 if rows_of == "all" or rows_of == "faces":
-                    sub.vertex_rows = None
+                    part.vertex_rows = None
                 if rows_of == "random":
-                    sub.vertex_rows, sub.face_rows = shuffled_v[k::n].sort().values, shuffled_f[k::n].sort().values
+                    part.vertex_rows, part.face_rows = shuffled_v[k::n].sort().values, shuffled_f[k::n].sort().values
         fit(state)
         lines.append([label, f"{aad(state.output_in_input_frame(), V, F):.2f}"])
     from ddmp.runtime import cpu_model
