@@ -10,7 +10,7 @@ from ddmp import shapes
 from ddmp.config import load_config
 from ddmp.errors import InputError
 from ddmp.mesh import face_areas, face_centroids, face_normals
-from ddmp.method.holdout import hold_out, holdout_error, own_share, spread_centres
+from ddmp.method.holdout import hold_out, holdout_error, holdout_normal_error, own_share, spread_centres
 from ddmp.method.problem import build_problem
 from ddmp.noise import gaussian_noise
 from ddmp.run import loop
@@ -57,6 +57,32 @@ def test_the_held_out_error_is_the_mean_squared_distance_on_the_scored_vertices(
     assert set(p.vertex_data_rows.tolist()) == set(range(len(x))) - held
     uses = [bool(held & set(f)) for f in p.faces.tolist()]
     assert p.face_data_rows.tolist() == [k for k, u in enumerate(uses) if not u]
+
+
+def test_the_held_out_normal_error_is_over_the_faces_of_scored_vertices_alone(ring):
+    """Against a slow version: the squared distance between the output's and the noisy unit normals,
+    per face whose three vertices are scored; none for single held-out vertices, which share no face."""
+    noisy, F, _ = ring
+    base = problem(noisy, F, load_config("cad"))
+    assert hold_out(base, 0.1, seed=0).holdout_faces is None
+    p = hold_out(base, 0.2, seed=0, rings=2)
+    scored = set(p.holdout.tolist())
+    inner = [k for k, f in enumerate(p.faces.tolist()) if set(f) <= scored]
+    assert len(inner) > 0 and p.holdout_faces.tolist() == inner
+    x = p.x_in + 0.01 * torch.randn(p.x_in.shape, generator=torch.Generator().manual_seed(1))
+
+    def unit_normal(v, f):
+        a, b, c = (np.array(v[i].tolist()) for i in f)
+        n = np.cross(b - a, c - a)
+        return n / np.linalg.norm(n)
+    slow = np.mean([np.sum((unit_normal(x, F[k]) - unit_normal(p.x_in, F[k])) ** 2) for k in inner])
+    assert holdout_normal_error(x, p) == pytest.approx(slow, rel=1e-9)
+    assert holdout_normal_error(x, dataclasses.replace(p, holdout_faces=None)) is None
+    # a fit with discs records it in every sample beside the positions' error
+    fit = ddmp.denoise((noisy, F), preset="cad", iterations=20, seed=0, holdout=0.2, holdout_rings=2,
+                       memory_check=False)
+    sampled = [h for h in fit.history if "holdout_error" in h]
+    assert sampled and all(h["holdout_normal_error"] > 0 for h in sampled)
 
 
 @pytest.mark.parametrize("fraction, normals", [(0.1, "dropped"), (0.1, "filled"), (0.0, "dropped")])

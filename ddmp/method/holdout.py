@@ -24,7 +24,9 @@ With noise independent from vertex to vertex, the held-out error (:func:`holdout
 is ``|x_out - x_clean|^2`` on ``H`` plus the noise variance, so it falls and rises with the true
 error. For scans, whose noise is correlated over a few rings, the held-out vertices are discs of
 ``k`` rings and only their interiors (within ``k // 2`` rings of each centre) are scored, so that
-noise fitted at the disc's rim does not reach the scored vertices.
+noise fitted at the disc's rim does not reach the scored vertices. The faces of scored vertices
+alone (discs of ``k >= 2`` rings have them) give the same estimate on normals
+(:func:`holdout_normal_error`), the quantity the AAD scores.
 """
 from __future__ import annotations
 
@@ -108,7 +110,11 @@ def hold_out(p: Problem, fraction: float, seed: int, rings: int = 0, normals: st
     n_fill = face_normals(x_fill, F)              # the untouched faces' are their noisy normals
     features = torch.cat([face_centroids(x_fill, F), n_fill, face_areas(x_fill, F)[:, None]], dim=1)
     faces = dict(n_in=n_fill) if normals == "filled" else dict(face_data_rows=torch.nonzero(~touched).squeeze(1))
+    is_scored = torch.zeros(n_v, dtype=torch.bool, device=device)
+    is_scored[torch.from_numpy(scored).to(device)] = True
+    inner = torch.nonzero(is_scored[F].all(dim=1)).squeeze(1)
     return dataclasses.replace(p, features=features, holdout=torch.from_numpy(scored).to(device),
+                               holdout_faces=inner if len(inner) else None,
                                vertex_data_rows=torch.nonzero(~held).squeeze(1), **faces)
 
 
@@ -119,3 +125,13 @@ def holdout_error(x: torch.Tensor, p: Problem) -> Optional[float]:
         return None
     h = p.holdout
     return float((x[h].double() - p.x_in[h].double()).pow(2).sum(dim=1).mean())
+
+
+def holdout_normal_error(x: torch.Tensor, p: Problem) -> Optional[float]:
+    """``1/|H_f| sum_{f in H_f} |n_f(x) - n_f(x_in)|^2`` over the faces ``H_f`` whose vertices are all
+    scored (``None`` where there are none: single held-out vertices share no face): the output's
+    normals against the noisy ones that no term read."""
+    if p.holdout_faces is None:
+        return None
+    tri = p.faces[p.holdout_faces]
+    return float((face_normals(x.double(), tri) - face_normals(p.x_in.double(), tri)).pow(2).sum(dim=1).mean())

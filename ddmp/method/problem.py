@@ -30,6 +30,7 @@ class Problem:
     # a validation set (ddmp.method.holdout): the scored held-out vertices, and the vertices and
     # faces whose noisy data E_pos and E_nrm read; None: no hold-out, all of them
     holdout: Optional[torch.Tensor] = None
+    holdout_faces: Optional[torch.Tensor] = None     # the faces of scored vertices alone (discs)
     vertex_data_rows: Optional[torch.Tensor] = None
     face_data_rows: Optional[torch.Tensor] = None
 

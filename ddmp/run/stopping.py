@@ -37,7 +37,7 @@ import torch
 
 from ..config import STOP_SAMPLE
 from ..mesh import area_vertex_normals
-from ..method.holdout import holdout_error
+from ..method.holdout import holdout_error, holdout_normal_error
 
 #: the record field each rule reads
 KEYS = {"loss": "loss", "movement": "move", "whiteness": "residual_corr", "validation": "holdout_error"}
@@ -137,7 +137,10 @@ def sample_statistics(state, record: dict) -> None:
       (:func:`residual_correlation`);
     * ``holdout_error``, with a hold-out: the output's error on it
       (:func:`ddmp.method.holdout.holdout_error`); the output of its least sample is kept
-      (``progress.x_best``), which the validation stop returns.
+      (``progress.x_best``), which the validation stop returns;
+    * ``holdout_normal_error``, with hold-out discs: the same on the normals of the faces inside
+      them (:func:`ddmp.method.holdout.holdout_normal_error`; recorded for the stop study, read by
+      no rule).
 
     A study that needs more adds it with a hook (``studies/stop_rules/statistics.py``).
     """
@@ -146,6 +149,8 @@ def sample_statistics(state, record: dict) -> None:
     record["residual_corr"] = residual_correlation(x, state.problem.x_in, faces, state.problem.vertex_graph.edge_index)
     if state.problem.holdout is not None:
         record["holdout_error"] = holdout_error(x, state.problem)
+        if state.problem.holdout_faces is not None:
+            record["holdout_normal_error"] = holdout_normal_error(x, state.problem)
         best = best_sample(pr.history)
         if best is None or record["holdout_error"] < best["holdout_error"]:
             pr.x_best = x.clone()

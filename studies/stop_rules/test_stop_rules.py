@@ -236,6 +236,13 @@ def test_the_validation_rule_replayed_stops_a_window_past_its_least_sample_and_r
     assert best["iteration"] == 60 and stop == 150
     stop, best = replay(records, 500, warmup=0)           # never stops: the last sample, the least one
     assert stop == 200 and best["iteration"] == 60
+    # the same rule on the normals' error, where a fit recorded it: its own least sample
+    from studies.stop_rules.validation import on_normals
+    for r, e in zip(records, errors[5:] + errors[:5]):
+        r["holdout_normal_error"] = e
+    stop, best = replay(on_normals(records), 50, warmup=0)
+    assert best["iteration"] == 10 and stop == 60         # its least is the first sample
+    assert records[0]["holdout_error"] == 9               # the records are left as they were
 
 
 def test_validation_folders_name_their_fraction_seed_and_normals():
@@ -274,4 +281,6 @@ def test_correlated_noise_fits_calibrate_and_hold_out_discs(results, out, data, 
             for line in correlated.table(out).splitlines()[2:]}
     rho = {r["iteration"]: r["residual_corr"] for r in sampled}
     assert rows["twelve-60-c1"][1] == "0.3, 1" and rows["twelve-60-c1"][2:4] == [f"{rho[10]:+.3f}", f"{rho[20]:+.3f}"]
-    assert rows["twelve-60-c1"][-1] == "" and "(stop " in rows["twelve-60-c1-h0.2-r1"][-1]
+    assert rows["twelve-60-c1"][-2:] == ["", ""] and "(stop " in rows["twelve-60-c1-h0.2-r1"][-2]
+    # discs of one ring score their centres alone, which share no face: no normals' column
+    assert rows["twelve-60-c1-h0.2-r1"][-1] == ""

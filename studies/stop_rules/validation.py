@@ -67,6 +67,12 @@ def replay(records: list, window: int, warmup: int):
     return records[-1]["iteration"], best_sample(records)
 
 
+def on_normals(records: list) -> list:
+    """``records`` with the normals' held-out error (``holdout_normal_error``, discs only) in place of
+    the positions', so that :func:`replay` runs the same rule on it."""
+    return [{**r, "holdout_error": r["holdout_normal_error"]} if "holdout_normal_error" in r else r for r in records]
+
+
 def parse(folder: Path) -> tuple:
     """``(name, fraction, seed, normals)`` of a fit's folder (:func:`folder_of`)."""
     m = re.fullmatch(r"(.+)-h([0-9.e-]+?)(-filled)?(?:-s(\d+))?", folder.name)
