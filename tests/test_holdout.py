@@ -83,6 +83,14 @@ def test_the_held_out_normal_error_is_over_the_faces_of_scored_vertices_alone(ri
                        memory_check=False)
     sampled = [h for h in fit.history if "holdout_error" in h]
     assert sampled and all(h["holdout_normal_error"] > 0 for h in sampled)
+    assert fit.metrics["holdout_scored"] == len(scored) and fit.metrics["holdout_unread_faces"] > 0
+
+
+def test_a_fit_with_filled_normals_reads_every_face_and_says_so(ring):
+    noisy, F, _ = ring
+    fit = ddmp.denoise((noisy, F), preset="cad", iterations=10, seed=0, holdout=0.1, holdout_normals="filled",
+                       memory_check=False)
+    assert fit.metrics["holdout_unread_faces"] == 0 and fit.metrics["holdout_scored"] > 0
 
 
 @pytest.mark.parametrize("fraction, normals", [(0.1, "dropped"), (0.1, "filled"), (0.0, "dropped")])

@@ -36,7 +36,8 @@ def _holdout(state) -> dict:
     if p.holdout is None:
         return {}
     out = {"holdout_scored": int(p.holdout.numel()),
-           "holdout_unread_faces": int(p.faces.shape[0] - p.face_data_rows.numel())}
+           # holdout_normals: filled reads every face (face_data_rows None)
+           "holdout_unread_faces": 0 if p.face_data_rows is None else int(p.faces.shape[0] - p.face_data_rows.numel())}
     best = best_sample(state.progress.history)
     if best is not None and state.config.stop_rule == "validation":
         out.update(returned_iteration=best["iteration"], returned_holdout_error=best["holdout_error"])
