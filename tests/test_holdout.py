@@ -133,7 +133,7 @@ def test_filled_normals_keep_every_face_with_the_filled_positions_normal_where_i
     assert (filled.n_in[touched] - base.n_in[touched]).norm(dim=1).min() > 0
 
 
-def test_the_validation_stop_returns_the_sample_of_least_held_out_error(ring):
+def test_the_validation_stop_returns_the_sample_of_least_held_out_error(ring, tmp_path):
     noisy, F, V = ring
     kw = dict(preset="cad", iterations=120, seed=0, holdout=0.1, stop_window=30, eval_every=10, bnf_warmup=20)
     r = ddmp.denoise((noisy, F), gt=(V, F), stop_rule="validation", **kw)
@@ -149,6 +149,15 @@ def test_the_validation_stop_returns_the_sample_of_least_held_out_error(ring):
     # a fixed-length fit with the same hold-out is the same fit up to the stop
     fixed = ddmp.denoise((noisy, F), gt=(V, F), stop_rule="off", **{**kw, "iterations": m["iterations_run"]})
     assert [h["loss"] for h in fixed.history] == [h["loss"] for h in r.history]
+    # the saved curve keeps the held-out error as the rule read it, so a replay stops where the fit did
+    import json
+
+    from ddmp.run.stopping import past_minimum
+    r.save(tmp_path)
+    curve = [json.loads(line) for line in (tmp_path / "curve.jsonl").read_text().splitlines()]
+    assert [c["holdout_error"] for c in curve if "holdout_error" in c] == [h["holdout_error"] for h in sampled]
+    assert next(c["iteration"] for k, c in enumerate(curve) if past_minimum(curve[:k + 1], 30, 20)) == \
+        m["iterations_run"]
 
 
 def test_the_validation_stop_needs_a_hold_out_and_the_part_mode_none():

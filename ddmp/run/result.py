@@ -22,6 +22,7 @@ from ..io.files import write_text_atomic
 from ..io.meshfile import load, save
 from ..mesh import Mesh
 from ..metrics import check_same_connectivity, evaluate
+from .stopping import EXACT_KEYS
 
 MeshLike = Union[str, os.PathLike, Mesh, tuple, list, object]
 #: the saved curve keeps every CURVE_EVERY-th record (the AAD is scored every 10) and the last
@@ -118,10 +119,11 @@ def _round(value, digits: int = 4):
 
 
 def compact_curve(history: list, every: int = CURVE_EVERY) -> list:
-    """The records of iterations 1, every, 2 every, ... and the last, floats rounded."""
+    """The records of iterations 1, every, 2 every, ... and the last, floats rounded but for what the
+    stop rules read (``stopping.EXACT_KEYS``), so that a saved curve replays a stop as the fit made it."""
     last = len(history)
     keep = [h for h in history if h.get("iteration") in (1, last) or h.get("iteration", 0) % every == 0]
-    return [{k: _round(v) for k, v in h.items()} for h in keep]
+    return [{k: v if k in EXACT_KEYS else _round(v) for k, v in h.items()} for h in keep]
 
 
 @dataclass

@@ -17,7 +17,7 @@ from ddmp.config import load_config
 from ddmp.io.files import markdown_table, write_text_atomic
 from ddmp.io.meshfile import load, save
 from ddmp.noise import correlated_noise
-from ddmp.run.folder import finished, finished_curve
+from ddmp.run.folder import finished
 
 from . import heldout, scan, validation
 
@@ -79,7 +79,7 @@ def table(out: Path) -> str:
     lines = [[f"real scan {name}", "", *[f"{rho[i]:+.3f}" if i in rho else "" for i in READ_AT], "", "", "", ""]
              for name, rho in real_correlations(out).items()]
     for folder in sorted(f for f in (out / "correlated").glob("*") if f.is_dir() and f.name != "configs"):
-        records = finished_curve(folder)
+        records = validation.samples(folder)
         if records is None:
             continue
         base = re.sub(r"-h[0-9.e-]+-r\d+$", "", folder.name)

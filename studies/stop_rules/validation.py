@@ -9,7 +9,9 @@ the first sample where the least held-out error so far is ``window`` iterations 
 ``window`` past E_bnf's warm-up), and returns the output of that least sample. What it returns is
 read from the same curve (the AAD is recorded every 10 iterations, as the held-out error is), and
 set beside the curve's best, the fixed length, and the fit without the hold-out at the same
-iteration: the hold-out's own cost.
+iteration: the hold-out's own cost. The samples are read unrounded from the fit's ``log.jsonl``
+(:func:`samples`): the held-out error moves in its 4th digit near its minimum, which fits saved
+before ``curve.jsonl`` kept it exact had rounded away.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from pathlib import Path
 from ddmp.apps.cli import main as ddmp
 from ddmp.config import load_config
 from ddmp.io.files import markdown_table, write_text_atomic
-from ddmp.run.folder import finished, finished_curve
+from ddmp.run.folder import finished, finished_curve, read_log
 from ddmp.run.stopping import best_sample, past_minimum
 
 from . import heldout
@@ -67,6 +69,17 @@ def replay(records: list, window: int, warmup: int):
     return records[-1]["iteration"], best_sample(records)
 
 
+def samples(folder: Path):
+    """A finished fit's sampled records (its curve's iterations), unrounded from its ``log.jsonl``
+    where it kept one (the last record of an iteration, where a resumed fit wrote it twice); its
+    ``curve.jsonl`` else; ``None`` where it has not finished."""
+    curve = finished_curve(folder)
+    if curve is None or not (folder / "log.jsonl").is_file():
+        return curve
+    logged = {r["iteration"]: r for r in read_log(folder / "log.jsonl")}
+    return [logged.get(r["iteration"], r) for r in curve]
+
+
 def on_normals(records: list) -> list:
     """``records`` with the normals' held-out error (``holdout_normal_error``, discs only) in place of
     the positions', so that :func:`replay` runs the same rule on it."""
@@ -84,7 +97,7 @@ def table(out: Path) -> str:
     lines, plain_lines = [], []
     for folder in sorted((out / "validation").glob("*-h*"), key=lambda f: parse(f)[2::-1] + parse(f)[3:]):
         name, fraction, seed, normals = parse(folder)
-        records = finished_curve(folder)
+        records = samples(folder)
         if records is None:
             continue
         metrics = finished(folder)
@@ -93,7 +106,7 @@ def table(out: Path) -> str:
         if fraction == 0:
             plain_lines.append([name, seed, f"{best['aad_deg']:.2f} at {best['iteration']}", f"{last['aad_deg']:.2f}"])
             continue
-        plain = finished_curve(folder_of(out, name, 0, seed))
+        plain = samples(folder_of(out, name, 0, seed))
         at = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
         cost = (f"{last['aad_deg'] - at[last['iteration']]:+.2f} at {last['iteration']}; "
                 f"{best['aad_deg'] - at[best['iteration']]:+.2f} at {best['iteration']}") if at else "not run"
