@@ -316,7 +316,7 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", choices=PRESETS, default=PRESET, help=f"which preset's fits (fit; default {PRESET})")
     ap.add_argument("--holdout", type=float, nargs="+", default=[0.0, 0.05],
                     help="validation: the hold-out fractions to fit each held-out mesh with (0: none)")
-    ap.add_argument("--holdout-rings", type=int, default=0, help="correlated: the hold-out discs' rings")
+    ap.add_argument("--holdout-rings", type=int, default=0, help="validation, correlated: the hold-out discs' rings")
     ap.add_argument("--holdout-normals", choices=("dropped", "filled"), default="dropped",
                     help="validation: holdout_normals, what E_nrm does with the faces that use a held-out vertex")
     ap.add_argument("--seeds", type=int, nargs="+", default=[heldout.SEED],
@@ -343,7 +343,7 @@ def main(argv=None) -> int:
             for seed in args.seeds:
                 for fraction in args.holdout:
                     code = validation.fit(name, args.out, fraction, args.threads, args.quiet, seed,
-                                          args.holdout_normals)
+                                          args.holdout_normals, args.holdout_rings, args.iters)
                     if code:
                         return code
     if args.stage == "correlated":

@@ -245,14 +245,34 @@ def test_the_validation_rule_replayed_stops_a_window_past_its_least_sample_and_r
     assert records[0]["holdout_error"] == 9               # the records are left as they were
 
 
+def test_validation_fits_with_and_without_discs_are_tabulated_on_positions_and_on_normals(results, out, data,
+                                                                                         monkeypatch):
+    """The validation stage: a fit without a hold-out and one with discs of 2 rings; the disc fit's
+    rule is replayed on its positions' error and on its normals' (a second row), each against its
+    curve's best, beside the cost against the fit without."""
+    from studies.stop_rules import heldout, validation
+    monkeypatch.setattr(heldout, "HELDOUT", {"twelve-60": ("twelve", 0.2)})
+    monkeypatch.setattr(heldout, "FACES", 60)
+    args = ["--iters", "30", "--out", str(out), "--quiet", "--threads", "1"]
+    assert stop_rules.main(["validation", "--holdout", "0", "0.3", "--holdout-rings", "2", *args]) == 0
+    assert (out / "validation" / "twelve-60-h0.3-r2" / "config.yaml").is_file()
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in validation.table(out).splitlines()[2:]
+            if line.startswith("| twelve")]
+    held = [r for r in rows if r[2].startswith("0.3")]
+    discs = "0.3, discs of 2 rings"
+    assert [r[2] for r in held] == [discs, discs + ", scored on the normals inside the discs"]
+    assert all("(stop " in r[7] and r[6] != "not run" for r in held)
+
+
 def test_validation_folders_name_their_fraction_seed_and_normals():
     from pathlib import Path
 
     from studies.stop_rules.validation import folder_of, parse
-    for fraction, seed, normals in ((0, 0, "dropped"), (0.05, 0, "dropped"), (0.025, 3, "dropped"), (0, 12, "dropped"),
-                                    (0.05, 0, "filled"), (0.02, 1, "filled")):
-        folder = folder_of(Path("/r"), "nicolo-15k", fraction, seed, normals)
-        assert parse(folder) == ("nicolo-15k", fraction, seed, normals)
+    for fraction, seed, normals, rings in ((0, 0, "dropped", 0), (0.05, 0, "dropped", 0), (0.025, 3, "dropped", 0),
+                                           (0, 12, "dropped", 0), (0.05, 0, "filled", 0), (0.02, 1, "filled", 0),
+                                           (0.1, 0, "filled", 2), (0.1, 4, "dropped", 3)):
+        folder = folder_of(Path("/r"), "nicolo-15k", fraction, seed, normals, rings)
+        assert parse(folder) == ("nicolo-15k", fraction, seed, normals, rings)
     # without a hold-out there is nothing to fill: the one fit without one
     assert folder_of(Path("/r"), "nicolo-15k", 0, 0, "filled") == folder_of(Path("/r"), "nicolo-15k", 0, 0)
 

@@ -31,31 +31,35 @@ from .rules import PRESET
 WINDOWS = (50, 100, 200)
 
 
-def _hold_out_tag(fraction: float, normals: str) -> str:
-    """``h<fraction>``, and ``-filled`` for filled normals (nothing to fill without a hold-out)."""
-    return f"h{fraction:g}" + ("-filled" if fraction and normals == "filled" else "")
+def _hold_out_tag(fraction: float, normals: str, rings: int = 0) -> str:
+    """``h<fraction>``, ``-r<rings>`` for discs, and ``-filled`` for filled normals (nothing to fill
+    or make discs of without a hold-out)."""
+    return f"h{fraction:g}" + (f"-r{rings}" if fraction and rings else "") + \
+        ("-filled" if fraction and normals == "filled" else "")
 
 
-def folder_of(out: Path, name: str, fraction: float, seed: int = heldout.SEED, normals: str = "dropped") -> Path:
-    return out / "validation" / (f"{name}-{_hold_out_tag(fraction, normals)}"
+def folder_of(out: Path, name: str, fraction: float, seed: int = heldout.SEED, normals: str = "dropped",
+              rings: int = 0) -> Path:
+    return out / "validation" / (f"{name}-{_hold_out_tag(fraction, normals, rings)}"
                                  + (f"-s{seed}" if seed != heldout.SEED else ""))
 
 
 def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False, seed: int = heldout.SEED,
-        normals: str = "dropped") -> int:
-    """One fit of held-out mesh ``name`` with a hold-out of ``fraction`` (0: none), ``seed`` and
-    ``holdout_normals: normals``, resumed from its checkpoint where one is there, reused where
-    finished; the exit status."""
-    folder = folder_of(out, name, fraction, seed, normals)
+        normals: str = "dropped", rings: int = 0, iters: int = 0) -> int:
+    """One fit of held-out mesh ``name`` with a hold-out of ``fraction`` (0: none) in discs of
+    ``rings`` rings, ``seed`` and ``holdout_normals: normals``, for the preset's length (or ``iters``),
+    resumed from its checkpoint where one is there, reused where finished; the exit status."""
+    folder = folder_of(out, name, fraction, seed, normals, rings)
     if finished(folder) is not None:
         return 0
     noisy, gt = heldout.make_input(name, out)
-    tag = _hold_out_tag(fraction, normals)
+    tag = _hold_out_tag(fraction, normals, rings)
     config = out / "validation" / "configs" / f"{tag}.yaml"
     write_text_atomic(config, f"base: {PRESET}\nholdout: {fraction:g}\n"
+                      + f"holdout_rings: {rings}\n" * ("-r" in tag)
                       + "holdout_normals: filled\n" * tag.endswith("-filled") + "precision: fp32\n")
     args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(seed),
-            "--no-early-stop", "--checkpoint-every", "25", "-o", str(folder)]
+            "--no-early-stop", "--checkpoint-every", "25", "-o", str(folder)] + ["--iters", str(iters)] * bool(iters)
     return ddmp(args + ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet)
 
 
@@ -87,16 +91,16 @@ def on_normals(records: list) -> list:
 
 
 def parse(folder: Path) -> tuple:
-    """``(name, fraction, seed, normals)`` of a fit's folder (:func:`folder_of`)."""
-    m = re.fullmatch(r"(.+)-h([0-9.e-]+?)(-filled)?(?:-s(\d+))?", folder.name)
-    return m[1], float(m[2]), int(m[4] or heldout.SEED), "filled" if m[3] else "dropped"
+    """``(name, fraction, seed, normals, rings)`` of a fit's folder (:func:`folder_of`)."""
+    m = re.fullmatch(r"(.+)-h([0-9.e-]+?)(?:-r(\d+))?(-filled)?(?:-s(\d+))?", folder.name)
+    return m[1], float(m[2]), int(m[5] or heldout.SEED), "filled" if m[4] else "dropped", int(m[3] or 0)
 
 
 def table(out: Path) -> str:
     warmup = load_config(PRESET).bnf_warmup
     lines, plain_lines = [], []
     for folder in sorted((out / "validation").glob("*-h*"), key=lambda f: parse(f)[2::-1] + parse(f)[3:]):
-        name, fraction, seed, normals = parse(folder)
+        name, fraction, seed, normals, rings = parse(folder)
         records = samples(folder)
         if records is None:
             continue
@@ -110,15 +114,18 @@ def table(out: Path) -> str:
         at = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
         cost = (f"{last['aad_deg'] - at[last['iteration']]:+.2f} at {last['iteration']}; "
                 f"{best['aad_deg'] - at[best['iteration']]:+.2f} at {best['iteration']}") if at else "not run"
-        line = [name, seed, f"{fraction:g}" + ", normals filled" * (normals == "filled"),
-                metrics.get("holdout_scored", ""),
-                f"{best['aad_deg']:.2f} at {best['iteration']}",
-                f"{last['aad_deg']:.2f}", cost]
-        for window in WINDOWS:
-            stop, returned = replay(records, window, warmup)
-            line += [f"{returned['aad_deg']:.2f} at {returned['iteration']} (stop {stop})",
-                     f"{returned['aad_deg'] - best['aad_deg']:+.2f}", f"{1 - stop / last['iteration']:.0%}"]
-        lines.append(line)
+        what = f"{fraction:g}" + f", discs of {rings} rings" * bool(rings) + ", normals filled" * (normals == "filled")
+        scores = [("", records)]
+        if any("holdout_normal_error" in r for r in records):
+            scores.append((", scored on the normals inside the discs", on_normals(records)))
+        for label, curve in scores:         # the rule on the positions' error, and on the normals' where recorded
+            line = [name, seed, what + label, metrics.get("holdout_scored", ""),
+                    f"{best['aad_deg']:.2f} at {best['iteration']}", f"{last['aad_deg']:.2f}", cost]
+            for window in WINDOWS:
+                stop, returned = replay(curve, window, warmup)
+                line += [f"{returned['aad_deg']:.2f} at {returned['iteration']} (stop {stop})",
+                         f"{returned['aad_deg'] - best['aad_deg']:+.2f}", f"{1 - stop / last['iteration']:.0%}"]
+            lines.append(line)
     head = ["fit", "seed", "hold-out", "scored vertices", "curve's best", "fixed length",
             "hold-out's cost (AAD with - without, same seed)"]
     for window in WINDOWS:
