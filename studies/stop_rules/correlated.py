@@ -75,8 +75,9 @@ def table(out: Path) -> str:
     """The calibration (each fit's residual correlation beside the real scans') and, for the
     hold-out fits, where the validation rule stops against the curve's best."""
     head = ["fit", "noise (level, rings)", *[f"rho at {i}" for i in READ_AT], "AAD at 50", "curve's best",
-            "validation, window 50", "on the normals inside the discs, window 50"]
-    lines = [[f"real scan {name}", "", *[f"{rho[i]:+.3f}" if i in rho else "" for i in READ_AT], "", "", "", ""]
+            "validation, window 50", "on the normals inside the discs, window 50",
+            "without the discs at either's return (- its best)"]
+    lines = [[f"real scan {name}", "", *[f"{rho[i]:+.3f}" if i in rho else "" for i in READ_AT], "", "", "", "", ""]
              for name, rho in real_correlations(out).items()]
     for folder in sorted(f for f in (out / "correlated").glob("*") if f.is_dir() and f.name != "configs"):
         records = validation.samples(folder)
@@ -87,7 +88,9 @@ def table(out: Path) -> str:
         rho = {r["iteration"]: r["residual_corr"] for r in records if "residual_corr" in r}
         aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
         best = min(aad, key=aad.get)
-        stops = []
+        stops, plain = [], validation.samples(out / "correlated" / base) if base != folder.name else None
+        plain_aad = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
+        moved = []
         for key, curve in (("holdout_error", records), ("holdout_normal_error", validation.on_normals(records))):
             if not any(key in r for r in records):
                 stops.append("")
@@ -95,6 +98,8 @@ def table(out: Path) -> str:
             at, returned = validation.replay(curve, 50, load_config(scan.SCAN_PRESET).bnf_warmup)
             stops.append(f"{returned['aad_deg']:.2f} at {returned['iteration']} (stop {at}; "
                          f"{returned['aad_deg'] - aad[best]:+.2f})")
+            moved.append(validation.transferred(plain_aad, returned["iteration"]))
+        stops.append(" / ".join(m for m in moved if m))
         lines.append([folder.name, f"{level:g}, {rings}", *[f"{rho[i]:+.3f}" if i in rho else "" for i in READ_AT],
                       f"{aad.get(50, float('nan')):.2f}", f"{aad[best]:.2f} at {best}", *stops])
     return markdown_table(head, lines)

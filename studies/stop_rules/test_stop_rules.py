@@ -261,7 +261,7 @@ def test_validation_fits_with_and_without_discs_are_tabulated_on_positions_and_o
     held = [r for r in rows if r[2].startswith("0.3")]
     discs = "0.3, discs of 2 rings"
     assert [r[2] for r in held] == [discs, discs + ", scored on the normals inside the discs"]
-    assert all("(stop " in r[7] and r[6] != "not run" for r in held)
+    assert all("(stop " in r[7] and r[6] != "not run" and r[-1].endswith(")") for r in held)
 
 
 def test_validation_folders_name_their_fraction_seed_and_normals():
@@ -301,6 +301,12 @@ def test_correlated_noise_fits_calibrate_and_hold_out_discs(results, out, data, 
             for line in correlated.table(out).splitlines()[2:]}
     rho = {r["iteration"]: r["residual_corr"] for r in sampled}
     assert rows["twelve-60-c1"][1] == "0.3, 1" and rows["twelve-60-c1"][2:4] == [f"{rho[10]:+.3f}", f"{rho[20]:+.3f}"]
-    assert rows["twelve-60-c1"][-2:] == ["", ""] and "(stop " in rows["twelve-60-c1-h0.2-r1"][-2]
+    assert rows["twelve-60-c1"][-3:] == ["", "", ""] and "(stop " in rows["twelve-60-c1-h0.2-r1"][-3]
     # discs of one ring score their centres alone, which share no face: no normals' column
-    assert rows["twelve-60-c1-h0.2-r1"][-1] == ""
+    assert rows["twelve-60-c1-h0.2-r1"][-2] == ""
+    # the fit without discs, at the iteration the rule returned: its AAD there against its best
+    from studies.stop_rules.validation import samples
+    plain_aad = {r["iteration"]: r["aad_deg"] for r in samples(out / "correlated" / "twelve-60-c1") if "aad_deg" in r}
+    returned = int(rows["twelve-60-c1-h0.2-r1"][-3].split(" at ")[1].split()[0])
+    want = f"{plain_aad[returned]:.2f} ({plain_aad[returned] - min(plain_aad.values()):+.2f})"
+    assert rows["twelve-60-c1-h0.2-r1"][-1] == want

@@ -84,6 +84,14 @@ def samples(folder: Path):
     return [logged.get(r["iteration"], r) for r in curve]
 
 
+def transferred(plain: dict, iteration: int) -> str:
+    """The fit without a hold-out (``plain``: its AAD by iteration) at ``iteration``, against its
+    own best: what returning that fit, stopped where the hold-out fit's rule stopped, would give."""
+    if iteration not in plain:
+        return ""
+    return f"{plain[iteration]:.2f} ({plain[iteration] - min(plain.values()):+.2f})"
+
+
 def on_normals(records: list) -> list:
     """``records`` with the normals' held-out error (``holdout_normal_error``, discs only) in place of
     the positions', so that :func:`replay` runs the same rule on it."""
@@ -125,11 +133,13 @@ def table(out: Path) -> str:
                 stop, returned = replay(curve, window, warmup)
                 line += [f"{returned['aad_deg']:.2f} at {returned['iteration']} (stop {stop})",
                          f"{returned['aad_deg'] - best['aad_deg']:+.2f}", f"{1 - stop / last['iteration']:.0%}"]
+            line.append(transferred(at, replay(curve, WINDOWS[0], warmup)[1]["iteration"]))
             lines.append(line)
     head = ["fit", "seed", "hold-out", "scored vertices", "curve's best", "fixed length",
             "hold-out's cost (AAD with - without, same seed)"]
     for window in WINDOWS:
         head += [f"validation, window {window}", "- best", "saved"]
+    head.append(f"without the hold-out at window {WINDOWS[0]}'s return (- its best)")
     text = markdown_table(head, lines) if lines else "No hold-out fit has finished.\n"
     if plain_lines:
         text += ("\nThe fits without a hold-out, by seed (the spread that the cost column's one seed "
