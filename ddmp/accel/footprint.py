@@ -17,11 +17,11 @@ MEMORY_PER_FACE = {"default": 45e3, "low_memory": 18e3, "low_memory_16bit": 11.5
 #: In the subgraph mode (``part_faces``) a step holds the largest part with its halo (the model
 #: above); the whole mesh's inputs, its set-up and each round's output pass add about this much per
 #: face of the whole mesh, by ``part_output`` (studies/subgraph/results/memory.md, the largest
-#: rounded up). whole: the pass over the whole mesh, 2.5-6.7 KB over the default mode's estimate and
-#: 9.6 KB over the low-memory mode's at 68k-274k faces; parts: one pass per part, the whole mesh's
-#: inputs, edges and parts alone, -0.2 KB over the default mode's estimate at 274k faces and
-#: 1.7-3.3 KB over the low-memory mode's at 274k-1.1M.
-WHOLE_MESH_PER_FACE = {"whole": 10e3, "parts": 3.5e3}
+#: rounded up). whole: the pass over the whole mesh, 2.0-6.0 KB over the default mode's estimate and
+#: 8.1 KB over the low-memory mode's at 68k-274k faces; parts: one pass per part, the whole mesh's
+#: inputs and graphs alone (a part's problem is built when its turn comes), -0.6 KB over the default
+#: mode's estimate at 274k faces and 1.2-2.9 KB over the low-memory mode's at 274k-1.1M.
+WHOLE_MESH_PER_FACE = {"whole": 9e3, "parts": 3e3}
 
 
 def memory_mode(recompute: bool, saved_precision: str) -> str:
