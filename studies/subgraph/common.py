@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ddmp.config import WIDTHS
+from ddmp.config import LOW_MEMORY, WIDTHS
 from experiments import rows
 
 #: the meshes made for the study: name -> (the Table mesh whose ground truth is subdivided by Loop's
@@ -12,6 +12,9 @@ from experiments import rows
 #: how many times it is subdivided, 1 where not given)
 MADE = {"grayloc-x4": ("grayloc", 0.2), "grayloc-x16": ("grayloc", 0.2, 2)}
 SEED = 0
+
+#: ``--low-memory``'s settings at the study's fixed precision (fp32), for the 1M-face fits
+_LOW = {k: v for k, v in LOW_MEMORY.items() if k != "precision"}
 
 #: the variants: config overrides on the preset (part_faces as a fraction of the mesh's faces)
 VARIANTS = {
@@ -31,6 +34,9 @@ VARIANTS = {
     "half-width": {"widths": tuple(w // 2 for w in WIDTHS)},
     # parts of a fixed size, for the large meshes (the halo is 12-14 % of a part from about 30k faces)
     "parts50k-own": {"part_faces": 50_000, "part_loss": "own"},
+    # at 1M faces: the full fit as --low-memory runs it (11.2 GB), against parts read by parts (2.7 GB)
+    "full-low-memory": dict(_LOW),
+    "parts50k-own-low-memory": {"part_faces": 50_000, "part_loss": "own", "part_output": "parts", **_LOW},
 }
 
 
