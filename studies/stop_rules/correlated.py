@@ -29,8 +29,9 @@ CORRELATED = {"nicolo-15k-c0": ("nicolo-15k", 0.3, 0), "nicolo-15k-c1": ("nicolo
 ITERS, READ_AT = scan.SCAN_ITERS, (50, 100, 200, 300)
 
 
-def folder_of(out: Path, name: str, fraction: float = 0, rings: int = 0) -> Path:
-    return out / "correlated" / (name + (f"-h{fraction:g}-r{rings}" if fraction else ""))
+def folder_of(out: Path, name: str, fraction: float = 0, rings: int = 0, seed: int = heldout.SEED) -> Path:
+    return out / "correlated" / (name + (f"-h{fraction:g}-r{rings}" if fraction else "")
+                                 + (f"-s{seed}" if seed != heldout.SEED else ""))
 
 
 def make_input(name: str, out: Path) -> tuple[Path, Path]:
@@ -45,17 +46,18 @@ def make_input(name: str, out: Path) -> tuple[Path, Path]:
 
 
 def fit(name: str, out: Path, fraction: float = 0, rings: int = 0, iters: int = ITERS, threads=None,
-        quiet: bool = False) -> int:
+        quiet: bool = False, seed: int = heldout.SEED) -> int:
     """One fit with the real scans' preset for ``iters`` iterations, with hold-out discs of ``rings``
-    rings covering ``fraction`` of the vertices (0: none); resumed or reused; the exit status."""
-    folder = folder_of(out, name, fraction, rings)
+    rings covering ``fraction`` of the vertices (0: none), ``seed`` (the networks' and the discs'
+    draw; the noise stays); resumed or reused; the exit status."""
+    folder = folder_of(out, name, fraction, rings, seed)
     if finished(folder) is not None:
         return 0
     noisy, gt = make_input(name, out)
     config = out / "correlated" / "configs" / f"h{fraction:g}-r{rings}.yaml"
     write_text_atomic(config, f"base: {scan.SCAN_PRESET}\nholdout: {fraction:g}\nholdout_rings: {rings}\n"
                               "precision: fp32\n")
-    args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(heldout.SEED),
+    args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(seed),
             "--iters", str(iters), "--no-early-stop", "--checkpoint-every", "25", "-o", str(folder)]
     return ddmp(args + ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet)
 
@@ -83,12 +85,13 @@ def table(out: Path) -> str:
         records = validation.samples(folder)
         if records is None:
             continue
-        base = re.sub(r"-h[0-9.e-]+-r\d+$", "", folder.name)
+        m = re.fullmatch(r"(.+?)(-h[0-9.e-]+-r\d+)?(-s\d+)?", folder.name)
+        base, plain_name = m[1], m[1] + (m[3] or "")         # the fit without discs of the same seed
         _, level, rings = CORRELATED[base]
         rho = {r["iteration"]: r["residual_corr"] for r in records if "residual_corr" in r}
         aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
         best = min(aad, key=aad.get)
-        stops, plain = [], validation.samples(out / "correlated" / base) if base != folder.name else None
+        stops, plain = [], validation.samples(out / "correlated" / plain_name) if m[2] else None
         plain_aad = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
         moved = []
         for key, curve in (("holdout_error", records), ("holdout_normal_error", validation.on_normals(records))):

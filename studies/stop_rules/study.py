@@ -320,7 +320,7 @@ def main(argv=None) -> int:
     ap.add_argument("--holdout-normals", choices=("dropped", "filled"), default="dropped",
                     help="validation: holdout_normals, what E_nrm does with the faces that use a held-out vertex")
     ap.add_argument("--seeds", type=int, nargs="+", default=[heldout.SEED],
-                    help="validation: the seeds (networks and hold-out draw) to fit each with")
+                    help="validation, correlated: the seeds (networks and hold-out draw) to fit each with")
     args = apply_run_args(add_run_args(shared.add_out_arg(ap, OUT)).parse_args(argv))
     args.out = Path(args.out).resolve()
     if args.stage == "fit":
@@ -348,11 +348,12 @@ def main(argv=None) -> int:
                         return code
     if args.stage == "correlated":
         for name in [n for n in correlated.CORRELATED if args.only is None or n in args.only]:
-            for fraction in args.holdout:
-                code = correlated.fit(name, args.out, fraction, args.holdout_rings, args.iters or correlated.ITERS,
-                                      args.threads, args.quiet)
-                if code:
-                    return code
+            for seed in args.seeds:
+                for fraction in args.holdout:
+                    code = correlated.fit(name, args.out, fraction, args.holdout_rings,
+                                          args.iters or correlated.ITERS, args.threads, args.quiet, seed)
+                    if code:
+                        return code
     if args.stage == "scan":
         for name in args.mesh or real_scans.SCANS:
             try:

@@ -288,7 +288,8 @@ def test_correlated_noise_fits_calibrate_and_hold_out_discs(results, out, data, 
     monkeypatch.setattr(correlated, "CORRELATED", {"twelve-60-c1": ("twelve-60", 0.3, 1)})
     monkeypatch.setattr(correlated, "READ_AT", (10, 20))
     args = ["--iters", "20", "--out", str(out), "--quiet", "--threads", "1"]
-    assert stop_rules.main(["correlated", "--holdout", "0", "0.2", "--holdout-rings", "1", *args]) == 0
+    assert stop_rules.main(["correlated", "--holdout", "0", "0.2", "--holdout-rings", "1", "--seeds", "0", "1",
+                            *args]) == 0
     noisy, gt = (load(out / "heldout" / "inputs" / f"twelve-60{k}.obj") for k in ("-c1_noise", "_gt"))
     assert (noisy.F == gt.F).all() and not (noisy.V == gt.V).all()
     plain, held = ([json.loads(x) for x in (out / "correlated" / f / "curve.jsonl").read_text().splitlines()]
@@ -310,3 +311,9 @@ def test_correlated_noise_fits_calibrate_and_hold_out_discs(results, out, data, 
     returned = int(rows["twelve-60-c1-h0.2-r1"][-3].split(" at ")[1].split()[0])
     want = f"{plain_aad[returned]:.2f} ({plain_aad[returned] - min(plain_aad.values()):+.2f})"
     assert rows["twelve-60-c1-h0.2-r1"][-1] == want
+    # another seed: its own pair of fits, the disc fit set beside the fit without discs of its seed
+    seed1 = {r["iteration"]: r["aad_deg"] for r in samples(out / "correlated" / "twelve-60-c1-s1") if "aad_deg" in r}
+    assert seed1 != plain_aad
+    returned = int(rows["twelve-60-c1-h0.2-r1-s1"][-3].split(" at ")[1].split()[0])
+    gap = seed1[returned] - min(seed1.values())
+    assert rows["twelve-60-c1-h0.2-r1-s1"][-1] == f"{seed1[returned]:.2f} ({gap:+.2f})"
