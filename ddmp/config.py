@@ -55,6 +55,7 @@ BnfSource = Literal["normnet", "posnet"]
 PartLoss = Literal["own", "part"]
 PartStep = Literal["each", "sum"]
 PartOutput = Literal["whole", "parts"]
+PartMethod = Literal["bisection", "metis"]
 HoldoutNormals = Literal["dropped", "filled"]
 StopRule = Literal["off", "loss", "movement", "whiteness", "validation"]
 
@@ -155,6 +156,9 @@ class Config:
     part_halo: Count = 12
     part_loss: PartLoss = "own"      # own: Eq. (10) on a part's own nodes; part: on all of them, the halo's too
     part_spread: Annotated[int, Bounds(1)] = 1   # clusters per part, spread over the surface (1: one compact part)
+    # how the mesh is cut: recursive coordinate bisection of the face centroids, or METIS on the face
+    # graph (pymetis, `pip install pymetis`; smaller halos on grayloc and carter, studies/subgraph/results/cost.md)
+    part_method: PartMethod = "bisection"
     part_step: PartStep = "each"     # each: one Adam step per part; sum: the parts' gradients summed, one step a round
     # a round's output: a pass over the whole mesh with its batch statistics; parts: each part's own
     # nodes from a pass over the part and its halo with the part's statistics (the memory of one part)
@@ -188,6 +192,9 @@ class Config:
                              "e.g. 0.05)")
         if self.holdout and self.part_faces:
             raise InputError("config: holdout and part_faces do not go together yet")
+        if self.part_method == "metis" and self.part_spread > 1:
+            raise InputError("config: part_spread needs part_method: bisection (it spreads bisection's numbered "
+                             "clusters)")
         if self.stop_rule in ("movement", "whiteness", "validation") and self.networks == "normnet":
             raise InputError(f"config: stop_rule: {self.stop_rule} needs PosNet (networks: both or posnet): it "
                              "watches PosNet's positions")
@@ -268,7 +275,7 @@ GROUPS = {
     "method": ("architecture", "bnf_target_grad", "bnf_source"),
     "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol",
                  "holdout", "holdout_rings", "holdout_normals", "part_faces", "part_halo", "part_loss", "part_spread",
-                 "part_step", "part_output"),
+                 "part_method", "part_step", "part_output"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
 }

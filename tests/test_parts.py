@@ -1,4 +1,6 @@
 """The subgraph mode (``part_faces``; ddmp.method.parts): parts, halos, the loss on own nodes, rounds."""
+import sys
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -56,6 +58,39 @@ def test_spread_parts_are_spread_over_the_surface(problem):
     assert extent(make_parts(problem, 4, 1, spread=4)) > 1.3 * extent(make_parts(problem, 4, 1))
 
 
+def test_metis_parts_are_balanced_connected_and_the_same_for_the_same_seed(problem, monkeypatch):
+    """METIS on the face graph (``part_method: metis``): parts of equal size to METIS's tolerance,
+    each face's part a connected piece of the face graph, drawn alike twice; without pymetis one
+    clear error."""
+    from scipy.sparse.csgraph import connected_components
+
+    from ddmp.errors import InputError
+    from ddmp.method.graphs import pattern
+    from ddmp.method.parts import metis
+    M = problem.faces.shape[0]
+    adj = pattern(problem.face_graph.edge_index, M)
+    labels = metis(adj, 4)
+    sizes = np.bincount(labels, minlength=4)
+    assert sizes.min() > 0 and sizes.max() <= 1.05 * M / 4 + 1, sizes
+    for k in range(4):
+        inside = np.flatnonzero(labels == k)
+        assert connected_components(adj[inside][:, inside], directed=False)[0] <= 2    # METIS may leave a sliver
+    assert np.array_equal(labels, metis(adj, 4))
+    monkeypatch.setitem(sys.modules, "pymetis", None)
+    with pytest.raises(InputError, match="pip install pymetis"):
+        metis(adj, 4)
+    with pytest.raises(InputError, match="part_spread needs part_method: bisection"):
+        load_config("cad", part_faces=100, part_method="metis", part_spread=2)
+
+
+def test_a_fit_on_metis_parts_learns(ring):
+    noisy, F, V = ring
+    fit = ddmp.denoise((noisy, F), gt=(V, F), preset="cad", iterations=20, seed=0, memory_check=False, eval_every=5,
+                       part_faces=-(-F.shape[0] // 3), part_halo=4, part_method="metis")
+    aad = [h["aad_deg"] for h in fit.history if "aad_deg" in h]
+    assert fit.metrics["parts"] == 3 and aad[-1] < aad[0] and fit.history[-1]["loss"] < fit.history[0]["loss"]
+
+
 def test_rings_against_a_slow_breadth_first_search():
     rng = np.random.default_rng(1)
     n = 60
@@ -89,9 +124,9 @@ def test_rings_reach_a_node_with_more_marked_neighbours_than_its_dtype_counts():
     assert rings(adj, seed, 1)[0]
 
 
-@pytest.mark.parametrize("spread", [1, 4])
-def test_every_vertex_and_face_is_owned_by_exactly_one_part(problem, spread):
-    parts = make_parts(problem, 4, 2, spread=spread)
+@pytest.mark.parametrize("spread, method", [(1, "bisection"), (4, "bisection"), (1, "metis")])
+def test_every_vertex_and_face_is_owned_by_exactly_one_part(problem, spread, method):
+    parts = make_parts(problem, 4, 2, spread=spread, method=method)
     owned_v = torch.cat([p.own_vertices for p in parts]).sort().values
     owned_f = torch.cat([p.own_faces for p in parts]).sort().values
     assert torch.equal(owned_v, torch.arange(problem.x_in.shape[0]))
@@ -107,13 +142,13 @@ def _restricted_slowly(op: torch.Tensor, nodes: torch.Tensor) -> torch.Tensor:
     return op.to_dense()[nodes][:, nodes]
 
 
-@pytest.mark.parametrize("spread", [1, 3])
-def test_a_parts_graphs_are_the_whole_graphs_on_its_nodes(strip, spread):
+@pytest.mark.parametrize("spread, method", [(1, "bisection"), (3, "bisection"), (1, "metis")])
+def test_a_parts_graphs_are_the_whole_graphs_on_its_nodes(strip, spread, method):
     """Each part's operators against the dense whole ones sliced by hand, to the bit (so a part's
     rows are the whole mesh's where its neighbours are in it), and its edges those of the whole
     graph between its nodes, in the whole graph's order (the order its scatters sum in)."""
     problem = build_problem(*strip, load_config("cad"), torch.device("cpu"))
-    for part in make_parts(problem, 3, 2, spread=spread):
+    for part in make_parts(problem, 3, 2, spread=spread, method=method):
         sub = part.problem(problem)
         for name, nodes in (("vertex_graph", part.vertices), ("face_graph", part.faces)):
             whole, got = getattr(problem, name), getattr(sub, name)

@@ -21,7 +21,9 @@ edges by row, and dropped after it. Stored, the parts' problems held more than t
 
 The parts come from recursive coordinate bisection of the face centroids: each cut halves a set
 of faces (in proportion to the parts it is to hold) across its longest extent, so parts are
-compact and of equal size to one face.
+compact and of equal size to one face. Or (``part_method: metis``) from METIS on the face graph
+(:func:`metis`, through pymetis): with its parts a round steps 1-13 % fewer faces (own and halo)
+on grayloc and carter at 2-16 parts (``studies/subgraph/results/cost.md``).
 """
 from __future__ import annotations
 
@@ -30,9 +32,11 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+import scipy.sparse as sp
 import torch
 from torch_geometric.data import Data
 
+from ..errors import InputError
 from .graphs import pattern, rings
 from .problem import Problem
 
@@ -54,6 +58,18 @@ def bisection(points: np.ndarray, n_parts: int) -> np.ndarray:
         order = np.argsort(p[:, axis], kind="stable")
         todo += [(members[order[:cut]], left, first), (members[order[cut:]], k - left, first + left)]
     return labels
+
+
+def metis(adjacency: sp.csr_matrix, n_parts: int, seed: int = 0) -> np.ndarray:
+    """Labels ``[M]`` in ``0..n_parts-1`` from METIS's k-way partition of the graph of ``adjacency``
+    (symmetric, no self loops), balanced to METIS's default tolerance; the same for the same seed."""
+    try:
+        import pymetis
+    except ImportError:
+        raise InputError("part_method: metis needs pymetis (pip install pymetis)") from None
+    graph = pymetis.CSRAdjacency(adjacency.indptr.astype(np.int64), adjacency.indices.astype(np.int64))
+    return np.asarray(pymetis.part_graph(n_parts, graph, options=pymetis.Options(seed=seed)).vertex_part,
+                      dtype=np.int64)
 
 
 def _local(n: int, nodes: torch.Tensor) -> torch.Tensor:
@@ -136,21 +152,26 @@ def n_parts_for(n_faces: int, part_faces: int) -> int:
     return max(1, math.ceil(n_faces / part_faces)) if part_faces else 1
 
 
-def make_parts(p: Problem, n_parts: int, halo: int, own_loss: bool = True, spread: int = 1) -> list:
-    """The mesh of ``p`` cut into ``n_parts`` parts (:func:`bisection` of the face centroids), each
-    with its own nodes and a halo of ``halo`` rings (see the module's docstring). ``own_loss=False``:
-    the loss is taken on all of a part's nodes, its halo's included (``part_loss: part``).
-    ``spread > 1``: each part is ``spread`` clusters spread over the surface (the mesh is cut into
-    ``n_parts * spread`` clusters, and neighbouring clusters go to different parts)."""
+def make_parts(p: Problem, n_parts: int, halo: int, own_loss: bool = True, spread: int = 1,
+               method: str = "bisection") -> list:
+    """The mesh of ``p`` cut into ``n_parts`` parts (:func:`bisection` of the face centroids, or
+    ``method="metis"``: :func:`metis` of the face graph), each with its own nodes and a halo of
+    ``halo`` rings (see the module's docstring). ``own_loss=False``: the loss is taken on all of a
+    part's nodes, its halo's included (``part_loss: part``). ``spread > 1`` (bisection only): each
+    part is ``spread`` clusters spread over the surface (the mesh is cut into ``n_parts * spread``
+    clusters, and neighbouring clusters go to different parts)."""
     F = p.faces.cpu().numpy()
     M, N = F.shape[0], p.x_in.shape[0]
-    # bisection numbers its clusters so that neighbours have nearby labels: label mod n_parts spreads them
-    labels = bisection(p.features[:, :3].cpu().numpy(), n_parts * spread) % n_parts
+    adj_v = pattern(p.vertex_graph.edge_index, N)
+    adj_f = pattern(p.face_graph.edge_index, M)
+    if method == "metis":
+        labels = metis(adj_f, n_parts)
+    else:
+        # bisection numbers its clusters so that neighbours have nearby labels: label mod n_parts spreads them
+        labels = bisection(p.features[:, :3].cpu().numpy(), n_parts * spread) % n_parts
     first_face = np.full(N, M, dtype=np.int64)
     np.minimum.at(first_face, F.ravel(), np.repeat(np.arange(M), 3))
     vertex_labels = labels[first_face]
-    adj_v = pattern(p.vertex_graph.edge_index, N)
-    adj_f = pattern(p.face_graph.edge_index, M)
     parts = []
     for k in range(n_parts):                        # one pass per part; each is vectorized
         faces = np.flatnonzero(rings(adj_f, labels == k, halo))

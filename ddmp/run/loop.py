@@ -178,7 +178,8 @@ def build_state(p: Problem, cfg: Config, frame, engine: Optional[Engine] = None)
     engine = Engine.for_fit(cfg, device) if engine is None else engine
     engine.keep_apart(nets)
     n_parts = n_parts_for(p.faces.shape[0], cfg.part_faces)
-    parts = make_parts(p, n_parts, cfg.part_halo, cfg.part_loss == "own", cfg.part_spread) if n_parts > 1 else None
+    parts = make_parts(p, n_parts, cfg.part_halo, cfg.part_loss == "own", cfg.part_spread,
+                       cfg.part_method) if n_parts > 1 else None
     return FitState(cfg, p, frame, model, engine, Progress(x_out=p.x_in), Provenance.here(device), parts)
 
 

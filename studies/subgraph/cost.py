@@ -53,15 +53,15 @@ def touched(mesh: str, settings: dict) -> tuple:
     return sum(len(p.faces) for p in state.parts), noisy.n_faces
 
 
-def halo_ratio(V: np.ndarray, F: np.ndarray, n_parts: int, halo: int = 12) -> float:
-    """The mean over parts of (faces with the halo) / (own faces)."""
+def halo_ratio(V: np.ndarray, F: np.ndarray, n_parts: int, halo: int = 12, method: str = "bisection") -> float:
+    """The mean over parts of (faces with the halo) / (own faces), the parts cut by ``method``."""
     import torch
 
     from ddmp.config import load_config
     from ddmp.method.parts import make_parts
     from ddmp.method.problem import build_problem
     p = build_problem(V, F, load_config("non-cad"), torch.device("cpu"))
-    parts = make_parts(p, n_parts, halo)
+    parts = make_parts(p, n_parts, halo, method=method)
     return float(np.mean([len(q.faces) / len(q.own_faces) for q in parts]))
 
 
@@ -131,9 +131,12 @@ def cost(out: Path, halo_meshes=("grayloc", "carter"), part_counts=(2, 4, 8, 16)
         m = load(find_mesh(name, "noise"))
         from ddmp.mesh import Transform
         V = Transform.fit(m.V, m.F).apply(m.V)
-        halo_lines.append([f"{name} ({m.n_faces:,})", *[f"{halo_ratio(V, m.F, k):.2f}" for k in part_counts]])
-    text += ("\n## Faces a part carries with its 12-ring halo, over its own\n\n"
-             + markdown_table(["mesh (faces)", *[f"{k} parts" for k in part_counts]], halo_lines))
+        for method in ("bisection", "metis"):
+            halo_lines.append([f"{name} ({m.n_faces:,})", method,
+                               *[f"{halo_ratio(V, m.F, k, method=method):.2f}" for k in part_counts]])
+    text += ("\n## Faces a part carries with its 12-ring halo, over its own\n\nBy `part_method`: recursive "
+             "coordinate bisection of the face centroids, or METIS on the face graph (pymetis).\n\n"
+             + markdown_table(["mesh (faces)", "part_method", *[f"{k} parts" for k in part_counts]], halo_lines))
     build_lines = []
     for mesh, k in build_meshes:
         faces, build_s, step_s = np.array(build_share(mesh, k)).T
