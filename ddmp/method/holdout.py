@@ -102,7 +102,7 @@ def hold_out(p: Problem, fraction: float, seed: int, rings: int = 0, normals: st
     A = graphs.pattern(p.vertex_graph.edge_index, n_v)
     at_centres = np.isin(np.arange(n_v), centres)
     held_np = graphs.rings(A, at_centres, rings)
-    scored = np.flatnonzero(graphs.rings(A, at_centres, rings // 2))
+    is_scored = torch.from_numpy(graphs.rings(A, at_centres, rings // 2)).to(device)
     held = torch.from_numpy(held_np).to(device)
     F = p.faces
     touched = held[F].any(dim=1)
@@ -110,10 +110,8 @@ def hold_out(p: Problem, fraction: float, seed: int, rings: int = 0, normals: st
     n_fill = face_normals(x_fill, F)              # the untouched faces' are their noisy normals
     features = torch.cat([face_centroids(x_fill, F), n_fill, face_areas(x_fill, F)[:, None]], dim=1)
     faces = dict(n_in=n_fill) if normals == "filled" else dict(face_data_rows=torch.nonzero(~touched).squeeze(1))
-    is_scored = torch.zeros(n_v, dtype=torch.bool, device=device)
-    is_scored[torch.from_numpy(scored).to(device)] = True
     inner = torch.nonzero(is_scored[F].all(dim=1)).squeeze(1)
-    return dataclasses.replace(p, features=features, holdout=torch.from_numpy(scored).to(device),
+    return dataclasses.replace(p, features=features, holdout=torch.nonzero(is_scored).squeeze(1),
                                holdout_faces=inner if len(inner) else None,
                                vertex_data_rows=torch.nonzero(~held).squeeze(1), **faces)
 

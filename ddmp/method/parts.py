@@ -16,8 +16,8 @@ vertices (E_pos, E_Lap, E_con) or own faces (E_nrm, E_bnf).
 
 A :class:`Part` keeps only its node ids; its problem is built from the whole one when its step (or
 its output pass) comes (:meth:`Part.problem`), by slicing the whole graphs' row-major operators and
-edges by row, and dropped after it. Stored, the parts' problems held more than the whole mesh's
-(0.53 GB for 22 parts at 1.1M faces, ``studies/subgraph/results/memory.md``).
+edges by row, and dropped after it: together the parts' problems hold more than the whole mesh's
+(their halos overlap), so they are never all alive at once.
 
 The parts come from recursive coordinate bisection of the face centroids: each cut halves a set
 of faces (in proportion to the parts it is to hold) across its longest extent, so parts are
@@ -100,10 +100,10 @@ def _restricted(op: torch.Tensor, nodes: torch.Tensor, where: torch.Tensor) -> t
     return torch.sparse_csr_tensor(crow_part, c[keep], op.values()[pos[keep]], (len(nodes), len(nodes)))
 
 
-def _subgraph(graph: Data, nodes: torch.Tensor) -> Data:
-    """``graph`` on ``nodes`` (ascending). Its edges are sorted by target (``graphs._graph``), so a
-    node's incoming edges are one run of them, found by bisection; they keep their order."""
-    where = _local(graph.num_nodes, nodes)
+def _subgraph(graph: Data, nodes: torch.Tensor, where: torch.Tensor) -> Data:
+    """``graph`` on ``nodes`` (ascending; ``where`` is :func:`_local` of them). Its edges are sorted
+    by target (``graphs._graph``), so a node's incoming edges are one run of them, found by
+    bisection; they keep their order."""
     src, dst = graph.edge_index
     pos, row = _row_entries(torch.searchsorted(dst, nodes), torch.searchsorted(dst, nodes, right=True))
     s = where[src[pos]]
@@ -131,9 +131,9 @@ class Part:
     def problem(self, p: Problem) -> Problem:
         """The part's :class:`Problem` (local ids), built anew from the whole mesh's ``p`` at each call."""
         v, f = self.vertices, self.faces
-        where = _local(p.x_in.shape[0], v)
-        return Problem(p.x_in[v], p.x_smooth[v], where[p.faces[f]], p.n_in[f], p.features[f],
-                       _subgraph(p.vertex_graph, v), _subgraph(p.face_graph, f),
+        where_v = _local(p.x_in.shape[0], v)          # also the faces' corners' local ids
+        return Problem(p.x_in[v], p.x_smooth[v], where_v[p.faces[f]], p.n_in[f], p.features[f],
+                       _subgraph(p.vertex_graph, v, where_v), _subgraph(p.face_graph, f, _local(p.faces.shape[0], f)),
                        vertex_rows=self.vertex_rows, face_rows=self.face_rows)
 
     @property

@@ -42,8 +42,8 @@ from ..method.holdout import holdout_error, holdout_normal_error
 #: the record field each rule reads
 KEYS = {"loss": "loss", "movement": "move", "whiteness": "residual_corr", "validation": "holdout_error"}
 #: the statistics a saved curve keeps unrounded (``ddmp.run.result.compact_curve``): the rules'
-#: and the study's held-out normals. The held-out error moves in its 4th digit near its minimum
-#: (0.1310-0.1321 over iterations 300-1000 on nicolo-15k), so 4 digits misplaced a replayed stop.
+#: and the study's held-out normals. Near its minimum the held-out error moves in its 4th digit,
+#: so a curve rounded to 4 would replay a stop elsewhere than the fit made it.
 EXACT_KEYS = frozenset(KEYS.values()) | {"holdout_normal_error"}
 #: what each rule's stop says in the end line and ``metrics.json`` (``stopped_by``)
 LABELS = {"loss": "loss plateau", "movement": "output settled", "whiteness": "residual white",
