@@ -85,13 +85,13 @@ def table(out: Path) -> str:
         records = validation.samples(folder)
         if records is None:
             continue
-        m = re.fullmatch(r"(.+?)(-h[0-9.e-]+-r\d+)?(-s\d+)?", folder.name)
-        base, plain_name = m[1], m[1] + (m[3] or "")         # the fit without discs of the same seed
+        named = re.fullmatch(r"(.+?)(-h[0-9.e-]+-r\d+)?(-s\d+)?", folder.name)
+        base, plain_name = named[1], named[1] + (named[3] or "")   # the fit without discs of the same seed
         _, level, rings = CORRELATED[base]
         rho = {r["iteration"]: r["residual_corr"] for r in records if "residual_corr" in r}
         aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
         best = min(aad, key=aad.get)
-        stops, plain = [], validation.samples(out / "correlated" / plain_name) if m[2] else None
+        stops, plain = [], validation.samples(out / "correlated" / plain_name) if named[2] else None
         plain_aad = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
         moved = []
         for key, curve in (("holdout_error", records), ("holdout_normal_error", validation.on_normals(records))):

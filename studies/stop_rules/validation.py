@@ -56,8 +56,8 @@ def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False
     tag = _hold_out_tag(fraction, normals, rings)
     config = out / "validation" / "configs" / f"{tag}.yaml"
     write_text_atomic(config, f"base: {PRESET}\nholdout: {fraction:g}\n"
-                      + f"holdout_rings: {rings}\n" * ("-r" in tag)
-                      + "holdout_normals: filled\n" * tag.endswith("-filled") + "precision: fp32\n")
+                      + f"holdout_rings: {rings}\n" * bool(fraction and rings)
+                      + "holdout_normals: filled\n" * bool(fraction and normals == "filled") + "precision: fp32\n")
     args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(seed),
             "--no-early-stop", "--checkpoint-every", "25", "-o", str(folder)] + ["--iters", str(iters)] * bool(iters)
     return ddmp(args + ["--threads", str(threads)] * bool(threads) + ["--quiet"] * quiet)
@@ -129,11 +129,11 @@ def table(out: Path) -> str:
         for label, curve in scores:         # the rule on the positions' error, and on the normals' where recorded
             line = [name, seed, what + label, metrics.get("holdout_scored", ""),
                     f"{best['aad_deg']:.2f} at {best['iteration']}", f"{last['aad_deg']:.2f}", cost]
-            for window in WINDOWS:
-                stop, returned = replay(curve, window, warmup)
+            returns = [replay(curve, window, warmup) for window in WINDOWS]
+            for stop, returned in returns:
                 line += [f"{returned['aad_deg']:.2f} at {returned['iteration']} (stop {stop})",
                          f"{returned['aad_deg'] - best['aad_deg']:+.2f}", f"{1 - stop / last['iteration']:.0%}"]
-            line.append(transferred(at, replay(curve, WINDOWS[0], warmup)[1]["iteration"]))
+            line.append(transferred(at, returns[0][1]["iteration"]))
             lines.append(line)
     head = ["fit", "seed", "hold-out", "scored vertices", "curve's best", "fixed length",
             "hold-out's cost (AAD with - without, same seed)"]
