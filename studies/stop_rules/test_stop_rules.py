@@ -245,6 +245,25 @@ def test_the_validation_rule_replayed_stops_a_window_past_its_least_sample_and_r
     assert records[0]["holdout_error"] == 9               # the records are left as they were
 
 
+def test_the_plateau_rule_stops_where_the_held_out_error_stops_falling_relative_to_its_own_fall():
+    from studies.stop_rules.validation import plateau
+    # falls by 1 a sample to 5, then by 0.001 a sample: the fall over 50 iterations (5 samples) is
+    # 0.005 against 0.01 of the fall so far (about 0.05) from the 6th sample after the turn on
+    errors = [10, 9, 8, 7, 6, 5] + [5 - 0.001 * k for k in range(1, 15)]
+    records = [{"iteration": 10 * (k + 1), "holdout_error": e} for k, e in enumerate(errors)]
+    stop, best = plateau(records, 50, 0.01)
+    assert stop == 110 and best["iteration"] == 110       # the least so far is the stop's own sample
+    # the same curve scaled: the level is the curve's own, so the stop does not move
+    scaled = [{**r, "holdout_error": 1e-3 * r["holdout_error"]} for r in records]
+    assert plateau(scaled, 50, 0.01)[0] == 110
+    # a curve that keeps falling by a constant share never stops: the last sample, the least one
+    steady = [{"iteration": 10 * (k + 1), "holdout_error": 0.9 ** k} for k in range(20)]
+    assert plateau(steady, 50, 0.01) == (200, steady[-1])
+    # a rise over the window stops it, returning the least sample before the rise
+    bump = records[:6] + [{"iteration": 70, "holdout_error": 5.5}, {"iteration": 80, "holdout_error": 6}]
+    assert plateau(bump, 20, 0.01) == (80, records[5])
+
+
 def test_validation_fits_with_and_without_discs_are_tabulated_on_positions_and_on_normals(results, out, data,
                                                                                          monkeypatch):
     """The validation stage: a fit without a hold-out and one with discs of 2 rings; the disc fit's

@@ -30,6 +30,12 @@ from .rules import PRESET
 #: the windows (iterations) the rule is replayed with
 WINDOWS = (50, 100, 200)
 
+#: the plateau rule's ``(window, fraction)`` grid, and the pair chosen on nicolo-15k's three iid
+#: hold-out fits (both seeds, both normals) before any other mesh was fitted with a hold-out
+PLATEAU_GRID = tuple((w, f) for w in (50, 100, 200) for f in (0.01, 0.003, 0.001))
+PLATEAU = (100, 0.001)
+CHOSEN_ON = ("nicolo-15k",)
+
 
 def _hold_out_tag(fraction: float, normals: str, rings: int = 0) -> str:
     """``h<fraction>``, ``-r<rings>`` for discs, and ``-filled`` for filled normals (nothing to fill
@@ -73,6 +79,26 @@ def replay(records: list, window: int, warmup: int):
     return records[-1]["iteration"], best_sample(records)
 
 
+def plateau(records: list, window: int, fraction: float):
+    """``(stop iteration, returned record)`` of the plateau rule, a candidate (not in ddmp): stop at
+    the first sample where the held-out error fell by less than ``fraction`` of its fall since the
+    first sample over the last ``window`` iterations, and return the least sample so far.
+
+        e(t - window) - e(t) < fraction * (e(t_1) - e(t))
+
+    The level is the curve's own (scale-free), so it reads nothing of the noise's size. The minimum
+    rule (:func:`replay`) waits for a rise that the positions' error, dominated by the noise
+    variance, makes only slowly or never; this one stops where the error stops falling."""
+    records = [r for r in records if "holdout_error" in r]
+    by_iteration = {r["iteration"]: r["holdout_error"] for r in records}
+    first = records[0]["holdout_error"]
+    for k, r in enumerate(records):
+        before = by_iteration.get(r["iteration"] - window)
+        if before is not None and before - r["holdout_error"] < fraction * (first - r["holdout_error"]):
+            return r["iteration"], best_sample(records[:k + 1])
+    return records[-1]["iteration"], best_sample(records)
+
+
 def samples(folder: Path):
     """A finished fit's sampled records (its curve's iterations), unrounded from its ``log.jsonl``
     where it kept one (the last record of an iteration, where a resumed fit wrote it twice); its
@@ -82,6 +108,12 @@ def samples(folder: Path):
         return curve
     logged = {r["iteration"]: r for r in read_log(folder / "log.jsonl")}
     return [logged.get(r["iteration"], r) for r in curve]
+
+
+def _returned(returned: dict, stop: int, best: dict, last: dict) -> list:
+    """The cells of one rule's return: the AAD returned and where, over the curve's best, saved."""
+    return [f"{returned['aad_deg']:.2f} at {returned['iteration']} (stop {stop})",
+            f"{returned['aad_deg'] - best['aad_deg']:+.2f}", f"{1 - stop / last['iteration']:.0%}"]
 
 
 def transferred(plain: dict, iteration: int) -> str:
@@ -106,7 +138,7 @@ def parse(folder: Path) -> tuple:
 
 def table(out: Path) -> str:
     warmup = load_config(PRESET).bnf_warmup
-    lines, plain_lines = [], []
+    lines, plain_lines, grid_lines = [], [], []
     for folder in sorted((out / "validation").glob("*-h*"), key=lambda f: parse(f)[2::-1] + parse(f)[3:]):
         name, fraction, seed, normals, rings = parse(folder)
         records = samples(folder)
@@ -131,16 +163,33 @@ def table(out: Path) -> str:
                     f"{best['aad_deg']:.2f} at {best['iteration']}", f"{last['aad_deg']:.2f}", cost]
             returns = [replay(curve, window, warmup) for window in WINDOWS]
             for stop, returned in returns:
-                line += [f"{returned['aad_deg']:.2f} at {returned['iteration']} (stop {stop})",
-                         f"{returned['aad_deg'] - best['aad_deg']:+.2f}", f"{1 - stop / last['iteration']:.0%}"]
+                line += _returned(returned, stop, best, last)
             line.append(transferred(at, returns[0][1]["iteration"]))
+            stop, returned = plateau(curve, *PLATEAU)
+            line += _returned(returned, stop, best, last) + [transferred(at, returned["iteration"])]
             lines.append(line)
+            role = "choice" if name in CHOSEN_ON else "confirm"
+            cells = []
+            for window, fraction in PLATEAU_GRID:
+                stop, returned = plateau(curve, window, fraction)
+                cells.append(f"{returned['aad_deg'] - best['aad_deg']:+.2f} / "
+                             + (f"{at[returned['iteration']] - min(at.values()):+.2f}" if returned["iteration"] in at
+                                else "-") + f" ({stop})")
+            grid_lines.append([name, role, seed, what + label] + cells)
     head = ["fit", "seed", "hold-out", "scored vertices", "curve's best", "fixed length",
             "hold-out's cost (AAD with - without, same seed)"]
     for window in WINDOWS:
         head += [f"validation, window {window}", "- best", "saved"]
     head.append(f"without the hold-out at window {WINDOWS[0]}'s return (- its best)")
+    head += ["plateau {} / {:g}".format(*PLATEAU), "- best", "saved", "without the hold-out at its return (- its best)"]
     text = markdown_table(head, lines) if lines else "No hold-out fit has finished.\n"
+    if grid_lines:
+        text += ("\nThe plateau rule (`plateau`, a candidate not in ddmp) over its grid, window / fraction: "
+                 "the hold-out fit's return over its own curve's best / the fit without the hold-out stopped "
+                 "there over its best (stop iteration). Chosen, {} / {:g}, on the choice fits only; the "
+                 "confirm fits are read with it unchanged.\n\n".format(*PLATEAU)
+                 + markdown_table(["fit", "role", "seed", "hold-out"]
+                                  + [f"{w} / {f:g}" for w, f in PLATEAU_GRID], grid_lines))
     if plain_lines:
         text += ("\nThe fits without a hold-out, by seed (the spread that the cost column's one seed "
                  "cannot tell from the hold-out's own cost):\n\n"
