@@ -169,3 +169,30 @@ def test_a_saved_fit_on_parts_is_read_whole_and_by_parts(results, out, data, mon
     with pytest.raises(SystemExit, match="full fit"):
         subgraph.main(["output", "--mesh", "twelve", "--variant", "half-width", "--state", str(saved),
                        "--preset", "cad", "--out", str(out), "--results", str(results)])
+
+
+def test_fits_in_progress_are_set_side_by_side_at_equal_counts_and_at_the_time_boxed_fits_pace(tmp_path):
+    import torch
+    # time-boxed: the full fit 10 s an iteration, the part fit 12 s a round
+    for variant, per in (("full", 10.0), ("parts50k-own", 12.0)):
+        timed = tmp_path / "large" / "m" / f"{variant}.json"
+        timed.parent.mkdir(parents=True, exist_ok=True)
+        timed.write_text(json.dumps({"samples": [{"iteration": 5, "wall_s": 5 * per}, {"iteration": 10,
+                                                                                     "wall_s": 10 * per}]}))
+    (tmp_path / "long" / "m").mkdir(parents=True)
+    curves = {"full": [(25, 9.0), (50, 8.0), (55, 7.5), (60, 7.0)], "parts50k-own": [(25, 8.5), (50, 7.8)]}
+    for variant, curve in curves.items():
+        samples = [{"iteration": n, "aad_deg": a, "wall_s": 1e6} for n, a in curve]     # paused: no pace
+        torch.save({"samples": samples, "state": {}}, tmp_path / "long" / "m" / f"{variant}.resume.pt")
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in subgraph.collect_in_progress(tmp_path).splitlines()
+            if line.startswith("| m |")]
+    by = {(r[1], r[2]): r[3:] for r in rows}
+    assert by[("full", "50")] == ["8.00", "500", ""]
+    # round 50 took 600 s, the time of full iteration 60; round 25 that of 30 (the last sample before: 25)
+    assert by[("parts50k-own", "50")] == ["7.80", "600", "7.00"]
+    assert by[("parts50k-own", "25")] == ["8.50", "300", "9.00"]
+    assert by[("parts50k-own", "50 (last)")] == ["7.80", "600", "7.00"]
+    assert (tmp_path / "long_m_in_progress.png").stat().st_size > 1000
+    # a fit with no time-boxed fit to take its pace from is left out
+    (tmp_path / "large" / "m" / "full.json").unlink()
+    assert "| m | full |" not in subgraph.collect_in_progress(tmp_path)
