@@ -7,10 +7,12 @@ from pathlib import Path
 from ddmp.config import LOW_MEMORY, WIDTHS
 from experiments import rows
 
-#: the meshes made for the study: name -> (the Table mesh whose ground truth is subdivided by Loop's
-#: rule, each time 4 times the faces; Gaussian noise in mean edge lengths of the subdivided mesh;
-#: how many times it is subdivided, 1 where not given)
-MADE = {"grayloc-x4": ("grayloc", 0.2), "grayloc-x16": ("grayloc", 0.2, 2)}
+#: the meshes made for the study: name -> (the Table mesh whose ground truth is subdivided, each
+#: time 4 times the faces; Gaussian noise in mean edge lengths of the subdivided mesh; how many
+#: times it is subdivided; the rule: Loop's, or ``midpoint``, each triangle cut into four with no
+#: vertex moved, which keeps a CAD part's flat faces and sharp edges as they are)
+MADE = {"grayloc-x4": ("grayloc", 0.2, 1, "loop"), "grayloc-x16": ("grayloc", 0.2, 2, "loop"),
+        "fandisk-x4": ("fandisk", 0.3, 1, "midpoint")}
 SEED = 0
 
 #: ``--low-memory``'s settings at the study's fixed precision (fp32), for the 1M-face fits
@@ -69,13 +71,13 @@ def inputs(mesh: str, results: Path, made: Path) -> tuple:
     from ddmp.io.meshfile import load, save
     from ddmp.mesh import Mesh
     from ddmp.noise import add_noise
-    source, level, times = (*MADE[mesh], 1)[:3]
+    source, level, times, rule = MADE[mesh]
     gt_path, noisy_path = made / f"{mesh}_gt.obj", made / f"{mesh}_noise.obj"
     if not noisy_path.is_file():
         base = load(find_mesh(source, "gt"))
         V, F = np.asarray(base.V, dtype=np.float64), np.asarray(base.F, dtype=np.int64)
         for _ in range(times):
-            V, F = igl.loop(V, F)
+            V, F = igl.loop(V, F) if rule == "loop" else igl.upsample(V, F)
         made.mkdir(parents=True, exist_ok=True)
         save(gt_path, V, F)
         save(noisy_path, add_noise(V, F, level, "gaussian", SEED), F)

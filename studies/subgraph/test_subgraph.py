@@ -25,7 +25,7 @@ def test_a_mesh_made_large_is_subdivided_fitted_and_tabulated_with_seams_and_mem
     from ddmp.io.data import find_mesh
     from ddmp.io.meshfile import load
     from studies.subgraph import common
-    monkeypatch.setattr(common, "MADE", {"twelve-x4": ("twelve", 0.2)})
+    monkeypatch.setattr(common, "MADE", {"twelve-x4": ("twelve", 0.2, 1, "loop")})
     monkeypatch.setattr(subgraph, "SEAM_PARTS", 200)
     assert subgraph.main(["large", "--mesh", "twelve-x4", "--preset", "cad", "--budget", "3", "--only", "full",
                           "parts2-own", "--out", str(out), "--results", str(results)]) == 0
@@ -38,6 +38,27 @@ def test_a_mesh_made_large_is_subdivided_fitted_and_tabulated_with_seams_and_mem
     assert subgraph.main(["collect", "--out", str(out)]) == 0
     table = (out / "large.md").read_text()
     assert "| twelve-x4 | full | 1 |" in table and "| twelve-x4 | parts2-own | 2 |" in table and "peak memory" in table
+
+
+def test_a_cad_part_made_large_by_midpoints_keeps_its_vertices_and_its_flat_faces(results, out, data, monkeypatch):
+    import numpy as np
+    import torch
+
+    from ddmp.io.data import find_mesh
+    from ddmp.io.meshfile import load
+    from ddmp.mesh import face_normals
+    from studies.subgraph import common
+
+    def normals(m):
+        return face_normals(torch.as_tensor(np.asarray(m.V)), torch.as_tensor(np.asarray(m.F, dtype=np.int64))).numpy()
+    monkeypatch.setattr(common, "MADE", {"twelve-mid": ("twelve", 0.2, 1, "midpoint")})
+    noisy, gt = common.inputs("twelve-mid", results, out / "made")
+    base = load(find_mesh("twelve", "gt"))
+    assert len(gt.F) == 4 * len(base.F) and np.array_equal(np.asarray(gt.V)[:len(base.V)], np.asarray(base.V))
+    # each face's four children lie in its plane: the CAD part's sharp edges stay where they were
+    parent, children = normals(base), normals(gt).reshape(-1, 4, 3)
+    assert np.allclose(children, parent[:, None, :], atol=1e-6)
+    assert noisy.n_faces == len(gt.F) and not np.allclose(np.asarray(noisy.V), np.asarray(gt.V))
 
 
 def test_the_aad_at_a_wall_time_is_the_last_sample_before_it():
