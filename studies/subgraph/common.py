@@ -36,6 +36,8 @@ VARIANTS = {
     "half-width": {"widths": tuple(w // 2 for w in WIDTHS)},
     # parts of a fixed size, for the large meshes (the halo is 12-14 % of a part from about 30k faces)
     "parts50k-own": {"part_faces": 50_000, "part_loss": "own"},
+    # the same parts cut by METIS on the face graph: fewer halo faces (results/cost.md); do they fit better?
+    "parts50k-own-metis": {"part_faces": 50_000, "part_loss": "own", "part_method": "metis"},
     # at 1M faces: the full fit as --low-memory runs it (11.2 GB), against parts read by parts (2.7 GB)
     "full-low-memory": dict(_LOW),
     "parts50k-own-low-memory": {"part_faces": 50_000, "part_loss": "own", "part_output": "parts", **_LOW},
