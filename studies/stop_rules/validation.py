@@ -119,9 +119,13 @@ def _returned(returned: dict, stop: int, best: dict, last: dict) -> list:
 def transferred(plain: dict, iteration: int) -> str:
     """The fit without a hold-out (``plain``: its AAD by iteration) at ``iteration``, against its
     own best: what returning that fit, stopped where the hold-out fit's rule stopped, would give."""
-    if iteration not in plain:
-        return ""
-    return f"{plain[iteration]:.2f} ({plain[iteration] - min(plain.values()):+.2f})"
+    over = over_best(plain, iteration)
+    return "" if over is None else f"{plain[iteration]:.2f} ({over:+.2f})"
+
+
+def over_best(plain: dict, iteration: int):
+    """The fit without a hold-out at ``iteration`` over its own best (``None`` where not sampled)."""
+    return plain[iteration] - min(plain.values()) if iteration in plain else None
 
 
 def on_normals(records: list) -> list:
@@ -172,9 +176,9 @@ def table(out: Path) -> str:
             cells = []
             for window, fraction in PLATEAU_GRID:
                 stop, returned = plateau(curve, window, fraction)
+                over = over_best(at, returned["iteration"])
                 cells.append(f"{returned['aad_deg'] - best['aad_deg']:+.2f} / "
-                             + (f"{at[returned['iteration']] - min(at.values()):+.2f}" if returned["iteration"] in at
-                                else "-") + f" ({stop})")
+                             + ("-" if over is None else f"{over:+.2f}") + f" ({stop})")
             grid_lines.append([name, role, seed, what + label] + cells)
     head = ["fit", "seed", "hold-out", "scored vertices", "curve's best", "fixed length",
             "hold-out's cost (AAD with - without, same seed)"]

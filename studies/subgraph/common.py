@@ -78,8 +78,9 @@ def inputs(mesh: str, results: Path, made: Path) -> tuple:
     if not noisy_path.is_file():
         base = load(find_mesh(source, "gt"))
         V, F = np.asarray(base.V, dtype=np.float64), np.asarray(base.F, dtype=np.int64)
+        subdivide = {"loop": igl.loop, "midpoint": igl.upsample}[rule]
         for _ in range(times):
-            V, F = igl.loop(V, F) if rule == "loop" else igl.upsample(V, F)
+            V, F = subdivide(V, F)
         made.mkdir(parents=True, exist_ok=True)
         save(gt_path, V, F)
         save(noisy_path, add_noise(V, F, level, "gaussian", SEED), F)

@@ -237,16 +237,15 @@ def collect_in_progress(out: Path) -> str:
         full = variants.get("full")
         lines = []
         for variant, (per, samples) in variants.items():
+            def beside(wall):
+                there = None if full is None or variant == "full" else at(full[1], wall)
+                return "" if there is None else f"{there:.2f}"
             by_count = {s["iteration"]: s["aad_deg"] for s in samples}
-            for n in IN_PROGRESS_AT:
-                if n in by_count:
-                    there = "" if full is None or variant == "full" else at(full[1], n * per)
-                    lines.append([mesh, variant, n, f"{by_count[n]:.2f}", f"{n * per:.0f}",
-                                  "" if there in ("", None) else f"{there:.2f}"])
+            lines += [[mesh, variant, n, f"{by_count[n]:.2f}", f"{n * per:.0f}", beside(n * per)]
+                      for n in IN_PROGRESS_AT if n in by_count]
             last = samples[-1]
             lines.append([mesh, variant, f"{last['iteration']} (last)", f"{last['aad_deg']:.2f}",
-                          f"{last['wall_s']:.0f}", "" if full is None or variant == "full"
-                          else f"{at(full[1], last['wall_s']) or float('nan'):.2f}"])
+                          f"{last['wall_s']:.0f}", beside(last["wall_s"])])
         text += markdown_table(["mesh", "variant", "iterations (rounds)", "AAD", "wall s (from s / iteration)",
                                 "full fit at that wall time (its last sample before)"], lines) + "\n"
         _plot([{"variant": v, "mesh": mesh, "samples": s} for v, (_, s) in variants.items()],
