@@ -150,6 +150,10 @@ class Config:
     # the faces that use a held-out vertex: out of E_nrm (dropped), or in it with the normal of the
     # filled positions as their target (filled; it reads no held-out value)
     holdout_normals: HoldoutNormals = "dropped"
+    # stop_rule: validation with a refit: the fit with the hold-out only finds the length (its least
+    # sample); the fit without one, same seed, is then run to that length and returned, so the mesh
+    # pays nothing for the hold-out (studies/stop_rules, "the hold-out fit as a length finder")
+    holdout_refit: bool = False
     # the subgraph mode (ddmp.method.parts): each iteration a round of steps, one per part of about
     # part_faces faces with a halo of part_halo rings. 0, or at least the mesh's faces: the whole mesh
     part_faces: Count = 0
@@ -190,6 +194,9 @@ class Config:
         if self.stop_rule == "validation" and not self.holdout:
             raise InputError("config: stop_rule: validation needs a hold-out (holdout: a fraction of the vertices, "
                              "e.g. 0.05)")
+        if self.holdout_refit and self.stop_rule != "validation":
+            raise InputError("config: holdout_refit needs stop_rule: validation (the refit runs to the length the "
+                             "validation stop finds)")
         if self.holdout and self.part_faces:
             raise InputError("config: holdout and part_faces do not go together yet")
         if self.part_method == "metis" and self.part_spread > 1:
@@ -274,8 +281,8 @@ GROUPS = {
               "networks", "output", "vertex_update_iterations", "code_dim", "widths", "negative_slope"),
     "method": ("architecture", "bnf_target_grad", "bnf_source"),
     "schedule": ("lr_schedule", "lr_final", "lr_warmup", "output_ema", "stop_rule", "stop_window", "stop_tol",
-                 "holdout", "holdout_rings", "holdout_normals", "part_faces", "part_halo", "part_loss", "part_spread",
-                 "part_method", "part_step", "part_output"),
+                 "holdout", "holdout_rings", "holdout_normals", "holdout_refit", "part_faces", "part_halo", "part_loss",
+                 "part_spread", "part_method", "part_step", "part_output"),
     "engine": ("recompute", "saved_precision", "precision", "fused_norm"),
     "meta": ("preset",),
 }
@@ -288,7 +295,7 @@ def with_early_stop(cfg: Config, on: Optional[bool]) -> Config:
     if on is None:
         return cfg
     if not on:
-        return cfg.replace(stop_rule="off")
+        return cfg.replace(stop_rule="off", holdout_refit=False)
     return cfg if cfg.stop_rule != "off" else cfg.replace(**EARLY_STOP)
 
 

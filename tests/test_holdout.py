@@ -174,3 +174,64 @@ def test_the_base_keeps_a_measured_share_of_each_held_out_value(ring):
     p = hold_out(problem(noisy, F, cfg), 0.1, seed=0)
     share = own_share(p, p.holdout, lambda x: torch.as_tensor(smooth(x.numpy(), F, "uniform", 30)))
     assert 0 < share < 0.2, share
+
+
+REFIT = dict(preset="cad", iterations=120, seed=0, holdout=0.1, stop_rule="validation", stop_window=30,
+             eval_every=10, bnf_warmup=20)
+
+
+def test_a_refit_returns_the_fit_without_a_hold_out_run_to_the_length_the_hold_out_fit_found(ring, tmp_path):
+    noisy, F, V = ring
+    r = ddmp.denoise((noisy, F), gt=(V, F), holdout_refit=True, **REFIT)
+    finder, length = r.metrics["holdout_fit"], r.metrics["holdout_fit"]["returned_iteration"]
+    # the first fit is the validation stop's own fit, bit for bit, and found the length there
+    alone = ddmp.denoise((noisy, F), gt=(V, F), **REFIT)
+    assert [h["loss"] for h in r.holdout_history] == [h["loss"] for h in alone.history]
+    assert finder["iterations_run"] == alone.metrics["iterations_run"] < 120
+    assert length == alone.metrics["returned_iteration"] and finder["returned_aad_deg"] == pytest.approx(
+        alone.metrics["output_aad_deg"], abs=1e-9)
+    # the mesh returned is the fit without a hold-out (same seed, same schedule) after `length` steps
+    kept = {}
+    plain = ddmp.denoise((noisy, F), gt=(V, F), preset="cad", iterations=120, seed=0, bnf_warmup=20,
+                         hooks=[lambda it, rec, st: kept.update(V=st.output_in_input_frame().copy())
+                                if it == length else None])
+    assert [h["loss"] for h in r.history] == [h["loss"] for h in plain.history[:length]]
+    assert np.array_equal(r.mesh.V, kept["V"]) and "holdout_error" not in r.history[-1]
+    m = r.metrics
+    assert m["iterations_run"] == m["stopped_at"] == length and m["stop_rule"] == "validation"
+    assert r.config.holdout_refit and r.config.holdout == 0.1          # the config asked for, to rerun it
+    paths = r.save(tmp_path)
+    assert "holdout_curve" in paths and "holdout_error" in (tmp_path / "holdout_curve.jsonl").read_text()
+
+
+def test_a_refit_stopped_in_either_fit_resumes_to_the_same_mesh(ring, tmp_path):
+    noisy, F, _ = ring
+    ckpt, whole = tmp_path / "fit.pt", ddmp.denoise((noisy, F), holdout_refit=True, **REFIT)
+    length = whole.metrics["holdout_fit"]["returned_iteration"]
+
+    def interrupt(it, rec, st):              # the caller's hooks watch the second fit only
+        if it == length - 5:
+            raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        ddmp.denoise((noisy, F), holdout_refit=True, checkpoint=ckpt, checkpoint_every=20, hooks=[interrupt],
+                     **REFIT)
+    assert (tmp_path / "fit.holdout.pt").is_file() and ckpt.is_file()
+    again = ddmp.denoise((noisy, F), holdout_refit=True, checkpoint=ckpt, checkpoint_every=20, **REFIT)
+    assert np.array_equal(again.mesh.V, whole.mesh.V)
+    assert again.metrics["holdout_fit"]["iterations_run"] == whole.metrics["holdout_fit"]["iterations_run"]
+
+
+def test_a_fit_resumed_from_a_checkpoint_written_at_its_stop_takes_no_more_steps(ring, tmp_path):
+    noisy, F, _ = ring
+    ckpt = tmp_path / "fit.pt"
+    first = ddmp.denoise((noisy, F), checkpoint=ckpt, checkpoint_every=10, **REFIT)
+    again = ddmp.denoise((noisy, F), checkpoint=ckpt, checkpoint_every=10, **REFIT)
+    assert again.metrics["iterations_run"] == first.metrics["iterations_run"] < 120
+    assert np.array_equal(again.mesh.V, first.mesh.V)
+
+
+def test_a_refit_needs_the_validation_stop_and_no_early_stop_turns_both_off():
+    with pytest.raises(InputError, match="holdout_refit needs stop_rule: validation"):
+        load_config("cad", holdout=0.1, holdout_refit=True)
+    off = load_config("cad", early_stop=False, holdout=0.1, stop_rule="validation", holdout_refit=True)
+    assert off.stop_rule == "off" and not off.holdout_refit

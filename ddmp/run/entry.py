@@ -3,7 +3,8 @@
 It welds (or repairs) the input, normalizes it (:class:`ddmp.mesh.Transform`), builds the fixed
 inputs (:func:`ddmp.method.problem.build_problem`) and the fit (:func:`ddmp.run.loop.build_state`),
 resumes it from a checkpoint where one is given and exists, runs the loop with its hooks, and
-maps the result back (:class:`ddmp.io.frame.InputFrame`).
+maps the result back (:class:`ddmp.io.frame.InputFrame`). With ``holdout_refit`` it runs two fits:
+the one with the hold-out finds the length (:func:`_find_length`), the one without it is returned.
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from .hooks import Checkpoint, JsonlLog, ProgressBar, Score
 from .loop import FitState, build_state, fit
 from .provenance import fit_metrics
 from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
-from .stopping import LABELS
+from .stopping import LABELS, best_sample
 
 
 def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str] = None,
@@ -72,26 +73,72 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
     if memory_check and n_parts_for(mesh.n_faces, cfg.part_faces) == 1:      # the full fit, parts or not
         engine.check_memory(mesh.name, mesh.n_faces)
 
+    run = dict(gt_mesh=gt_mesh, eval_every=eval_every, progress=progress, checkpoint_every=checkpoint_every)
     setup_start = time.perf_counter()
     state = build_fit(mesh, cfg, device, repair, engine)
     if memory_check and state.parts:        # a step holds one part and its halo; the output pass, the mesh or a part
         engine.check_memory(mesh.name, max(len(part.faces) for part in state.parts), mesh.n_faces, cfg.part_output)
+    finder, until = None, None
+    if cfg.holdout_refit:
+        setup_s = time.perf_counter() - setup_start
+        finder = _find_length(state, run, _beside(checkpoint, ".holdout"), _beside(log_path, ".holdout"))
+        until, setup_start = finder["returned_iteration"], time.perf_counter() - setup_s
+        state = build_fit(mesh, refit_config(cfg), device, repair, Engine.for_fit(refit_config(cfg), device))
+    _resume(state, checkpoint)
+    setup_s = time.perf_counter() - setup_start        # the two fits' set-ups, with a refit
+    history, timing = _run(state, run, checkpoint, log_path, hooks, until, "ddmp (refit)" if finder else "ddmp")
+    result = _result(state, mesh, gt_mesh, {"setup_time_s": round(setup_s, 3), **timing}, history)
+    if finder:
+        result.config, result.holdout_history = cfg, finder.pop("history")
+        result.metrics.update(stop_rule=cfg.stop_rule, holdout_fit=finder, stopped_at=until,
+                              stopped_by=f"{LABELS['validation']} (in the hold-out fit; refit without it)")
+    return result
+
+
+def refit_config(cfg: Config) -> Config:
+    """The config of ``holdout_refit``'s second fit: ``cfg`` without the hold-out and without a stop
+    (it runs to the length the first one found), so the same fit as ``cfg`` with ``holdout: 0``."""
+    return cfg.replace(holdout=0.0, stop_rule="off", holdout_refit=False)
+
+
+def _find_length(state: FitState, run: dict, checkpoint, log_path) -> dict:
+    """``holdout_refit``'s first fit: ``state`` (with its hold-out) run until its validation stop,
+    with the score, log and progress bar but none of the caller's hooks (they watch the mesh that is
+    returned). Its summary, ``returned_iteration`` the length of its least held-out error."""
+    _resume(state, checkpoint)
+    history, timing = _run(state, run, checkpoint, log_path, (), None, "ddmp (hold-out fit)")
+    best = best_sample(history) or {"iteration": state.progress.iteration}     # no sample yet: its end
+    return {"iterations_run": state.progress.iteration, "returned_iteration": best["iteration"],
+            **{f"returned_{k}": best[k] for k in ("holdout_error", "aad_deg") if k in best},
+            "holdout_scored": int(state.problem.holdout.numel()), "wall_time_s": timing["wall_time_s"],
+            "history": history}
+
+
+def _beside(path, tag: str):
+    """``fit.pt`` -> ``fit.holdout.pt``: where the first of two fits keeps its file (``None`` stays)."""
+    return None if path is None else Path(path).with_name(f"{Path(path).stem}{tag}{Path(path).suffix}")
+
+
+def _resume(state: FitState, checkpoint) -> None:
     if checkpoint is not None and Path(checkpoint).is_file():
+        device = state.problem.x_in.device
         state.load_state_dict(read_checkpoint(checkpoint, device), source=f"checkpoint {checkpoint}")
-    setup_s = time.perf_counter() - setup_start
 
-    own = _own_hooks(state, gt_mesh, eval_every, log_path, progress)
-    # last, after the hooks that add to a record
-    last = [Checkpoint(checkpoint, checkpoint_every)] if checkpoint is not None else []
+
+def _run(state: FitState, run: dict, checkpoint, log_path, hooks: Sequence, until: Optional[int], desc: str):
+    """:func:`fit` with ``denoise``'s own hooks, the caller's, and the checkpoint last (after the hooks
+    that add to a record); returns the history and what the loop measured."""
+    own = _own_hooks(state, run["gt_mesh"], run["eval_every"], log_path, run["progress"], until, desc)
+    last = [Checkpoint(checkpoint, run["checkpoint_every"])] if checkpoint is not None else []
     start = time.perf_counter()
-    with engine.fitting() as kept:
-        history = fit(state, [*own, *hooks, *last])
+    with state.engine.fitting() as kept:
+        history = fit(state, [*own, *hooks, *last], until)
     wall = state.provenance.elapsed_s + time.perf_counter() - start
-    run = {"setup_time_s": round(setup_s, 3), "wall_time_s": round(wall, 3), "alloc_cache": kept or "off"}
-    return _result(state, mesh, gt_mesh, run, history)
+    return history, {"wall_time_s": round(wall, 3), "alloc_cache": kept or "off"}
 
 
-def _own_hooks(state: FitState, gt_mesh: Optional[Mesh], eval_every: int, log_path, progress: bool) -> list:
+def _own_hooks(state: FitState, gt_mesh: Optional[Mesh], eval_every: int, log_path, progress: bool,
+               until: Optional[int] = None, desc: str = "ddmp") -> list:
     """The hooks ``denoise`` adds by itself: the score against ``gt_mesh``, the log, the progress bar."""
     frame, pr, device = state.frame, state.progress, state.problem.x_in.device
     own = [] if gt_mesh is None else [Score(torch.as_tensor(frame.transform.apply(gt_mesh.V[frame.map.source]),
@@ -99,7 +146,8 @@ def _own_hooks(state: FitState, gt_mesh: Optional[Mesh], eval_every: int, log_pa
     own += [JsonlLog(log_path, pr.history)] if log_path is not None else []
     parts = len(state.parts or ())
     stop = LABELS.get(state.config.stop_rule)
-    own += [ProgressBar(state.config.iterations, initial=pr.iteration, parts=parts, stop=stop)] if progress else []
+    total = state.config.iterations if until is None else until
+    own += [ProgressBar(total, desc, initial=pr.iteration, parts=parts, stop=stop)] if progress else []
     return own
 
 

@@ -312,19 +312,23 @@ def _track(progress: Progress, x_out: torch.Tensor, n_out: Optional[torch.Tensor
         progress.x_avg = x.clone() if avg is None else avg.mul_(ema).add_(x, alpha=1 - ema)
 
 
-def fit(state: FitState, hooks: Sequence = ()) -> list:
+def fit(state: FitState, hooks: Sequence = (), until: Optional[int] = None) -> list:
     """Take steps until ``state.config.iterations`` are taken (from ``state.progress.iteration``: 0,
-    or where a resumed fit stopped), or until the early stop says so (:mod:`ddmp.run.stopping`);
-    after each, call every hook with ``(iteration, record, state)``. Returns the records of all
-    steps (``state.progress.history``).
+    or where a resumed fit stopped), or ``until`` where that is less (the schedule is still that of
+    ``iterations``), or until the early stop says so (:mod:`ddmp.run.stopping`; a resumed fit that
+    had stopped takes no more); after each, call every hook with ``(iteration, record, state)``.
+    Returns the records of all steps (``state.progress.history``).
 
     Raises :class:`FitError` when the loss becomes non-finite or memory runs out; each hook's
     ``close(error)`` is called in any case.
     """
     names = [f"E_{t.name}" for t in objective.active_terms(state.config)]
     cfg, pr, error = state.config, state.progress, None
+    last = cfg.iterations if until is None else min(until, cfg.iterations)
+    if stopping.should_stop(pr.history, cfg.stop_window, cfg.stop_tol, cfg.bnf_warmup, cfg.stop_rule):
+        last = pr.iteration                         # a checkpoint written at the stop
     try:
-        for it in range(pr.iteration, cfg.iterations):
+        for it in range(pr.iteration, last):
             try:
                 values = step(state, it).tolist()
             except (MemoryError, torch.cuda.OutOfMemoryError) as exc:

@@ -145,11 +145,13 @@ class DenoiseResult:
     normals: Optional[np.ndarray] = None
     positions: Optional[np.ndarray] = None
     source: Optional[np.ndarray] = None       # repaired: the input vertex of each output vertex
+    holdout_history: Optional[list] = None     # holdout_refit: the records of the fit that found the length
 
     def save(self, out_dir: Union[str, Path], stem: str = "denoised", suffix: str = ".obj",
              mesh_path: Optional[Union[str, Path]] = None) -> dict:
         """Write ``<stem><suffix>`` (or the mesh at ``mesh_path``), ``metrics.json`` (the summary),
-        ``curve.jsonl`` (every :data:`CURVE_EVERY`-th record, for ``ddmp curves``) and
+        ``curve.jsonl`` (every :data:`CURVE_EVERY`-th record, for ``ddmp curves``; with
+        ``holdout_refit``, ``holdout_curve.jsonl`` beside it, the fit that found the length) and
         ``config.yaml`` in ``out_dir``, each atomically."""
         out_dir = Path(out_dir)
         paths = {"mesh": save(mesh_path or out_dir / f"{stem}{suffix}", self.mesh.V, self.mesh.F, self.mesh.info)}
@@ -157,6 +159,9 @@ class DenoiseResult:
         if self.history:
             lines = "".join(json.dumps(r) + "\n" for r in compact_curve(self.history))
             paths["curve"] = write_text_atomic(out_dir / "curve.jsonl", lines)
+        if self.holdout_history:
+            lines = "".join(json.dumps(r) + "\n" for r in compact_curve(self.holdout_history))
+            paths["holdout_curve"] = write_text_atomic(out_dir / "holdout_curve.jsonl", lines)
         if self.source is not None:
             text = "# the input vertex (0-based) of each vertex of the repaired output, one a line\n"
             paths["source"] = write_text_atomic(out_dir / "input_vertices.txt",

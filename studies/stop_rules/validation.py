@@ -9,7 +9,9 @@ the first sample where the least held-out error so far is ``window`` iterations 
 ``window`` past E_bnf's warm-up), and returns the output of that least sample. What it returns is
 read from the same curve (the AAD is recorded every 10 iterations, as the held-out error is), and
 set beside the curve's best, the fixed length, and the fit without the hold-out at the same
-iteration: the hold-out's own cost. The samples are read unrounded from the fit's ``log.jsonl``
+iteration: the hold-out's own cost. The fit without the hold-out, stopped at window 50's return,
+is what ``holdout_refit: true`` returns (the same fit, bit for bit: ``tests/test_holdout.py``), for
+the hold-out fit's iterations to its stop on top of its own. The samples are read unrounded from the fit's ``log.jsonl``
 (:func:`samples`): the held-out error moves in its 4th digit near its minimum, which fits saved
 before ``curve.jsonl`` kept it exact had rounded away.
 """
@@ -168,7 +170,10 @@ def table(out: Path) -> str:
             returns = [replay(curve, window, warmup) for window in WINDOWS]
             for stop, returned in returns:
                 line += _returned(returned, stop, best, last)
-            line.append(transferred(at, returns[0][1]["iteration"]))
+            (stop, returned), fixed = returns[0], last["iteration"]
+            # holdout_refit: the hold-out fit to its stop, then the fit without it to the return
+            line += [transferred(at, returned["iteration"]),
+                     f"{stop} + {returned['iteration']} ({1 - (stop + returned['iteration']) / fixed:.0%})"]
             stop, returned = plateau(curve, *PLATEAU)
             line += _returned(returned, stop, best, last) + [transferred(at, returned["iteration"])]
             lines.append(line)
@@ -184,7 +189,8 @@ def table(out: Path) -> str:
             "hold-out's cost (AAD with - without, same seed)"]
     for window in WINDOWS:
         head += [f"validation, window {window}", "- best", "saved"]
-    head.append(f"without the hold-out at window {WINDOWS[0]}'s return (- its best)")
+    head += [f"refit (`holdout_refit`): without the hold-out at window {WINDOWS[0]}'s return (- its best)",
+             "refit's iterations: both fits (saved)"]
     head += ["plateau {} / {:g}".format(*PLATEAU), "- best", "saved", "without the hold-out at its return (- its best)"]
     text = markdown_table(head, lines) if lines else "No hold-out fit has finished.\n"
     if grid_lines:
