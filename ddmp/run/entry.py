@@ -74,18 +74,16 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
         engine.check_memory(mesh.name, mesh.n_faces)
 
     run = dict(gt_mesh=gt_mesh, eval_every=eval_every, progress=progress, checkpoint_every=checkpoint_every)
-    setup_start = time.perf_counter()
+    start = time.perf_counter()
     state = build_fit(mesh, cfg, device, repair, engine)
     if memory_check and state.parts:        # a step holds one part and its halo; the output pass, the mesh or a part
         engine.check_memory(mesh.name, max(len(part.faces) for part in state.parts), mesh.n_faces, cfg.part_output)
-    finder, until = None, None
+    setup_s, finder, until = time.perf_counter() - start, None, None
     if cfg.holdout_refit:
-        setup_s = time.perf_counter() - setup_start
         finder = _find_length(state, run, _beside(checkpoint, ".holdout"), _beside(log_path, ".holdout"))
-        until, setup_start = finder["returned_iteration"], time.perf_counter() - setup_s
-        state = build_fit(mesh, refit_config(cfg), device, repair, Engine.for_fit(refit_config(cfg), device))
-    _resume(state, checkpoint)
-    setup_s = time.perf_counter() - setup_start        # the two fits' set-ups, with a refit
+        until, plain, start = finder["returned_iteration"], refit_config(cfg), time.perf_counter()
+        state = build_fit(mesh, plain, device, repair, Engine.for_fit(plain, device))
+        setup_s += time.perf_counter() - start          # the two fits' set-ups
     history, timing = _run(state, run, checkpoint, log_path, hooks, until, "ddmp (refit)" if finder else "ddmp")
     result = _result(state, mesh, gt_mesh, {"setup_time_s": round(setup_s, 3), **timing}, history)
     if finder:
@@ -105,7 +103,6 @@ def _find_length(state: FitState, run: dict, checkpoint, log_path) -> dict:
     """``holdout_refit``'s first fit: ``state`` (with its hold-out) run until its validation stop,
     with the score, log and progress bar but none of the caller's hooks (they watch the mesh that is
     returned). Its summary, ``returned_iteration`` the length of its least held-out error."""
-    _resume(state, checkpoint)
     history, timing = _run(state, run, checkpoint, log_path, (), None, "ddmp (hold-out fit)")
     best = best_sample(history) or {"iteration": state.progress.iteration}     # no sample yet: its end
     return {"iterations_run": state.progress.iteration, "returned_iteration": best["iteration"],
@@ -119,15 +116,13 @@ def _beside(path, tag: str):
     return None if path is None else Path(path).with_name(f"{Path(path).stem}{tag}{Path(path).suffix}")
 
 
-def _resume(state: FitState, checkpoint) -> None:
+def _run(state: FitState, run: dict, checkpoint, log_path, hooks: Sequence, until: Optional[int], desc: str):
+    """:func:`fit`, resumed from ``checkpoint`` where that exists, with ``denoise``'s own hooks, the
+    caller's, and the checkpoint last (after the hooks that add to a record); returns the history
+    and what the loop measured."""
     if checkpoint is not None and Path(checkpoint).is_file():
         device = state.problem.x_in.device
         state.load_state_dict(read_checkpoint(checkpoint, device), source=f"checkpoint {checkpoint}")
-
-
-def _run(state: FitState, run: dict, checkpoint, log_path, hooks: Sequence, until: Optional[int], desc: str):
-    """:func:`fit` with ``denoise``'s own hooks, the caller's, and the checkpoint last (after the hooks
-    that add to a record); returns the history and what the loop measured."""
     own = _own_hooks(state, run["gt_mesh"], run["eval_every"], log_path, run["progress"], until, desc)
     last = [Checkpoint(checkpoint, run["checkpoint_every"])] if checkpoint is not None else []
     start = time.perf_counter()
