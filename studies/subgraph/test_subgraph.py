@@ -66,6 +66,15 @@ def test_the_aad_at_a_wall_time_is_the_last_sample_before_it():
     assert subgraph.at(samples, 5) is None and subgraph.at(samples, 15) == 5.0 and subgraph.at(samples, 20) == 4.0
 
 
+def test_the_time_to_the_full_fits_result_is_the_first_sample_within_the_target_over_its_whole_wall():
+    full = {"samples": [{"wall_s": 100.0, "aad_deg": 7.0}, {"wall_s": 1000.0, "aad_deg": 5.0}]}
+    parts = {"samples": [{"wall_s": 100.0, "aad_deg": 6.0}, {"wall_s": 300.0, "aad_deg": 5.09},
+                         {"wall_s": 400.0, "aad_deg": 4.9}]}
+    assert subgraph.time_to(parts, full) == "300 (0.30)"
+    assert subgraph.time_to({"samples": [{"wall_s": 50.0, "aad_deg": 5.2}]}, full) == "never"
+    assert subgraph.time_to(full, full) == "1000 (1.00)" and subgraph.time_to(parts, None) == ""
+
+
 def test_the_ring_sets_each_choice_of_rows_beside_the_full_fit(monkeypatch):
     monkeypatch.setattr(subgraph, "RING", subgraph.RING[:1] + subgraph.RING[2:5])
     table = subgraph.ring(iterations=2)
