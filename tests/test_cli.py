@@ -277,3 +277,21 @@ def test_a_fit_longer_than_its_presets_measured_stop_says_so(pair, tmp_path, cli
     assert "note: non-cad-hq's stop (whiteness, stop_tol -0.065) was measured at its own 5 iterations; at 8" in err
     code, _, err = cli("denoise", pair[0], "--config", tmp_path / "short.yaml", "--quiet", "-o", tmp_path / "p")
     assert code == 0 and "note:" not in err
+
+
+def test_a_refit_writes_both_fits_curves_and_leaves_no_checkpoint(pair, tmp_path, cli):
+    noisy, gt = pair
+    config = tmp_path / "refit.yaml"
+    config.write_text("base: cad\nholdout: 0.1\nstop_rule: validation\nholdout_refit: true\nstop_window: 30\n"
+                      "bnf_warmup: 20\n")
+    code, out, _ = cli("denoise", noisy, "--gt", gt, "--config", config, "--iters", 150, "--checkpoint-every", 20,
+                       "--quiet", "-o", tmp_path / "o")
+    assert code == 0, out
+    folder = tmp_path / "o"
+    metrics = json.loads((folder / "metrics.json").read_text())
+    length = metrics["holdout_fit"]["returned_iteration"]
+    assert len(read_log(folder)) == metrics["iterations_run"] == length
+    assert len(read_log(folder / "log.holdout.jsonl")) == metrics["holdout_fit"]["iterations_run"]
+    assert (folder / "holdout_curve.jsonl").is_file() and "stopped: held-out error" in out
+    assert f"{length} of 150 iterations after {metrics['holdout_fit']['iterations_run']} of the hold-out fit" in out
+    assert not list(folder.glob("*.pt"))

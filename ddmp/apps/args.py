@@ -74,12 +74,14 @@ def summary(metrics: dict) -> str:
     if "iterations" in metrics:
         # metrics.json from before iterations_run says stopped_at where a stop ended the fit
         ran = metrics.get("iterations_run", metrics.get("stopped_at", metrics["iterations"]))
+        first = metrics.get("holdout_fit")            # holdout_refit: the fit that found the length
+        wall = metrics["wall_time_s"] + (first["wall_time_s"] if first else 0.0)
+        after = f" after {first['iterations_run']} of the hold-out fit" if first else ""
         if ran < metrics["iterations"]:
             stopped = f", stopped: {metrics['stopped_by']}" if "stopped_by" in metrics else ", stopped early"
-            took = (f"{ran} of {metrics['iterations']} iterations{stopped}; {metrics['wall_time_s']:.1f} s on "
-                    f"{metrics['device']}")
+            took = f"{ran} of {metrics['iterations']} iterations{after}{stopped}; {wall:.1f} s on {metrics['device']}"
         else:
-            took = f"{metrics['iterations']} iterations, {metrics['wall_time_s']:.1f} s on {metrics['device']}"
+            took = f"{metrics['iterations']} iterations{after}, {wall:.1f} s on {metrics['device']}"
     else:                                   # a classical baseline: no iterations, no device
         took = f"{metrics['wall_time_s']:.2f} s"
     if "output_aad_deg" not in metrics:

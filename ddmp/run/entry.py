@@ -23,6 +23,7 @@ from ..method.parts import n_parts_for
 from ..method.problem import build_problem
 from ..runtime import resolve_device, versions
 from .checkpoint import read_checkpoint
+from .folder import holdout_fit_path
 from .hooks import Checkpoint, JsonlLog, ProgressBar, Score
 from .loop import FitState, build_state, fit
 from .provenance import fit_metrics
@@ -80,7 +81,7 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
         engine.check_memory(mesh.name, max(len(part.faces) for part in state.parts), mesh.n_faces, cfg.part_output)
     setup_s, finder, until = time.perf_counter() - start, None, None
     if cfg.holdout_refit:
-        finder = _find_length(state, run, _beside(checkpoint, ".holdout"), _beside(log_path, ".holdout"))
+        finder = _find_length(state, run, holdout_fit_path(checkpoint), holdout_fit_path(log_path))
         until, plain, start = finder["returned_iteration"], refit_config(cfg), time.perf_counter()
         state = build_fit(mesh, plain, device, repair, Engine.for_fit(plain, device))
         setup_s += time.perf_counter() - start          # the two fits' set-ups
@@ -109,11 +110,6 @@ def _find_length(state: FitState, run: dict, checkpoint, log_path) -> dict:
             **{f"returned_{k}": best[k] for k in ("holdout_error", "aad_deg") if k in best},
             "holdout_scored": int(state.problem.holdout.numel()), "wall_time_s": timing["wall_time_s"],
             "history": history}
-
-
-def _beside(path, tag: str):
-    """``fit.pt`` -> ``fit.holdout.pt``: where the first of two fits keeps its file (``None`` stays)."""
-    return None if path is None else Path(path).with_name(f"{Path(path).stem}{tag}{Path(path).suffix}")
 
 
 def _run(state: FitState, run: dict, checkpoint, log_path, hooks: Sequence, until: Optional[int], desc: str):

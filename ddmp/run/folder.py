@@ -18,6 +18,13 @@ CHECKPOINT_NAME = "checkpoint.pt"
 PathLike = Union[str, Path]
 
 
+def holdout_fit_path(path: Optional[PathLike]) -> Optional[Path]:
+    """Where ``holdout_refit``'s first fit, the one that finds the length, keeps its file beside the
+    returned fit's: ``fit.pt`` -> ``fit.holdout.pt``, ``log.jsonl`` -> ``log.holdout.jsonl`` (``None``
+    stays ``None``)."""
+    return None if path is None else Path(path).with_name(f"{Path(path).stem}.holdout{Path(path).suffix}")
+
+
 def finished(folder: PathLike, want: Optional[dict] = None) -> Optional[dict]:
     """The metrics of the finished run in ``folder`` (its ``metrics.json``), or ``None`` where there
     is none, it cannot be read, or it differs from ``want`` (``{key: value}`` it must have)."""
@@ -61,13 +68,18 @@ def fit_into(folder: PathLike, fit: Callable, *, stem: str, suffix: str = ".obj"
         if done is not None:
             return done, {}
     if fresh:
-        ckpt.unlink(missing_ok=True)
+        _remove_checkpoints(ckpt)
     result = fit(ckpt if checkpoint else None)
     paths = result.save(folder, stem=stem, suffix=suffix, mesh_path=mesh_path)
-    ckpt.unlink(missing_ok=True)
+    _remove_checkpoints(ckpt)
     if not keep_mesh:
         paths.pop("mesh").unlink(missing_ok=True)
     return result.metrics, paths
+
+
+def _remove_checkpoints(ckpt: Path) -> None:
+    for path in (ckpt, holdout_fit_path(ckpt)):
+        path.unlink(missing_ok=True)
 
 
 def read_log(run: PathLike) -> list:
