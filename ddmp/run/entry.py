@@ -87,10 +87,14 @@ def denoise(mesh: MeshLike, gt: Optional[MeshLike] = None, preset: Optional[str]
         setup_s += time.perf_counter() - start          # the two fits' set-ups
     history, timing = _run(state, run, checkpoint, log_path, hooks, until, "ddmp (refit)" if finder else "ddmp")
     result = _result(state, mesh, gt_mesh, {"setup_time_s": round(setup_s, 3), **timing}, history)
-    if finder:
-        result.config, result.holdout_history = cfg, finder.pop("history")
-        result.metrics.update(stop_rule=cfg.stop_rule, holdout_fit=finder, stopped_at=until,
-                              stopped_by=f"{LABELS['validation']} (in the hold-out fit; refit without it)")
+    return _refitted(result, cfg, finder) if finder else result
+
+
+def _refitted(result: DenoiseResult, cfg: Config, finder: dict) -> DenoiseResult:
+    """``holdout_refit``'s result: the config asked for (to rerun it), the first fit's records and summary."""
+    result.config, result.holdout_history = cfg, finder.pop("history")
+    result.metrics.update(stop_rule=cfg.stop_rule, holdout_fit=finder, stopped_at=finder["returned_iteration"],
+                          stopped_by=f"{LABELS['validation']} (in the hold-out fit; refit without it)")
     return result
 
 
