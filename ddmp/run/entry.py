@@ -26,7 +26,7 @@ from .checkpoint import read_checkpoint
 from .folder import holdout_fit_path
 from .hooks import Checkpoint, JsonlLog, ProgressBar, Score
 from .loop import FitState, build_state, fit
-from .provenance import fit_metrics
+from .provenance import fit_metrics, holdout_summary
 from .result import DenoiseResult, MeshLike, as_mesh, load_ground_truth, score
 from .stopping import LABELS, best_sample
 
@@ -109,11 +109,11 @@ def _find_length(state: FitState, run: dict, checkpoint, log_path) -> dict:
     with the score, log and progress bar but none of the caller's hooks (they watch the mesh that is
     returned). Its summary, ``returned_iteration`` the length of its least held-out error."""
     history, timing = _run(state, run, checkpoint, log_path, (), None, "ddmp (hold-out fit)")
-    best = best_sample(history) or {"iteration": state.progress.iteration}     # no sample yet: its end
-    return {"iterations_run": state.progress.iteration, "returned_iteration": best["iteration"],
-            **{f"returned_{k}": best[k] for k in ("holdout_error", "aad_deg") if k in best},
-            "holdout_scored": int(state.problem.holdout.numel()), "wall_time_s": timing["wall_time_s"],
-            "history": history}
+    best = best_sample(history) or {}
+    # returned_iteration: its end where no sample was taken, else its least sample's (holdout_summary)
+    return {"iterations_run": state.progress.iteration, "returned_iteration": state.progress.iteration,
+            **holdout_summary(state), **({"returned_aad_deg": best["aad_deg"]} if "aad_deg" in best else {}),
+            "wall_time_s": timing["wall_time_s"], "history": history}
 
 
 def _run(state: FitState, run: dict, checkpoint, log_path, hooks: Sequence, until: Optional[int], desc: str):

@@ -30,7 +30,7 @@ class Provenance:
                    machines=[*d["machines"], machine(device)], threads=[*d["threads"], torch.get_num_threads()])
 
 
-def _holdout(state) -> dict:
+def holdout_summary(state) -> dict:
     """The hold-out's size and, where the validation stop returns it, its best sample."""
     p = state.problem
     if p.holdout is None:
@@ -61,7 +61,7 @@ def fit_metrics(state, run: dict) -> dict:
                if pr.iteration < cfg.iterations and cfg.stop_rule in LABELS else {}),
             **({"parts": len(state.parts), "part_faces_max": max(len(p.faces) for p in state.parts)}
                if state.parts else {}),
-            **_holdout(state),
+            **holdout_summary(state),
             **({"resumed_at": prov.resumed_at, "machines": prov.machines, "threads_per_part": prov.threads}
                if prov.resumed_at else {}),
             "device": str(device), "machine": prov.machines[-1], "threads": prov.threads[-1],

@@ -156,12 +156,10 @@ class DenoiseResult:
         out_dir = Path(out_dir)
         paths = {"mesh": save(mesh_path or out_dir / f"{stem}{suffix}", self.mesh.V, self.mesh.F, self.mesh.info)}
         paths["metrics"] = write_text_atomic(out_dir / "metrics.json", json.dumps(self.metrics, indent=1) + "\n")
-        if self.history:
-            lines = "".join(json.dumps(r) + "\n" for r in compact_curve(self.history))
-            paths["curve"] = write_text_atomic(out_dir / "curve.jsonl", lines)
-        if self.holdout_history:
-            lines = "".join(json.dumps(r) + "\n" for r in compact_curve(self.holdout_history))
-            paths["holdout_curve"] = write_text_atomic(out_dir / "holdout_curve.jsonl", lines)
+        for key, history in (("curve", self.history), ("holdout_curve", self.holdout_history)):
+            if history:
+                lines = "".join(json.dumps(r) + "\n" for r in compact_curve(history))
+                paths[key] = write_text_atomic(out_dir / f"{key}.jsonl", lines)
         if self.source is not None:
             text = "# the input vertex (0-based) of each vertex of the repaired output, one a line\n"
             paths["source"] = write_text_atomic(out_dir / "input_vertices.txt",
