@@ -339,7 +339,7 @@ def main(argv=None) -> int:
             if code:
                 return code
     if args.stage == "validation":
-        for name in [n for n in heldout.HELDOUT if args.only is None or n in args.only]:
+        for name in [n for n in validation.meshes() if args.only is None or n in args.only]:
             for seed in args.seeds:
                 for fraction in args.holdout:
                     code = validation.fit(name, args.out, fraction, args.threads, args.quiet, seed,

@@ -336,3 +336,30 @@ def test_correlated_noise_fits_calibrate_and_hold_out_discs(results, out, data, 
     returned = int(rows["twelve-60-c1-h0.2-r1-s1"][-3].split(" at ")[1].split()[0])
     gap = seed1[returned] - min(seed1.values())
     assert rows["twelve-60-c1-h0.2-r1-s1"][-1] == f"{seed1[returned]:.2f} ({gap:+.2f})"
+
+
+def test_a_cad_row_fits_the_given_noisy_input_with_the_cad_preset_and_is_tabulated(results, out, data, monkeypatch):
+    """A CAD row (``validation.CAD``) is fitted on the noisy file beside its ground truth, not on a
+    decimated copy, with its own preset, whose warm-up its replay reads."""
+    from ddmp.io.meshfile import load, save
+    from ddmp.metrics import evaluate
+    from ddmp.noise import gaussian_noise
+    from studies.stop_rules import validation
+    gt = load(data / "twelve" / "twelve_gt.obj")
+    save(data / "twelve" / "twelve_noise.obj", gaussian_noise(gt.V, gt.F, 0.2, seed=3), gt.F)
+    monkeypatch.setattr(validation, "CAD", {"twelve": "cad-hq"})
+    args = ["--only", "twelve", "--iters", "30", "--out", str(out), "--quiet", "--threads", "1"]
+    assert stop_rules.main(["validation", "--holdout", "0", "0.3", *args]) == 0
+    noisy = load(data / "twelve" / "twelve_noise.obj")
+    for tag in ("h0", "h0.3"):
+        m = json.loads((out / "validation" / f"twelve-{tag}" / "metrics.json").read_text())
+        assert m["n_faces"] == len(gt.F) and m["iterations"] == 30
+        assert abs(m["input_aad_deg"] - evaluate(noisy.V, noisy.F, gt.V, gt.F)["aad_deg"]) < 1e-6
+    assert "base: cad-hq" in (out / "validation" / "configs" / "cad-hq-h0.3.yaml").read_text()
+    assert not (out / "heldout" / "inputs").exists()                 # nothing decimated
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in validation.table(out).splitlines()
+            if line.startswith("| twelve ")]
+    held = [r for r in rows if r[2] == "0.3"]
+    assert len(held) == 1 and "(stop " in held[0][7]
+    plain = json.loads((out / "validation" / "twelve-h0" / "metrics.json").read_text())
+    assert ["twelve", "0", f"{plain['output_aad_deg']:.2f} at 30", f"{plain['output_aad_deg']:.2f}"] in rows

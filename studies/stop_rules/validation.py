@@ -22,6 +22,7 @@ from pathlib import Path
 
 from ddmp.apps.cli import main as ddmp
 from ddmp.config import load_config
+from ddmp.io.data import find_mesh
 from ddmp.io.files import markdown_table, write_text_atomic
 from ddmp.run.folder import finished, finished_curve, read_log
 from ddmp.run.stopping import best_sample, past_minimum
@@ -37,6 +38,27 @@ WINDOWS = (50, 100, 200)
 PLATEAU_GRID = tuple((w, f) for w in (50, 100, 200) for f in (0.01, 0.003, 0.001))
 PLATEAU = (100, 0.001)
 CHOSEN_ON = ("nicolo-15k",)
+
+#: the CAD rows (issue 60: does the stop hold where the CAD presets are fixed-length today?): the
+#: paper's own noisy inputs, fitted with the CAD quality preset; name -> preset
+CAD = {"fandisk": "cad-hq", "block": "cad-hq"}
+
+
+def meshes() -> tuple:
+    """Every mesh the validation stage fits, the held-out organic ones first."""
+    return (*heldout.HELDOUT, *CAD)
+
+
+def preset_of(name: str) -> str:
+    return CAD.get(name, PRESET)
+
+
+def inputs(name: str, out: Path) -> tuple[Path, Path]:
+    """``(noisy, gt)`` of a validation mesh: a CAD row's are the paper's files, a held-out mesh's
+    are made (:func:`studies.stop_rules.heldout.make_input`)."""
+    if name in CAD:
+        return find_mesh(name, "noise"), find_mesh(name, "gt")
+    return heldout.make_input(name, out)
 
 
 def _hold_out_tag(fraction: float, normals: str, rings: int = 0) -> str:
@@ -60,10 +82,11 @@ def fit(name: str, out: Path, fraction: float, threads=None, quiet: bool = False
     folder = folder_of(out, name, fraction, seed, normals, rings)
     if finished(folder) is not None:
         return 0
-    noisy, gt = heldout.make_input(name, out)
-    tag = _hold_out_tag(fraction, normals, rings)
-    config = out / "validation" / "configs" / f"{tag}.yaml"
-    write_text_atomic(config, f"base: {PRESET}\nholdout: {fraction:g}\n"
+    noisy, gt = inputs(name, out)
+    tag, preset = _hold_out_tag(fraction, normals, rings), preset_of(name)
+    # one config per hold-out and preset (the organic preset's keep their first names)
+    config = out / "validation" / "configs" / (f"{tag}.yaml" if preset == PRESET else f"{preset}-{tag}.yaml")
+    write_text_atomic(config, f"base: {preset}\nholdout: {fraction:g}\n"
                       + f"holdout_rings: {rings}\n" * bool(fraction and rings)
                       + "holdout_normals: filled\n" * bool(fraction and normals == "filled") + "precision: fp32\n")
     args = ["denoise", str(noisy), "--gt", str(gt), "--config", str(config), "--seed", str(seed),
@@ -143,13 +166,13 @@ def parse(folder: Path) -> tuple:
 
 
 def table(out: Path) -> str:
-    warmup = load_config(PRESET).bnf_warmup
     lines, plain_lines, grid_lines = [], [], []
     for folder in sorted((out / "validation").glob("*-h*"), key=lambda f: parse(f)[2::-1] + parse(f)[3:]):
         name, fraction, seed, normals, rings = parse(folder)
         records = samples(folder)
         if records is None:
             continue
+        warmup = load_config(preset_of(name)).bnf_warmup
         metrics = finished(folder)
         scored = [r for r in records if "aad_deg" in r]
         best, last = min(scored, key=lambda r: r["aad_deg"]), scored[-1]

@@ -223,6 +223,21 @@ def test_fits_in_progress_are_set_side_by_side_at_equal_counts_and_at_the_time_b
     assert by[("parts50k-own", "25")] == ["8.50", "300", "9.00"]
     assert by[("parts50k-own", "50 (last)")] == ["7.80", "600", "7.00"]
     assert (tmp_path / "long_m_in_progress.png").stat().st_size > 1000
-    # a fit with no time-boxed fit to take its pace from is left out
+    # a fit with no time-boxed fit to take its pace from is read at equal counts only, and the other
+    # has no full fit's wall time to be set beside
     (tmp_path / "large" / "m" / "full.json").unlink()
-    assert "| m | full |" not in subgraph.collect_in_progress(tmp_path)
+    (tmp_path / "long_m_in_progress.png").unlink()
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in subgraph.collect_in_progress(tmp_path).splitlines()
+            if line.startswith("| m |")]
+    by = {(r[1], r[2]): r[3:] for r in rows}
+    assert by[("full", "50")] == ["8.00", "", ""] and by[("full", "60 (last)")] == ["7.00", "", ""]
+    assert by[("parts50k-own", "50")] == ["7.80", "600", ""]
+    assert not (tmp_path / "long_m_in_progress.png").exists()
+
+
+def test_a_fit_run_by_several_processes_says_so_beside_its_summed_wall_time():
+    one = {"machine": "A"}
+    assert subgraph.processes(one) == "1"
+    assert subgraph.processes({**one, "segments": [{"machine": "A"}, {"machine": "A"}]}) == "2"
+    assert subgraph.processes({**one, "segments": [{"machine": "A"}, {"machine": "B"}, {"machine": "A"}]}) == \
+        "3 (2 chips)"
