@@ -18,6 +18,9 @@ from .rules import PRESET
 
 #: name -> (the mesh whose ground truth is decimated, noise level in mean edge lengths)
 HELDOUT = {"nicolo-15k": ("nicolo", 0.3), "carter-15k": ("carter", 0.2)}
+#: made the same way, but fitted only with and without a hold-out (``studies.stop_rules.validation``):
+#: organic shapes the stop study did not fit, a Table mesh at a noise level other than its own
+VALIDATION_ONLY = {"grayloc-15k": ("grayloc", 0.3)}
 FACES, SEED = 15000, 0
 
 
@@ -31,7 +34,7 @@ def folder_of(out: Path, name: str, iters: int | None = None) -> Path:
 def make_input(name: str, out: Path) -> tuple[Path, Path]:
     """``(noisy, gt)`` OBJ files of held-out mesh ``name``, made once into ``heldout/inputs/``
     (derived from ../shared's meshes, so never committed)."""
-    mesh, level = HELDOUT[name]
+    mesh, level = {**HELDOUT, **VALIDATION_ONLY}[name]
     where = out / "heldout" / "inputs"
     gt, noisy = where / f"{name}_gt.obj", where / f"{name}_noise.obj"
     if not noisy.is_file():

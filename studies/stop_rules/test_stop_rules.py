@@ -273,7 +273,8 @@ def test_validation_fits_with_and_without_discs_are_tabulated_on_positions_and_o
     monkeypatch.setattr(heldout, "HELDOUT", {"twelve-60": ("twelve", 0.2)})
     monkeypatch.setattr(heldout, "FACES", 60)
     args = ["--iters", "30", "--out", str(out), "--quiet", "--threads", "1"]
-    assert stop_rules.main(["validation", "--holdout", "0", "0.3", "--holdout-rings", "2", *args]) == 0
+    assert stop_rules.main(["validation", "--only", "twelve-60", "--holdout", "0", "0.3", "--holdout-rings", "2",
+                            *args]) == 0
     assert (out / "validation" / "twelve-60-h0.3-r2" / "config.yaml").is_file()
     rows = [[c.strip() for c in line.split("|")[1:-1]] for line in validation.table(out).splitlines()[2:]
             if line.startswith("| twelve")]
@@ -363,3 +364,20 @@ def test_a_cad_row_fits_the_given_noisy_input_with_the_cad_preset_and_is_tabulat
     assert len(held) == 1 and "(stop " in held[0][7]
     plain = json.loads((out / "validation" / "twelve-h0" / "metrics.json").read_text())
     assert ["twelve", "0", f"{plain['output_aad_deg']:.2f} at 30", f"{plain['output_aad_deg']:.2f}"] in rows
+
+
+def test_a_validation_only_mesh_is_made_as_a_held_out_one_but_fitted_only_by_the_validation_stage(results, out,
+                                                                                                   data, monkeypatch):
+    from ddmp.io.meshfile import load
+    from studies.stop_rules import heldout, validation
+    monkeypatch.setattr(heldout, "HELDOUT", {})
+    monkeypatch.setattr(heldout, "VALIDATION_ONLY", {"twelve-60": ("twelve", 0.2)})
+    monkeypatch.setattr(heldout, "FACES", 60)
+    monkeypatch.setattr(validation, "CAD", {})
+    args = ["--iters", "10", "--out", str(out), "--quiet", "--threads", "1"]
+    assert stop_rules.main(["heldout", *args]) == 0 and not (out / "heldout" / "twelve-60-it10").exists()
+    assert validation.meshes() == ("twelve-60",)
+    assert stop_rules.main(["validation", "--holdout", "0", *args]) == 0
+    assert len(load(out / "heldout" / "inputs" / "twelve-60_gt.obj").F) == 60
+    m = json.loads((out / "validation" / "twelve-60-h0" / "metrics.json").read_text())
+    assert m["n_faces"] == 60 and m["iterations"] == 10

@@ -45,8 +45,8 @@ CAD = {"fandisk": "cad-hq", "block": "cad-hq"}
 
 
 def meshes() -> tuple:
-    """Every mesh the validation stage fits, the held-out organic ones first."""
-    return (*heldout.HELDOUT, *CAD)
+    """Every mesh the validation stage fits, the organic ones first."""
+    return (*heldout.HELDOUT, *heldout.VALIDATION_ONLY, *CAD)
 
 
 def preset_of(name: str) -> str:
