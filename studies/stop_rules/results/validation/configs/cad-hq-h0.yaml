@@ -1,0 +1,3 @@
+base: cad-hq
+holdout: 0
+precision: fp32
