@@ -20,7 +20,7 @@ from .rules import PRESET
 HELDOUT = {"nicolo-15k": ("nicolo", 0.3), "carter-15k": ("carter", 0.2)}
 #: made the same way, but fitted only with and without a hold-out (``studies.stop_rules.validation``):
 #: organic shapes the stop study did not fit, a Table mesh at a noise level other than its own
-VALIDATION_ONLY = {"grayloc-15k": ("grayloc", 0.3)}
+VALIDATION_ONLY = {"grayloc-15k": ("grayloc", 0.3), "ankylosaurus-15k": ("ankylosaurus", 0.2)}
 FACES, SEED = 15000, 0
 
 
