@@ -235,3 +235,19 @@ def test_a_refit_needs_the_validation_stop_and_no_early_stop_turns_both_off():
         load_config("cad", holdout=0.1, holdout_refit=True)
     off = load_config("cad", early_stop=False, holdout=0.1, stop_rule="validation", holdout_refit=True)
     assert off.stop_rule == "off" and not off.holdout_refit
+
+
+def test_the_hooks_see_the_last_step_of_a_fit_that_its_stop_or_a_refit_ends_early(ring, tmp_path):
+    """"At the last" is the step a fit ends at: where its stop fell, or a refit's found length, not
+    only the config's length; the viewer and the snapshots show that step."""
+    from ddmp.run.hooks import OnMesh, SaveEvery
+    noisy, F, _ = ring
+    for name, kw in (("stop", REFIT), ("refit", {**REFIT, "holdout_refit": True})):
+        seen = []
+        hooks = [OnMesh(lambda it, V, rec: seen.append((it, V.copy())), every=1000),
+                 SaveEvery(tmp_path / name, every=1000)]
+        r = ddmp.denoise((noisy, F), hooks=hooks, **kw)
+        end = r.metrics["iterations_run"]
+        assert end < REFIT["iterations"] and [it for it, _ in seen] == [end], name
+        assert [p.name for p in (tmp_path / name).iterdir()] == [f"iter_{end:05d}.obj"]
+    assert np.array_equal(seen[-1][1], r.mesh.V)          # the refit returns its last step

@@ -38,7 +38,9 @@ class Hook:
 
 
 def _due(iteration: int, every: int, state) -> bool:
-    return iteration % every == 0 or iteration == state.config.iterations
+    """Every ``every`` iterations, and at the fit's last step: its length, a refit's found length,
+    or the step its stop fell on (``state.progress.last``, set by :func:`ddmp.run.loop.fit`)."""
+    return iteration % every == 0 or iteration == (state.progress.last or state.config.iterations)
 
 
 class Score(Hook):

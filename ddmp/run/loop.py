@@ -61,6 +61,7 @@ class Progress:
     iteration: int = 0                                # steps taken
     history: list = field(default_factory=list)       # their records
     ended: bool = False                               # fit() returned (not checkpointed: a resumed fit sets it)
+    last: int = 0                                     # the step fit() ends at: its length, or where its stop fell
     pending: Optional[Callable] = field(default=None, repr=False)  # computes (x_out, n_out) on first read
 
     TENSORS = ("x_out", "n_out", "x_avg", "x_sampled", "x_best")
@@ -327,6 +328,7 @@ def fit(state: FitState, hooks: Sequence = (), until: Optional[int] = None) -> l
     last = cfg.iterations if until is None else min(until, cfg.iterations)
     if stopping.should_stop(pr.history, cfg.stop_window, cfg.stop_tol, cfg.bnf_warmup, cfg.stop_rule):
         last = pr.iteration                         # a checkpoint written at the stop
+    pr.last = last
     try:
         for it in range(pr.iteration, last):
             try:
@@ -341,9 +343,13 @@ def fit(state: FitState, hooks: Sequence = (), until: Optional[int] = None) -> l
             # counted before the hooks run, so that a checkpoint written by one includes this step
             pr.iteration = it + 1
             pr.history.append(record)
+            # decided before the hooks (it reads only the statistics above), so that they see the last step
+            stop = stopping.should_stop(pr.history, cfg.stop_window, cfg.stop_tol, cfg.bnf_warmup, cfg.stop_rule)
+            if stop:
+                pr.last = it + 1
             for hook in hooks:
                 hook(it + 1, record, state)
-            if stopping.should_stop(pr.history, cfg.stop_window, cfg.stop_tol, cfg.bnf_warmup, cfg.stop_rule):
+            if stop:
                 break
         pr.ended = True
         state.forget()
