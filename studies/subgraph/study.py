@@ -250,8 +250,8 @@ def collect_in_progress(out: Path) -> str:
             t = json.loads(timed.read_text())["samples"][-1]
             per = t["wall_s"] / t["iteration"]
         saved = torch.load(path, weights_only=True)
-        fits.setdefault(mesh, {})[variant] = (per, [{**s, "wall_s": s["iteration"] * (per or 0)}
-                                                    for s in saved["samples"]])
+        samples = saved["samples"] if per is None else [{**s, "wall_s": s["iteration"] * per} for s in saved["samples"]]
+        fits.setdefault(mesh, {})[variant] = (per, samples)
     if not fits:
         return ""
     text = ("\n## Still in progress\n\nThe samples so far of the fits above that have not ended, read from their "
