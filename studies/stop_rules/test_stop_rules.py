@@ -363,7 +363,7 @@ def test_a_cad_row_fits_the_given_noisy_input_with_the_cad_preset_and_is_tabulat
     held = [r for r in rows if r[2] == "0.3"]
     assert len(held) == 1 and "(stop " in held[0][7]
     plain = json.loads((out / "validation" / "twelve-h0" / "metrics.json").read_text())
-    assert ["twelve", "0", f"{plain['output_aad_deg']:.2f} at 30", f"{plain['output_aad_deg']:.2f}"] in rows
+    assert ["twelve", "0", f"{plain['output_aad_deg']:.2f} at 30", f"{plain['output_aad_deg']:.2f}", "off"] in rows
 
 
 def test_a_validation_only_mesh_is_made_as_a_held_out_one_but_fitted_only_by_the_validation_stage(results, out,
@@ -381,3 +381,30 @@ def test_a_validation_only_mesh_is_made_as_a_held_out_one_but_fitted_only_by_the
     assert len(load(out / "heldout" / "inputs" / "twelve-60_gt.obj").F) == 60
     m = json.loads((out / "validation" / "twelve-60-h0" / "metrics.json").read_text())
     assert m["n_faces"] == 60 and m["iterations"] == 10
+    # the plain fit records what non-cad-hq's whiteness stop reads, so its row replays it (still in
+    # E_bnf's warm-up at 10: no stop, the last sample returned)
+    row = next(line for line in validation.table(out).splitlines() if line.startswith("| twelve-60 | 0 |"))
+    assert row.split("|")[5].strip() == f"{m['output_aad_deg']:.2f} at 10 (+0.00; 0% saved)"
+
+
+def test_the_plain_rows_own_stop_is_the_whiteness_rule_replayed_over_the_curve(monkeypatch):
+    """``own_stop`` against the rule written out: the first sample past warm-up + window where the
+    mean neighbour correlation of the window's samples is at most the level, the AAD returned there."""
+    from studies.stop_rules import validation
+    corr = [0.1, 0.05, 0.0, -0.02, -0.05, -0.08, -0.09, -0.07, -0.1, -0.12]
+    aad = [9.0, 8.0, 7.5, 7.2, 7.0, 6.9, 7.05, 7.1, 7.2, 7.3]
+    records = [{"iteration": 10 * (k + 1), "residual_corr": c, "aad_deg": a} for k, (c, a) in enumerate(zip(corr, aad))]
+    best = min(records, key=lambda r: r["aad_deg"])
+    for window, tol, warmup in [(10, -0.065, 20), (20, -0.065, 20), (30, -0.09, 0), (10, -0.5, 0), (20, 0.0, 50)]:
+        stop = next((r["iteration"] for k, r in enumerate(records) if r["iteration"] - window >= warmup
+                     and k + 1 >= window // 10
+                     and sum(x["residual_corr"] for x in records[k + 1 - window // 10:k + 1]) / (window // 10) <= tol),
+                    100)
+        got = aad[stop // 10 - 1]
+        monkeypatch.setattr(validation, "shipped_stop", lambda preset, w=window, t=tol: ("whiteness", (w, t)))
+        cell = validation.own_stop(records, "non-cad-hq", warmup, best)
+        assert cell == f"{got:.2f} at {stop} ({got - 6.9:+.2f}; {1 - stop / 100:.0%} saved)", (window, tol, warmup)
+    monkeypatch.undo()
+    assert validation.own_stop(records, "cad-hq", 100, best) == "off"
+    assert validation.own_stop([{k: v for k, v in r.items() if k != "residual_corr"} for r in records],
+                               "non-cad-hq", 100, best) == ""

@@ -28,7 +28,7 @@ from ddmp.run.folder import finished, finished_curve, read_log
 from ddmp.run.stopping import best_sample, past_minimum
 
 from . import heldout
-from .rules import PRESET
+from .rules import PRESET, key_of, replay as replay_rule, shipped_stop
 
 #: the windows (iterations) the rule is replayed with
 WINDOWS = (50, 100, 200)
@@ -159,6 +159,22 @@ def on_normals(records: list) -> list:
     return [{**r, "holdout_error": r["holdout_normal_error"]} if "holdout_normal_error" in r else r for r in records]
 
 
+def own_stop(records: list, preset: str, warmup: int, best: dict) -> str:
+    """Where the stop that ``preset`` ships (:func:`rules.shipped_stop`) stops a fit without a
+    hold-out, run with ``--no-early-stop``: the AAD it returns there, over the curve's best, and
+    the share of the fit's iterations saved; ``"off"`` where the preset has no stop, blank where the
+    fit did not record what the rule reads."""
+    rule, params = shipped_stop(preset)
+    if rule == "off":
+        return "off"
+    if not any(key_of(rule) in r for r in records):
+        return ""
+    stop, returned = replay_rule(records, rule, params, warmup)
+    aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
+    return (f"{aad[returned]:.2f} at {returned} ({aad[returned] - best['aad_deg']:+.2f}; "
+            f"{1 - stop / records[-1]['iteration']:.0%} saved)")
+
+
 def parse(folder: Path) -> tuple:
     """``(name, fraction, seed, normals, rings)`` of a fit's folder (:func:`folder_of`)."""
     m = re.fullmatch(r"(.+)-h([0-9.e-]+?)(?:-r(\d+))?(-filled)?(?:-s(\d+))?", folder.name)
@@ -177,7 +193,8 @@ def table(out: Path) -> str:
         scored = [r for r in records if "aad_deg" in r]
         best, last = min(scored, key=lambda r: r["aad_deg"]), scored[-1]
         if fraction == 0:
-            plain_lines.append([name, seed, f"{best['aad_deg']:.2f} at {best['iteration']}", f"{last['aad_deg']:.2f}"])
+            plain_lines.append([name, seed, f"{best['aad_deg']:.2f} at {best['iteration']}", f"{last['aad_deg']:.2f}",
+                                own_stop(records, preset_of(name), warmup, best)])
             continue
         plain = samples(folder_of(out, name, 0, seed))
         at = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
@@ -226,5 +243,6 @@ def table(out: Path) -> str:
     if plain_lines:
         text += ("\nThe fits without a hold-out, by seed (the spread that the cost column's one seed "
                  "cannot tell from the hold-out's own cost):\n\n"
-                 + markdown_table(["fit", "seed", "curve's best", "fixed length"], plain_lines))
+                 + markdown_table(["fit", "seed", "curve's best", "fixed length",
+                                   "the preset's own stop (`stop_rule`): returned (- best; saved)"], plain_lines))
     return text
