@@ -282,6 +282,10 @@ def test_validation_fits_with_and_without_discs_are_tabulated_on_positions_and_o
     discs = "0.3, discs of 2 rings"
     assert [r[2] for r in held] == [discs, discs + ", scored on the normals inside the discs"]
     assert all("(stop " in r[7] and r[6] != "not run" and r[-1].endswith(")") for r in held)
+    # the plateau rule as a length finder: its stop, then the fit without the hold-out to its return
+    records = validation.samples(out / "validation" / "twelve-60-h0.3-r2")
+    stop, returned = validation.plateau(records, *validation.PLATEAU)
+    assert held[0][-1] == f"{stop} + {returned['iteration']} ({1 - (stop + returned['iteration']) / 30:.0%})"
 
 
 def test_validation_folders_name_their_fraction_seed_and_normals():

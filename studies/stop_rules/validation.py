@@ -148,6 +148,12 @@ def transferred(plain: dict, iteration: int) -> str:
     return "" if over is None else f"{plain[iteration]:.2f} ({over:+.2f})"
 
 
+def both_fits(stop: int, returned: int, fixed: int) -> str:
+    """A rule used as a length finder (``holdout_refit``): the hold-out fit to its stop, then the
+    fit without it to the return, against the fixed length (the share saved; negative: more)."""
+    return f"{stop} + {returned} ({1 - (stop + returned) / fixed:.0%})"
+
+
 def over_best(plain: dict, iteration: int):
     """The fit without a hold-out at ``iteration`` over its own best (``None`` where not sampled)."""
     return plain[iteration] - min(plain.values()) if iteration in plain else None
@@ -212,10 +218,10 @@ def table(out: Path) -> str:
                 line += _returned(returned, stop, best, last)
             (stop, returned), fixed = returns[0], last["iteration"]
             # holdout_refit: the hold-out fit to its stop, then the fit without it to the return
-            line += [transferred(at, returned["iteration"]),
-                     f"{stop} + {returned['iteration']} ({1 - (stop + returned['iteration']) / fixed:.0%})"]
+            line += [transferred(at, returned["iteration"]), both_fits(stop, returned["iteration"], fixed)]
             stop, returned = plateau(curve, *PLATEAU)
-            line += _returned(returned, stop, best, last) + [transferred(at, returned["iteration"])]
+            line += _returned(returned, stop, best, last) + [transferred(at, returned["iteration"]),
+                                                             both_fits(stop, returned["iteration"], fixed)]
             lines.append(line)
             role = "choice" if name in CHOSEN_ON else "confirm"
             cells = []
@@ -231,7 +237,8 @@ def table(out: Path) -> str:
         head += [f"validation, window {window}", "- best", "saved"]
     head += [f"refit (`holdout_refit`): without the hold-out at window {WINDOWS[0]}'s return (- its best)",
              "refit's iterations: both fits (saved)"]
-    head += ["plateau {} / {:g}".format(*PLATEAU), "- best", "saved", "without the hold-out at its return (- its best)"]
+    head += ["plateau {} / {:g}".format(*PLATEAU), "- best", "saved", "without the hold-out at its return (- its best)",
+             "as a length finder: both fits (saved)"]
     text = markdown_table(head, lines) if lines else "No hold-out fit has finished.\n"
     if grid_lines:
         text += ("\nThe plateau rule (`plateau`, a candidate not in ddmp) over its grid, window / fraction: "
