@@ -66,3 +66,44 @@ def flanged_ring(segments: int = 48, spacing: float = None, inner: float = 0.5, 
 def _signed_volume(V: np.ndarray, F: np.ndarray) -> float:
     t = V[F]
     return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+
+
+def icosahedron() -> tuple[np.ndarray, np.ndarray]:
+    """Regular icosahedron with unit circumradius: 12 vertices, 20 outward-facing faces."""
+    p = (1 + 5 ** 0.5) / 2
+    V = np.array([[-1, p, 0], [1, p, 0], [-1, -p, 0], [1, -p, 0], [0, -1, p], [0, 1, p],
+                  [0, -1, -p], [0, 1, -p], [p, 0, -1], [p, 0, 1], [-p, 0, -1], [-p, 0, 1]], dtype=np.float64)
+    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], dtype=np.int64)
+    return V / np.linalg.norm(V, axis=1, keepdims=True), F
+
+
+def lumpy_sphere(subdivisions: int = 5, bumps: int = 64, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """An organic closed shape with a ground truth: a sphere pushed in and out by ``bumps`` smooth
+    lumps of random place, width and height (fixed by ``seed``).
+
+    The icosahedron is cut ``subdivisions`` times by edge midpoints (``20 * 4**subdivisions``
+    faces: 5 give 20,480) and projected on the unit sphere; each vertex of direction ``n`` then
+    lies at radius
+
+        r(n) = 1 + sum_i a_i exp((n . c_i - 1) / w_i)
+
+    for centres ``c_i`` on the sphere, widths ``w_i`` log-uniform in [0.003, 0.3] (lumps of about 4
+    to 45 degrees) and heights ``a_i = +-h_i sqrt(w_i) / 2`` with ``h_i`` in [0.5, 1.5], so that
+    narrow lumps are low and none is a spike. Since ``r > 0`` everywhere the surface is a radial
+    graph, so it never meets itself, and its curvature ranges from broad swellings to small knobs
+    and dents a few edges across."""
+    import igl
+    V, F = icosahedron()
+    for _ in range(subdivisions):
+        V, F = igl.upsample(V, F)
+        V = V / np.linalg.norm(V, axis=1, keepdims=True)
+    rng = np.random.default_rng(seed)
+    c = rng.normal(size=(bumps, 3))
+    c /= np.linalg.norm(c, axis=1, keepdims=True)
+    w = np.exp(rng.uniform(np.log(0.003), np.log(0.3), bumps))
+    a = rng.uniform(0.5, 1.5, bumps) * np.sqrt(w) / 2 * rng.choice([-1.0, 1.0], bumps)
+    r = 1 + (a * np.exp((V @ c.T - 1) / w)).sum(axis=1)
+    assert r.min() > 0, "the lumps must leave the radius positive"
+    return V * r[:, None], np.ascontiguousarray(F, dtype=np.int64)

@@ -57,6 +57,30 @@ def test_geometry_of_octahedron(octa):
     assert mean_edge_length(V, F) == pytest.approx(np.sqrt(2))
 
 
+
+def test_lumpy_sphere_is_a_closed_outward_radial_graph_fixed_by_its_seed():
+    """The made organic shape: every vertex on its own ray of the subdivided icosahedron, pushed to a
+    positive radius (so the surface cannot meet itself), outward faces, and one shape per seed."""
+    import igl
+    V, F = shapes.lumpy_sphere(subdivisions=3)
+    assert F.shape == (20 * 4 ** 3, 3) and len(V) == 10 * 4 ** 3 + 2
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    edges, uses = np.unique(E, axis=0, return_counts=True)
+    assert (uses == 2).all() and len(V) - len(edges) + len(F) == 2       # closed, a sphere (Euler)
+    S, G = shapes.icosahedron()
+    for _ in range(3):
+        S, G = igl.upsample(S, G)
+        S /= np.linalg.norm(S, axis=1, keepdims=True)
+    r = np.linalg.norm(V, axis=1)
+    np.testing.assert_array_equal(F, G)
+    np.testing.assert_allclose(V / r[:, None], S, atol=1e-12)            # the same rays, the radius alone moved
+    assert r.min() > 0 and r.max() - r.min() > 0.2                       # lumpy, not a sphere
+    n = face_normals(torch.tensor(V), torch.tensor(F)).numpy()
+    assert (np.einsum("ij,ij->i", n, V[F].mean(1)) > 0).mean() > 0.95    # faces point outwards
+    np.testing.assert_array_equal(shapes.lumpy_sphere(3)[0], V)
+    assert not np.allclose(shapes.lumpy_sphere(3, seed=1)[0], V)
+
+
 def test_transform_is_official_normalization(ring):
     V, F = ring
     V = V * 7.0 + np.array([3.0, -2.0, 5.0])

@@ -1,6 +1,7 @@
 """Held-out organic meshes: the rule checked on inputs it was not chosen on, small enough to fit in a
-session. Each is a confirm mesh's ground truth decimated (``igl.decimate``) to :data:`FACES` faces,
-with Gaussian noise along its normals, fitted with the quality preset for its full length."""
+session. Each is a confirm mesh's ground truth (or a shape of :data:`MADE`) decimated
+(``igl.decimate``) to :data:`FACES` faces, with Gaussian noise along its normals, fitted with the
+quality preset for its full length."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,6 +9,7 @@ from pathlib import Path
 import igl
 import numpy as np
 
+from ddmp import shapes
 from ddmp.apps.cli import main as ddmp
 from ddmp.io.data import find_mesh
 from ddmp.io.meshfile import load, save
@@ -20,7 +22,10 @@ from .rules import PRESET
 HELDOUT = {"nicolo-15k": ("nicolo", 0.3), "carter-15k": ("carter", 0.2)}
 #: made the same way, but fitted only with and without a hold-out (``studies.stop_rules.validation``):
 #: organic shapes the stop study did not fit, a Table mesh at a noise level other than its own
-VALIDATION_ONLY = {"grayloc-15k": ("grayloc", 0.3), "ankylosaurus-15k": ("ankylosaurus", 0.2)}
+VALIDATION_ONLY = {"grayloc-15k": ("grayloc", 0.3), "ankylosaurus-15k": ("ankylosaurus", 0.2),
+                   "lumpy-15k": ("lumpy", 0.2)}
+#: shapes the project makes itself, with their ground truth: a shape no Table mesh is
+MADE = {"lumpy": shapes.lumpy_sphere}
 FACES, SEED = 15000, 0
 
 
@@ -33,14 +38,17 @@ def folder_of(out: Path, name: str, iters: int | None = None) -> Path:
 
 def make_input(name: str, out: Path) -> tuple[Path, Path]:
     """``(noisy, gt)`` OBJ files of held-out mesh ``name``, made once into ``heldout/inputs/``
-    (derived from ../shared's meshes, so never committed)."""
+    (derived from ../shared's meshes or made, so never committed)."""
     mesh, level = {**HELDOUT, **VALIDATION_ONLY}[name]
     where = out / "heldout" / "inputs"
     gt, noisy = where / f"{name}_gt.obj", where / f"{name}_noise.obj"
     if not noisy.is_file():
-        full = load(find_mesh(mesh, "gt"))
-        U, G, _, _ = igl.decimate(np.asfortranarray(full.V, dtype=np.float64),
-                                  np.asfortranarray(full.F, dtype=np.int32), FACES)
+        if mesh in MADE:
+            V, F = MADE[mesh]()
+        else:
+            full = load(find_mesh(mesh, "gt"))
+            V, F = full.V, full.F
+        U, G, _, _ = igl.decimate(np.asfortranarray(V, dtype=np.float64), np.asfortranarray(F, dtype=np.int32), FACES)
         V, F, *_ = igl.remove_unreferenced(U, G)
         where.mkdir(parents=True, exist_ok=True)
         save(gt, V, F)

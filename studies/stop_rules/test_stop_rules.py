@@ -412,3 +412,20 @@ def test_the_plain_rows_own_stop_is_the_whiteness_rule_replayed_over_the_curve(m
     assert validation.own_stop(records, "cad-hq", 100, best) == "off"
     assert validation.own_stop([{k: v for k, v in r.items() if k != "residual_corr"} for r in records],
                                "non-cad-hq", 100, best) == ""
+
+
+def test_a_made_shape_is_decimated_and_noised_like_the_table_meshes(out, monkeypatch):
+    """A validation-only mesh whose source is a shape of ``heldout.MADE``, not a file of ../shared."""
+    import numpy as np
+    from ddmp import shapes
+    from ddmp.io.meshfile import load
+    from studies.stop_rules import heldout
+    monkeypatch.setattr(heldout, "MADE", {"lumpy": lambda: shapes.lumpy_sphere(3)})
+    monkeypatch.setattr(heldout, "VALIDATION_ONLY", {"lumpy-600": ("lumpy", 0.2)})
+    monkeypatch.setattr(heldout, "FACES", 600)
+    noisy, gt = (load(p) for p in heldout.make_input("lumpy-600", out))
+    assert len(gt.F) == 600 and (noisy.F == gt.F).all()
+    radius = np.linalg.norm(gt.V, axis=1)
+    V, _ = shapes.lumpy_sphere(3)
+    assert radius.min() >= np.linalg.norm(V, axis=1).min() - 1e-3        # decimated from the made shape
+    assert 0 < np.abs(noisy.V - gt.V).max() < 0.5 * radius.min()
