@@ -417,6 +417,7 @@ def test_the_plain_rows_own_stop_is_the_whiteness_rule_replayed_over_the_curve(m
 def test_a_made_shape_is_decimated_and_noised_like_the_table_meshes(out, monkeypatch):
     """A validation-only mesh whose source is a shape of ``heldout.MADE``, not a file of ../shared."""
     import numpy as np
+
     from ddmp import shapes
     from ddmp.io.meshfile import load
     from studies.stop_rules import heldout

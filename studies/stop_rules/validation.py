@@ -28,7 +28,8 @@ from ddmp.run.folder import finished, finished_curve, read_log
 from ddmp.run.stopping import best_sample, past_minimum
 
 from . import heldout
-from .rules import PRESET, key_of, replay as replay_rule, shipped_stop
+from .rules import PRESET, key_of, shipped_stop
+from .rules import replay as replay_rule
 
 #: the windows (iterations) the rule is replayed with
 WINDOWS = (50, 100, 200)
