@@ -57,7 +57,6 @@ def test_geometry_of_octahedron(octa):
     assert mean_edge_length(V, F) == pytest.approx(np.sqrt(2))
 
 
-
 def test_lumpy_sphere_is_a_closed_outward_radial_graph_fixed_by_its_seed():
     """The made organic shape: every vertex on its own ray of the subdivided icosahedron, pushed to a
     positive radius (so the surface cannot meet itself), outward faces, and one shape per seed."""

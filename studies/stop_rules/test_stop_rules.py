@@ -398,7 +398,6 @@ def test_the_plain_rows_own_stop_is_the_whiteness_rule_replayed_over_the_curve(m
     corr = [0.1, 0.05, 0.0, -0.02, -0.05, -0.08, -0.09, -0.07, -0.1, -0.12]
     aad = [9.0, 8.0, 7.5, 7.2, 7.0, 6.9, 7.05, 7.1, 7.2, 7.3]
     records = [{"iteration": 10 * (k + 1), "residual_corr": c, "aad_deg": a} for k, (c, a) in enumerate(zip(corr, aad))]
-    best = min(records, key=lambda r: r["aad_deg"])
     for window, tol, warmup in [(10, -0.065, 20), (20, -0.065, 20), (30, -0.09, 0), (10, -0.5, 0), (20, 0.0, 50)]:
         stop = next((r["iteration"] for k, r in enumerate(records) if r["iteration"] - window >= warmup
                      and k + 1 >= window // 10
@@ -406,12 +405,12 @@ def test_the_plain_rows_own_stop_is_the_whiteness_rule_replayed_over_the_curve(m
                     100)
         got = aad[stop // 10 - 1]
         monkeypatch.setattr(validation, "shipped_stop", lambda preset, w=window, t=tol: ("whiteness", (w, t)))
-        cell = validation.own_stop(records, "non-cad-hq", warmup, best)
+        cell = validation.own_stop(records, "non-cad-hq", warmup)
         assert cell == f"{got:.2f} at {stop} ({got - 6.9:+.2f}; {1 - stop / 100:.0%} saved)", (window, tol, warmup)
     monkeypatch.undo()
-    assert validation.own_stop(records, "cad-hq", 100, best) == "off"
+    assert validation.own_stop(records, "cad-hq", 100) == "off"
     assert validation.own_stop([{k: v for k, v in r.items() if k != "residual_corr"} for r in records],
-                               "non-cad-hq", 100, best) == ""
+                               "non-cad-hq", 100) == ""
 
 
 def test_a_made_shape_is_decimated_and_noised_like_the_table_meshes(out, monkeypatch):

@@ -28,7 +28,7 @@ from ddmp.run.folder import finished, finished_curve, read_log
 from ddmp.run.stopping import best_sample, past_minimum
 
 from . import heldout
-from .rules import PRESET, key_of, shipped_stop
+from .rules import PRESET, key_of, outcome, shipped_stop
 from .rules import replay as replay_rule
 
 #: the windows (iterations) the rule is replayed with
@@ -166,7 +166,7 @@ def on_normals(records: list) -> list:
     return [{**r, "holdout_error": r["holdout_normal_error"]} if "holdout_normal_error" in r else r for r in records]
 
 
-def own_stop(records: list, preset: str, warmup: int, best: dict) -> str:
+def own_stop(records: list, preset: str, warmup: int) -> str:
     """Where the stop that ``preset`` ships (:func:`rules.shipped_stop`) stops a fit without a
     hold-out, run with ``--no-early-stop``: the AAD it returns there, over the curve's best, and
     the share of the fit's iterations saved; ``"off"`` where the preset has no stop, blank where the
@@ -177,9 +177,9 @@ def own_stop(records: list, preset: str, warmup: int, best: dict) -> str:
     if not any(key_of(rule) in r for r in records):
         return ""
     stop, returned = replay_rule(records, rule, params, warmup)
-    aad = {r["iteration"]: r["aad_deg"] for r in records if "aad_deg" in r}
-    return (f"{aad[returned]:.2f} at {returned} ({aad[returned] - best['aad_deg']:+.2f}; "
-            f"{1 - stop / records[-1]['iteration']:.0%} saved)")
+    o = outcome(records)
+    aad = o["aad"][returned]
+    return f"{aad:.2f} at {returned} ({aad - o['best']:+.2f}; {1 - stop / o['last']:.0%} saved)"
 
 
 def parse(folder: Path) -> tuple:
@@ -201,7 +201,7 @@ def table(out: Path) -> str:
         best, last = min(scored, key=lambda r: r["aad_deg"]), scored[-1]
         if fraction == 0:
             plain_lines.append([name, seed, f"{best['aad_deg']:.2f} at {best['iteration']}", f"{last['aad_deg']:.2f}",
-                                own_stop(records, preset_of(name), warmup, best)])
+                                own_stop(records, preset_of(name), warmup)])
             continue
         plain = samples(folder_of(out, name, 0, seed))
         at = {r["iteration"]: r["aad_deg"] for r in plain or () if "aad_deg" in r}
